@@ -1,0 +1,8 @@
+"""batak: an experiment manager for reaction-test studies of robot teleoperation."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("batak")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
