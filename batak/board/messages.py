@@ -8,9 +8,9 @@ Board times are the low 32 bits of the board's microsecond clock; the host unwra
 from __future__ import annotations
 
 import struct
-from operator import attrgetter
 from dataclasses import dataclass, fields
 from enum import IntEnum
+from operator import attrgetter
 from typing import ClassVar
 
 PROTOCOL_VERSION = 1

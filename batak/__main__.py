@@ -1,0 +1,5 @@
+"""``python -m batak`` runs the CLI."""
+
+from batak.cli import main
+
+main()

@@ -1,0 +1,231 @@
+"""The board client: ``HostProtocol`` over a pyserial port, on an injected clock.
+
+A thin adapter: it moves bytes between the port and the pure protocol, waits for
+answers, keeps the board's watchdog fed, and turns serial exceptions into
+``BoardError``s. An unplugged cable is survived by reopening the port and shaking
+hands again; frames the board sent meanwhile are recovered from its ring buffer,
+and a reboot is detected from the boot counter.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import serial
+
+from batak.board import messages as m
+from batak.board.host import FramesLost, HostProtocol, Received
+from batak.board.timesync import SyncEstimate, SyncSample, estimate
+from batak.clock import Clock, WallClock
+from batak.errors import BoardError, BoardNotFound, BoardTimeout, BoardVersionError
+
+MIN_FIRMWARE = (1, 0, 0)
+READ_SLICE_S = 0.01
+"""Longest blocking read, so resends and heartbeats are never late by more."""
+
+
+@dataclass(frozen=True, slots=True)
+class BoardReset:
+    """The board rebooted (its boot counter changed); its clock restarted."""
+
+    boot_count: int
+
+
+@dataclass(frozen=True, slots=True)
+class LinkDown:
+    """The port failed; the client is reconnecting."""
+
+    reason: str
+
+
+Event = Received | FramesLost | BoardReset | LinkDown
+
+
+def open_port(url: str, baudrate: int = 115200) -> serial.SerialBase:
+    """Open a device path or a pyserial URL (``loop://``, ``socket://``...)."""
+    try:
+        return serial.serial_for_url(url, baudrate=baudrate, timeout=0, write_timeout=1.0)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise BoardNotFound(f"cannot open board port {url!r}: {exc}") from exc
+
+
+class BoardClient:
+    """Talks to one board. ``opener()`` returns an open port (called again to reconnect)."""
+
+    def __init__(self, opener: Callable[[], object], clock: Clock | None = None,
+                 watchdog_ms: int = 1000, heartbeat_ms: int = 100,
+                 reconnect_s: float = 5.0) -> None:
+        self._opener = opener
+        self.clock = clock or WallClock()
+        self.watchdog_ms = watchdog_ms
+        self.heartbeat_ms = heartbeat_ms
+        self.reconnect_s = reconnect_s
+        self.proto = HostProtocol()
+        self.port = None
+        self._events: deque[Event] = deque()
+        self._last_sent = float("-inf")
+        self.reconnects = 0
+        self.sync_samples: list[SyncSample] = []
+        self._pong: m.Pong | None = None
+
+    @classmethod
+    def for_url(cls, url: str, clock: Clock | None = None, **kw) -> BoardClient:
+        return cls(lambda: open_port(url), clock, **kw)
+
+    # ----------------------------------------------------------- connection
+    @property
+    def hello(self) -> m.HelloReply | None:
+        return self.proto.hello
+
+    @property
+    def stats(self):
+        return self.proto.stats
+
+    def connect(self) -> m.HelloReply:
+        """Open the port and shake hands; checks protocol and firmware versions."""
+        if self.port is None:
+            self._open()
+        resets = self.proto.resets
+        hello = self._ask(m.Hello(m.PROTOCOL_VERSION, self.watchdog_ms, self.heartbeat_ms))
+        assert isinstance(hello, m.HelloReply)
+        if hello.protocol != m.PROTOCOL_VERSION:
+            raise BoardVersionError(
+                f"board speaks protocol {hello.protocol}, this batak speaks {m.PROTOCOL_VERSION}")
+        fw = (hello.fw_major, hello.fw_minor, hello.fw_patch)
+        if fw < MIN_FIRMWARE:
+            raise BoardVersionError(
+                f"board firmware {'.'.join(map(str, fw))} is too old: batak needs "
+                f">= {'.'.join(map(str, MIN_FIRMWARE))}")
+        if self.proto.resets != resets:
+            self._events.append(BoardReset(hello.boot_count))
+        return hello
+
+    def _open(self) -> None:
+        try:
+            self.port = self._opener()
+        except (serial.SerialException, OSError) as exc:
+            raise BoardNotFound(f"cannot open the board port: {exc}") from exc
+
+    def close(self) -> None:
+        if self.port is not None:
+            try:
+                self.port.close()
+            except (serial.SerialException, OSError):
+                pass
+            self.port = None
+
+    def _reconnect(self, reason: str) -> None:
+        self.close()
+        self._events.append(LinkDown(reason))
+        deadline = self.clock.now() + self.reconnect_s
+        last: Exception | None = None
+        while self.clock.now() < deadline:
+            try:
+                self._open()
+                self.reconnects += 1
+                self.connect()
+                return
+            except BoardError as exc:
+                last = exc
+                self.close()
+                self.clock.sleep_until(self.clock.now() + 0.2)
+        raise BoardError(f"board link lost ({reason}) and not back within "
+                         f"{self.reconnect_s:g} s: {last}")
+
+    # ------------------------------------------------------------------ I/O
+    def _write(self, data: bytes) -> None:
+        if not data:
+            return
+        try:
+            self.port.write(data)
+        except (serial.SerialException, OSError) as exc:
+            self._reconnect(f"write failed: {exc}")
+            return
+        self._last_sent = self.clock.now()
+
+    def _pump(self, timeout: float) -> None:
+        """Read for up to ``timeout`` seconds (returns early when bytes arrive)."""
+        try:
+            self.port.timeout = max(0.0, min(timeout, READ_SLICE_S))
+            data = self.port.read(max(1, self.port.in_waiting))  # blocks for the first byte only
+            if data and self.port.in_waiting:
+                data += self.port.read(self.port.in_waiting)
+        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            self._reconnect(f"read failed: {exc}")
+            return
+        now = self.clock.now()
+        if data:
+            got, reply = self.proto.receive(data, now)
+            for ev in got:
+                if isinstance(ev, Received) and isinstance(ev.msg, m.Pong):
+                    self._pong = ev.msg
+                    self.sync_samples.append(SyncSample(self._ping_sent, now, ev.board_us))
+                elif isinstance(ev, Received) and isinstance(ev.msg, m.Heartbeat):
+                    continue
+                else:
+                    self._events.append(ev)
+            self._write(reply)
+        self._write(self.proto.poll(now))
+        if self.watchdog_ms and now - self._last_sent > self.watchdog_ms / 3000:
+            self._write(self.proto.send(m.HostHeartbeat(), now))
+
+    def _ask(self, msg: m.Message) -> m.Message:
+        self._write(self.proto.send(msg, self.clock.now()))
+        while True:
+            ans = self.proto.query_answer() if not isinstance(msg, m.COMMANDS) \
+                else self.proto.command_answer()
+            if ans is not None:
+                return ans
+            self._pump(READ_SLICE_S)
+
+    # ------------------------------------------------------------------ API
+    def command(self, msg: m.Message) -> None:
+        """Send one command and wait for its ACK; ``BoardNack`` if it is refused."""
+        self._ask(msg)
+        self.proto.check_command()
+
+    def status(self) -> m.Status:
+        ans = self._ask(m.StatusRequest())
+        assert isinstance(ans, m.Status)
+        return ans
+
+    def poll(self, until: float) -> list[Event]:
+        """Events delivered by host time ``until``; returns as soon as there are some."""
+        while not self._events:
+            now = self.clock.now()
+            if now >= until:
+                break
+            self._pump(until - now)
+        out = list(self._events)
+        self._events.clear()
+        return out
+
+    def ping(self, timeout: float = 0.5) -> SyncSample | None:
+        """One time-sync round trip; ``None`` if the pong was lost."""
+        self._pong = None
+        n = len(self.sync_samples)
+        self._ping_sent = self.clock.now()
+        token = n & 0xFFFFFFFF
+        self._write(self.proto.send(m.Ping(token), self._ping_sent))
+        deadline = self._ping_sent + timeout
+        while self._pong is None and self.clock.now() < deadline:
+            self._pump(deadline - self.clock.now())
+        return self.sync_samples[-1] if len(self.sync_samples) > n else None
+
+    def sync(self, n: int = 20, spacing_s: float = 0.01) -> SyncEstimate:
+        """Ping ``n`` times and fit board time against host time."""
+        for _ in range(n):
+            self.ping()
+            self.clock.sleep_until(self.clock.now() + spacing_s)
+        if len(self.sync_samples) < 2:
+            raise BoardTimeout("clock sync failed: fewer than 2 pongs came back")
+        return estimate(self.sync_samples[-n:])
+
+    def __enter__(self) -> BoardClient:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,48 @@
+"""The experimenter CLI: a thin layer over the library.
+
+Each command parses its options, calls the library once or twice, and turns a
+``BatakError`` into one line on stderr and the error's exit code.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from batak import __version__
+from batak.cli import bench, board
+from batak.errors import BatakError
+
+app = typer.Typer(
+    name="batak",
+    help="Experiment manager for reaction-test studies of robot teleoperation.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(board.app, name="board")
+app.add_typer(bench.app, name="bench")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"batak {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Experiment manager for reaction-test studies of robot teleoperation."""
+
+
+def main() -> None:
+    """Console entry point: library errors become one line and an exit code."""
+    try:
+        app()  # standalone mode: usage errors print themselves and exit 2
+    except BatakError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(exc.exit_code)
