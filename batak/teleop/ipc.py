@@ -1,0 +1,235 @@
+"""The loop in its own process, and the local IPC the engine uses to talk to it.
+
+Database writes and console rendering happen in the engine's process, so they can never stall the
+1 kHz loop. Transport: ``multiprocessing`` (spawn context) with two channels:
+
+* engine -> loop, a one-way Pipe polled by the loop every ``POLL_TICKS`` ticks. Messages are
+  tuples: ``("mapping", name)`` (switch, bumpless), ``("estop", reason)``, ``("reset_estop",)``,
+  ``("health",)``, ``("stop",)``.
+* loop -> engine, a bounded Queue written with ``put_nowait`` (a slow engine costs dropped
+  batches, counted in health, never a late tick): ``("ready", health)``,
+  ``("samples", SAMPLE_DTYPE array)`` about every ``FLUSH_TICKS`` ticks, ``("events", [dict])``
+  for safety events, ``("health", dict)`` on request, ``("stopped", health)``, ``("error", text)``.
+
+Health: ticks, overruns, dropped batches, e-stop state, active mapping, blend state, safety
+counts, loop time. The mapping names are the only thing the engine sends; which one is active
+stays the (blinded) engine's business.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from batak.clock import WallClock
+from batak.errors import TeleopError
+
+POLL_TICKS = 5
+FLUSH_TICKS = 50
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """Everything the child needs, picklable. ``source``: "sim" | "replay:<file.npy>" |
+    "serial:<url>"; ``robot``: "sim" | "serial:<url>"; ``human``: (L1, upper, forearm) or None."""
+
+    mapping: str = "joint"
+    rig_path: str | None = None
+    source: str = "sim"
+    robot: str = "sim"
+    human: tuple[float, float, float] | None = None
+    max_s: float = 3600.0
+
+
+def _make_source(spec: LoopSpec, rig, human):
+    from batak.teleop.sources import ReplaySource, SerialLinkageSource, SimulatedPilot, open_port
+
+    kind, _, arg = spec.source.partition(":")
+    if kind == "sim":
+        c = rig.human_targets.centres()
+        seq = [c["TM"], c["BL"], c["TR"], c["BM"], c["TL"], c["BR"], c["TM"]]
+        return SimulatedPilot(human, seq, [0.6] * (len(seq) - 1), rate_hz=rig.loop.rate_hz,
+                              hold_s=0.3, t0=time.perf_counter(), repeat=True)
+    if kind == "replay":
+        return ReplaySource.from_samples(np.load(arg), t0=time.perf_counter())
+    if kind == "serial":
+        return SerialLinkageSource(open_port(arg), rig.linkage)
+    raise TeleopError(f"unknown source {spec.source!r}; allowed: sim, replay:<file.npy>, serial:<url>")
+
+
+def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
+    from batak.teleop.arm import ArmGeometry
+    from batak.teleop.chain import build_loop
+    from batak.teleop.loop import samples_to_array
+    from batak.teleop.mappings import make_mapping
+    from batak.teleop.rig import load_rig
+    from batak.teleop.sources import SerialRobotLink, open_port
+
+    dropped = [0]
+
+    def put(msg) -> None:
+        try:
+            out_q.put_nowait(msg)
+        except queue.Full:
+            dropped[0] += 1
+
+    try:
+        rig = load_rig(spec.rig_path)
+        human = ArmGeometry(*spec.human) if spec.human else rig.human
+        source = _make_source(spec, rig, human)
+        robot = None
+        if spec.robot.startswith("serial:"):
+            robot = SerialRobotLink(open_port(spec.robot.partition(":")[2]))
+        elif spec.robot != "sim":
+            raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>")
+        clock = WallClock()
+        samples: list = []
+        loop = build_loop(rig, spec.mapping, source, clock, human=human, robot=robot, sink=samples.append)
+    except Exception as exc:  # report, do not hang the engine waiting for "ready"
+        put(("error", f"{type(exc).__name__}: {exc}"))
+        return
+
+    def health() -> dict:
+        return {
+            "ticks": loop.ticks, "overruns": loop.overruns, "dropped": dropped[0],
+            "estopped": loop.safety.estopped, "mapping": loop.mapping.name,
+            "blending": loop.blending, "safety_counts": dict(loop.safety.counts), "t": clock.now(),
+        }
+
+    state = {"n": 0}
+
+    def between() -> None:
+        state["n"] += 1
+        n = state["n"]
+        if n % POLL_TICKS == 0:
+            while cmd_conn.poll():
+                msg = cmd_conn.recv()
+                kind = msg[0]
+                if kind == "mapping":
+                    loop.set_mapping(make_mapping(msg[1], human, rig.robot))
+                elif kind == "estop":
+                    loop.estop(msg[1] if len(msg) > 1 else "engine e-stop")
+                elif kind == "reset_estop":
+                    loop.reset_estop()
+                elif kind == "health":
+                    put(("health", health()))
+                elif kind == "stop":
+                    loop.request_stop()
+        if n % FLUSH_TICKS == 0:
+            if samples:
+                put(("samples", samples_to_array(samples)))
+                samples.clear()
+            events = loop.drain_events()
+            if events:
+                put(("events", [asdict(e) for e in events]))
+
+    put(("ready", health()))
+    try:
+        loop.run(int(spec.max_s * rig.loop.rate_hz), between=between)
+    except Exception as exc:
+        put(("error", f"{type(exc).__name__}: {exc}"))
+    if samples:
+        put(("samples", samples_to_array(samples)))
+    put(("stopped", health()))
+
+
+class TeleopProcess:
+    """Engine-side handle of the loop process."""
+
+    def __init__(self, spec: LoopSpec, queue_size: int = 256) -> None:
+        ctx = mp.get_context("spawn")
+        self._cmd_recv, self._cmd_send = ctx.Pipe(duplex=False)
+        self._out = ctx.Queue(maxsize=queue_size)
+        self._proc = ctx.Process(target=_child_main, args=(spec, self._cmd_recv, self._out), daemon=True)
+        self._samples: list[np.ndarray] = []
+        self._events: list[dict] = []
+        self._health: dict | None = None
+        self.stopped_health: dict | None = None
+
+    def start(self, timeout: float = 20.0) -> dict:
+        self._proc.start()
+        msg = self._wait({"ready", "error"}, timeout)
+        if msg[0] == "error":
+            raise TeleopError(f"teleop loop failed to start: {msg[1]}")
+        return msg[1]
+
+    def _handle(self, msg) -> None:
+        kind = msg[0]
+        if kind == "samples":
+            self._samples.append(msg[1])
+        elif kind == "events":
+            self._events.extend(msg[1])
+        elif kind == "health":
+            self._health = msg[1]
+        elif kind == "stopped":
+            self.stopped_health = msg[1]
+
+    def _wait(self, kinds: set, timeout: float):
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TeleopError(f"teleop loop did not answer with {sorted(kinds)} within {timeout} s")
+            try:
+                msg = self._out.get(timeout=min(left, 0.1))
+            except queue.Empty:
+                if not self._proc.is_alive() and self._out.empty():
+                    raise TeleopError("teleop loop process exited") from None
+                continue
+            self._handle(msg)
+            if msg[0] in kinds:
+                return msg
+            if msg[0] == "error":
+                raise TeleopError(f"teleop loop error: {msg[1]}")
+
+    def pump(self) -> None:
+        """Collect whatever the loop has sent."""
+        while True:
+            try:
+                self._handle(self._out.get_nowait())
+            except queue.Empty:
+                return
+
+    def set_mapping(self, name: str) -> None:
+        self._cmd_send.send(("mapping", name))
+
+    def estop(self, reason: str = "engine e-stop") -> None:
+        self._cmd_send.send(("estop", reason))
+
+    def reset_estop(self) -> None:
+        self._cmd_send.send(("reset_estop",))
+
+    def health(self, timeout: float = 5.0) -> dict:
+        self._cmd_send.send(("health",))
+        return self._wait({"health"}, timeout)[1]
+
+    def samples(self) -> np.ndarray | None:
+        """All samples received so far (SAMPLE_DTYPE), drained."""
+        self.pump()
+        if not self._samples:
+            return None
+        out = np.concatenate(self._samples)
+        self._samples = []
+        return out
+
+    def events(self) -> list[dict]:
+        self.pump()
+        out, self._events = self._events, []
+        return out
+
+    def stop(self, timeout: float = 10.0) -> dict | None:
+        if self._proc.is_alive():
+            self._cmd_send.send(("stop",))
+            try:
+                self._wait({"stopped"}, timeout)
+            except TeleopError:
+                pass
+        self._proc.join(timeout)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(1.0)
+        return self.stopped_health

@@ -1,0 +1,221 @@
+"""The 1 kHz teleoperation loop on an injected clock.
+
+Per tick: source -> theta_H -> mapping (bumpless blend while switching) -> velocity approximator ->
+safety -> IK_phi_theta -> robot link; every ``publish_every`` ticks one ``Sample`` goes to the sink
+(200 Hz by default) with theta_H, the human end-effector, theta_cmd, theta_dot_cmd, phi, the robot
+end-effector and the safety flags OR-ed over the ticks since the previous sample, so no
+intervention is lost to decimation.
+
+Scheduling is drift-free: tick k is due at t0 + k T, computed from the start, never from "now"; a
+late tick does not shift later ones, and ticks missed by more than a period are skipped (counted in
+``overruns``) rather than bunched. On a VirtualClock the same code runs a simulation at full speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from batak.teleop import arm
+from batak.teleop.filters import VelocityApproximator
+from batak.teleop.safety import SafetyEvent, SafetyLayer
+
+SAMPLE_DTYPE = np.dtype(
+    [
+        ("t", "f8"),
+        ("theta_h", "f8", 4),
+        ("human_ee", "f8", 3),
+        ("theta_cmd", "f8", 4),
+        ("theta_dot_cmd", "f8", 4),
+        ("phi", "f8", 4),
+        ("robot_ee", "f8", 3),
+        ("flags", "u4"),
+        ("mapping", "U8"),
+    ]
+)
+"""Samples as a numpy record array (logging, IPC, replay)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    t: float
+    theta_h: tuple
+    human_ee: tuple
+    theta_cmd: tuple
+    theta_dot_cmd: tuple
+    phi: tuple
+    robot_ee: tuple
+    flags: int
+    mapping: str
+
+
+def samples_to_array(samples) -> np.ndarray:
+    return np.array(
+        [
+            (s.t, s.theta_h, s.human_ee, s.theta_cmd, s.theta_dot_cmd, s.phi, s.robot_ee, s.flags, s.mapping)
+            for s in samples
+        ],
+        dtype=SAMPLE_DTYPE,
+    )
+
+
+class TeleopLoop:
+    """One pilot, one robot, one mapping at a time."""
+
+    def __init__(self, rig, mapping, source, robot, clock, sink=None, publish_every=None, human=None):
+        self.rig = rig
+        self.human = human if human is not None else mapping.human
+        self.robot_geom = rig.robot
+        self.source, self.robot, self.clock = source, robot, clock
+        self.sink = sink
+        self.T = rig.loop.period_s
+        self.publish_every = publish_every or rig.loop.publish_every
+        self.transmission = rig.transmission
+        self.velocity = VelocityApproximator(rig.loop.velocity_cutoff_hz, self.T)
+        self.safety = SafetyLayer(rig.safety, rig.robot, self.T)
+        self.mapping = mapping
+        self._blend_from = None
+        self._alpha = 1.0
+        self._blend_step = 1.0 / max(1, round(rig.loop.blend_time_s / self.T))
+        self._blend_max = rig.loop.blend_rate_rad_s * self.T
+        self.theta_h = None
+        self.ticks = 0
+        self.overruns = 0
+        self.tick_times: list[float] | None = None
+        self._flags = 0
+        self._since_publish = 0
+        self.last = None
+        self._started = False
+        self._stop = False
+
+    def request_stop(self) -> None:
+        """Make ``run`` return after the current tick."""
+        self._stop = True
+
+    # ------------------------------------------------------------------ control from the engine
+    def set_mapping(self, mapping) -> None:
+        """Switch at run time; the command blends from the old mapping's to the new one's output."""
+        if mapping is self.mapping:
+            return
+        if self.theta_h is None:
+            self.mapping = mapping
+            return
+        self._blend_from = self.mapping if self._blend_from is None else self._blend_from
+        self.mapping = mapping
+        self._alpha = 0.0
+
+    @property
+    def blending(self) -> bool:
+        return self._blend_from is not None
+
+    def estop(self, reason: str = "e-stop input") -> None:
+        self.safety.estop(self.clock.now(), reason)
+
+    def reset_estop(self) -> None:
+        self.safety.reset_estop(self.clock.now())
+
+    def drain_events(self) -> list[SafetyEvent]:
+        return self.safety.drain_events()
+
+    # ------------------------------------------------------------------ the step
+    def _mapped(self, th):
+        cmd = self.mapping.command(th)
+        if self._blend_from is None:
+            return cmd
+        old = self._blend_from.command(th)
+        gap = max(abs(cmd[i] - old[i]) for i in range(4))
+        step = self._blend_step if gap * self._blend_step <= self._blend_max else self._blend_max / gap
+        self._alpha = min(1.0, self._alpha + step)
+        if self._alpha >= 1.0:
+            self._blend_from = None
+            return cmd
+        a = self._alpha
+        return tuple(old[i] + a * (cmd[i] - old[i]) for i in range(4))
+
+    def compute(self, t: float, theta_h, fresh: bool = True):
+        """mapping + approximator + safety + transmission for one tick (no I/O).
+
+        Returns (theta_cmd, theta_dot_cmd, phi_cmd, phi_dot_cmd, flags).
+        """
+        if fresh and theta_h is not None:
+            th = theta_h
+            self.theta_h = th
+        else:
+            th = self.theta_h
+            fresh = False
+        if th is None:
+            cmd = tuple(self.safety.prev)
+            tdot = (0.0, 0.0, 0.0, 0.0)
+        else:
+            cmd = self._mapped(th)
+            tdot = self.velocity.update(cmd)
+        theta, theta_dot, flags = self.safety.filter(t, cmd, tdot, fresh)
+        tr = self.transmission
+        return theta, theta_dot, tr.phi_from_theta(theta), tr.phi_dot_from_theta_dot(theta_dot), flags
+
+    def start(self) -> None:
+        """Align safety and approximator with the robot's present pose before the first tick."""
+        t = self.clock.now()
+        phi, _ = self.robot.read(t)
+        theta_r = self.transmission.theta_from_phi(phi)
+        self.safety.reset(theta_r, t)
+        self.velocity.reset(theta_r)
+        self._started = True
+
+    def tick(self, t: float) -> None:
+        if not self._started:
+            self.start()
+        theta_h = self.source.read(t)
+        theta, theta_dot, _, _, flags = self.compute(t, theta_h, theta_h is not None)
+        self.robot.send(t, theta, theta_dot)
+        self.ticks += 1
+        self._flags |= flags
+        self._since_publish += 1
+        if self._since_publish >= self.publish_every:
+            self._since_publish = 0
+            self._publish(t, theta, theta_dot)
+
+    def _publish(self, t, theta, theta_dot) -> None:
+        phi, _ = self.robot.read(t)
+        th_r = self.transmission.theta_from_phi(phi)
+        th_h = self.theta_h if self.theta_h is not None else (math.nan,) * 4
+        human_ee = arm.end_effector(self.human, th_h)
+        s = Sample(t, tuple(th_h), human_ee, tuple(theta), tuple(theta_dot), tuple(phi),
+                   arm.end_effector(self.robot_geom, th_r), self._flags, self.mapping.name)
+        self._flags = 0
+        self.last = s
+        if self.sink is not None:
+            self.sink(s)
+
+    # ------------------------------------------------------------------ scheduling
+    def run(self, steps: int, record_ticks: bool = False, between=None) -> None:
+        """Run ``steps`` ticks on the deadline schedule t0 + k T.
+
+        ``between`` (optional callable) runs after each tick within the same period, e.g. to poll
+        an IPC pipe; it must be quick.
+        """
+        clock, T = self.clock, self.T
+        if not self._started:
+            self.start()
+        t0 = clock.now()
+        if record_ticks:
+            self.tick_times = []
+        k = 0
+        self._stop = False
+        while k < steps and not self._stop:
+            k += 1
+            due = t0 + k * T
+            now = clock.now()
+            if now > due + T:
+                missed = int((now - t0) / T) - k
+                self.overruns += missed
+                k += missed
+                due = t0 + k * T
+            clock.sleep_until(due)
+            if record_ticks:
+                self.tick_times.append(clock.now())
+            self.tick(due)
+            if between is not None:
+                between()

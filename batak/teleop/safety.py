@@ -1,0 +1,217 @@
+"""The safety layer between the mapping and the robot (what the paper's subjects missed most).
+
+Per 1 kHz step, in this order: e-stop (latched: hold), command watchdog (no fresh command within
+``watchdog_s``: hold), non-finite rejection (NaN/inf never pass; the last good command is held),
+joint position limits (clamp), velocity and acceleration limits (a limiter that passes ordinary
+motion untouched and, once engaged, brakes along the discrete stopping profile so it cannot
+overshoot; slowing down is never limited, only speeding up), and the workspace
+wall (no command puts the robot end-effector more than ``wall_margin`` beyond the target plane;
+the command is cut back along the segment from the last safe command by bisection).
+
+"Hold" means: the last safe command, zero velocity. Every intervention raises a flag for that step
+(``SafetyFlag``, published with the samples) and, at its onset, one ``SafetyEvent`` with a reason
+for the study log; ``counts`` tallies the steps each kind was active.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntFlag
+
+from batak.errors import ConfigError
+from batak.teleop.arm import ArmGeometry
+
+
+class SafetyFlag(IntFlag):
+    NONE = 0
+    NON_FINITE = 1
+    JOINT_LIMIT = 2
+    VELOCITY_LIMIT = 4
+    ACCEL_LIMIT = 8
+    WORKSPACE_WALL = 16
+    WATCHDOG = 32
+    ESTOP = 64
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    joint_min: tuple[float, float, float, float]
+    joint_max: tuple[float, float, float, float]
+    velocity: tuple[float, float, float, float]
+    acceleration: tuple[float, float, float, float]
+    target_plane_x: float
+    wall_margin: float = 0.03
+    watchdog_s: float = 0.010
+
+    def __post_init__(self) -> None:
+        for i in range(4):
+            if not self.joint_min[i] < self.joint_max[i]:
+                raise ConfigError(f"joint {i + 1}: min {self.joint_min[i]} must be < max {self.joint_max[i]}")
+            if self.velocity[i] <= 0 or self.acceleration[i] <= 0:
+                raise ConfigError(f"joint {i + 1}: velocity and acceleration limits must be > 0")
+        if self.wall_margin < 0 or self.watchdog_s <= 0:
+            raise ConfigError("wall_margin must be >= 0 and watchdog_s > 0")
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    t: float
+    kind: str
+    joints: tuple[int, ...]
+    reason: str
+
+
+_WALL_BISECT = 14
+
+
+class SafetyLayer:
+    """Stateful command filter; ``filter`` is pure ``math`` for the 1 kHz loop."""
+
+    def __init__(self, limits: SafetyLimits, robot: ArmGeometry, period_s: float) -> None:
+        self.limits = limits
+        self.robot = robot
+        self.T = period_s
+        self.wall = limits.target_plane_x + limits.wall_margin
+        self.events: list[SafetyEvent] = []
+        self.counts = {f.name.lower(): 0 for f in SafetyFlag if f is not SafetyFlag.NONE}
+        self.reset((0.0, 0.0, 0.0, 0.0), 0.0)
+
+    def reset(self, theta, t: float) -> None:
+        """Start from a known safe command (the robot's present joint positions)."""
+        self.prev = [float(v) for v in theta]
+        self.v_prev = [0.0] * 4
+        self.last_fresh_t = t
+        self.estopped = False
+        self.estop_reason = ""
+        self._active = 0
+
+    def estop(self, t: float, reason: str = "e-stop input") -> None:
+        if not self.estopped:
+            self.estopped = True
+            self.estop_reason = reason
+            self.events.append(SafetyEvent(t, "estop", (), reason))
+
+    def reset_estop(self, t: float) -> None:
+        if self.estopped:
+            self.estopped = False
+            self.last_fresh_t = t
+            self.events.append(SafetyEvent(t, "estop_reset", (), "operator reset"))
+
+    def drain_events(self) -> list[SafetyEvent]:
+        out, self.events = self.events, []
+        return out
+
+    def wall_x(self, th) -> float:
+        """x of the robot end-effector (toward the target plane) for joint angles th."""
+        g = self.robot
+        s1, c1 = math.sin(th[0]), math.cos(th[0])
+        s2, c2 = math.sin(th[1]), math.cos(th[1])
+        s3, c3 = math.sin(th[2]), math.cos(th[2])
+        s34, c34 = math.sin(th[2] + th[3]), math.cos(th[2] + th[3])
+        return g.L1 * c2 * s1 + g.upper * (s3 * c1 + c3 * s1 * s2) + g.forearm * (s34 * c1 + c34 * s1 * s2)
+
+    # ------------------------------------------------------------------ the filter
+    def filter(self, t: float, theta_cmd, theta_dot_cmd, fresh: bool = True):
+        """Safe (theta, theta_dot, flags) for this step."""
+        lim = self.limits
+        flags = 0
+        joints: dict[int, list[int]] = {}
+        if fresh:
+            ok = True
+            for i in range(4):
+                if not (math.isfinite(theta_cmd[i]) and math.isfinite(theta_dot_cmd[i])):
+                    ok = False
+            if ok:
+                self.last_fresh_t = t
+            else:
+                flags |= SafetyFlag.NON_FINITE
+                fresh = False
+        if self.estopped:
+            flags |= SafetyFlag.ESTOP
+        elif t - self.last_fresh_t > lim.watchdog_s:
+            flags |= SafetyFlag.WATCHDOG
+        if flags & (SafetyFlag.ESTOP | SafetyFlag.WATCHDOG) or not fresh:
+            self.v_prev = [0.0] * 4
+            return self._finish(t, tuple(self.prev), (0.0, 0.0, 0.0, 0.0), flags, joints, theta_cmd)
+
+        T = self.T
+        prev, vp = self.prev, self.v_prev
+        cand = [0.0] * 4
+        tdot = [0.0] * 4
+        for i in range(4):
+            x = theta_cmd[i]
+            if x < lim.joint_min[i] or x > lim.joint_max[i]:
+                flags |= SafetyFlag.JOINT_LIMIT
+                joints.setdefault(SafetyFlag.JOINT_LIMIT, []).append(i)
+                x = lim.joint_min[i] if x < lim.joint_min[i] else lim.joint_max[i]
+            e = x - prev[i]
+            v = e / T
+            vmax, dv = lim.velocity[i], lim.acceleration[i] * T
+            if abs(v) > vmax or abs(v - vp[i]) > dv:
+                if abs(v) > vmax:
+                    flags |= SafetyFlag.VELOCITY_LIMIT
+                    joints.setdefault(SafetyFlag.VELOCITY_LIMIT, []).append(i)
+                # fastest speed from which the discrete deceleration a T per step still stops
+                # within |e|: a T^2 n (n + 1) / 2 <= |e|, v = a T n
+                brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
+                mag = min(vmax, brake, abs(v))
+                v_lim = math.copysign(mag, e)
+                slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
+                if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
+                    flags |= SafetyFlag.ACCEL_LIMIT
+                    joints.setdefault(SafetyFlag.ACCEL_LIMIT, []).append(i)
+                    v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
+                v = v_lim
+                x = prev[i] + v * T
+            cand[i] = x
+            td = theta_dot_cmd[i]
+            tdot[i] = vmax if td > vmax else (max(td, -vmax))
+        if self.wall_x(cand) > self.wall:
+            flags |= SafetyFlag.WORKSPACE_WALL
+            lo, hi = 0.0, 1.0
+            if self.wall_x(prev) > self.wall:
+                hi = 0.0
+            for _ in range(_WALL_BISECT if hi > 0 else 0):
+                mid = 0.5 * (lo + hi)
+                if self.wall_x([prev[i] + mid * (cand[i] - prev[i]) for i in range(4)]) > self.wall:
+                    hi = mid
+                else:
+                    lo = mid
+            cand = [prev[i] + lo * (cand[i] - prev[i]) for i in range(4)]
+            tdot = [0.0] * 4
+        self.v_prev = [(cand[i] - prev[i]) / T for i in range(4)]
+        self.prev = cand
+        return self._finish(t, tuple(cand), tuple(tdot), flags, joints, theta_cmd)
+
+    def _finish(self, t, theta, theta_dot, flags, joints, raw):
+        if flags:
+            onset = flags & ~self._active
+            for f in SafetyFlag:
+                if f is SafetyFlag.NONE or not flags & f:
+                    continue
+                self.counts[f.name.lower()] += 1
+                if onset & f and f is not SafetyFlag.ESTOP:
+                    js = tuple(joints.get(f, ()))
+                    self.events.append(SafetyEvent(t, f.name.lower(), js, self._reason(f, js, raw)))
+        self._active = flags
+        return theta, theta_dot, int(flags)
+
+    def _reason(self, f, js, raw) -> str:
+        lim = self.limits
+        if f is SafetyFlag.JOINT_LIMIT:
+            return "; ".join(
+                f"joint {i + 1} command {raw[i]:.3f} rad outside [{lim.joint_min[i]:.3f}, {lim.joint_max[i]:.3f}]"
+                for i in js
+            )
+        if f is SafetyFlag.VELOCITY_LIMIT:
+            return "; ".join(f"joint {i + 1} command rate above {lim.velocity[i]:.2f} rad/s" for i in js)
+        if f is SafetyFlag.ACCEL_LIMIT:
+            return "; ".join(f"joint {i + 1} command acceleration above {lim.acceleration[i]:.1f} rad/s^2" for i in js)
+        if f is SafetyFlag.WORKSPACE_WALL:
+            return f"end-effector command beyond x = {self.wall:.3f} m (target plane + margin); cut back"
+        if f is SafetyFlag.WATCHDOG:
+            return f"no fresh command for more than {lim.watchdog_s * 1e3:.0f} ms; holding position"
+        if f is SafetyFlag.NON_FINITE:
+            return f"non-finite command {tuple(raw)} rejected; holding last good command"
+        return f.name.lower()
