@@ -1,0 +1,144 @@
+"""Trajectory samples in blocks: one database row per flush, not one per sample.
+
+At 1 kHz for six hours a row per sample would be 21.6 million rows; a block of about
+one second is one row of raw little-endian bytes. The column layout is fixed and
+documented here (``SAMPLE_COLUMNS``); NaN means "not measured" (e.g. the robot columns
+in the human section).
+
+Block payload, column-major, ``n`` samples:
+
+* ``t_s``: n x float64 (host seconds; float64 keeps microseconds over days)
+* the 22 value columns: n x float32 each in layout ``v1-f4`` (the default; sub-micron
+  for metres and radians) or n x float64 each in layout ``v1-f8`` (lossless)
+* ``flags``: n x uint32 (bit field, meaning owned by the teleop loop)
+
+optionally zlib-compressed (codec ``zlib``, else ``raw``).
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from batak.errors import StoreError
+
+SAMPLE_COLUMNS: tuple[str, ...] = (
+    "t_s",
+    "theta_h1", "theta_h2", "theta_h3", "theta_h4",
+    "human_ee_x", "human_ee_y", "human_ee_z",
+    "theta_cmd1", "theta_cmd2", "theta_cmd3", "theta_cmd4",
+    "theta_dot_cmd1", "theta_dot_cmd2", "theta_dot_cmd3", "theta_dot_cmd4",
+    "phi1", "phi2", "phi3", "phi4",
+    "robot_ee_x", "robot_ee_y", "robot_ee_z",
+    "flags",
+)
+N_COLUMNS = len(SAMPLE_COLUMNS)
+VALUE_COLUMNS = SAMPLE_COLUMNS[1:-1]
+LAYOUTS = {"v1-f4": np.dtype("<f4"), "v1-f8": np.dtype("<f8")}
+DEFAULT_LAYOUT = "v1-f4"
+CODECS = ("zlib", "raw")
+ZLIB_LEVEL = 1  # level 1 gets most of the gain at a fraction of the cost
+
+
+def sample_dtype() -> np.dtype:
+    """The structured dtype ``as_matrix`` accepts (and ``read_samples`` mirrors)."""
+    return np.dtype([(c, "<u4" if c == "flags" else "<f8") for c in SAMPLE_COLUMNS])
+
+
+def as_matrix(samples: np.ndarray) -> np.ndarray:
+    """Samples as an (n, 24) float64 matrix in ``SAMPLE_COLUMNS`` order.
+
+    Accepts a structured array with those field names, a 2-D array with 24 columns,
+    or one sample as a 1-D array of 24 values.
+    """
+    array = np.asarray(samples)
+    if array.dtype.names is not None:
+        missing = [c for c in SAMPLE_COLUMNS if c not in array.dtype.names]
+        if missing:
+            raise StoreError(f"samples lack columns {', '.join(missing)}")
+        matrix = np.column_stack([array[c].astype(np.float64) for c in SAMPLE_COLUMNS])
+        return matrix.reshape(-1, N_COLUMNS)
+    if array.ndim == 1 and array.shape[0] == N_COLUMNS:
+        array = array.reshape(1, N_COLUMNS)
+    if array.ndim != 2 or array.shape[1] != N_COLUMNS:
+        raise StoreError(f"samples must have {N_COLUMNS} columns "
+                         f"({SAMPLE_COLUMNS[0]} .. {SAMPLE_COLUMNS[-1]}); got shape {array.shape}")
+    return np.asarray(array, dtype=np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class EncodedBlock:
+    t0_s: float
+    t1_s: float
+    n: int
+    layout: str
+    codec: str
+    data: bytes
+
+
+def check_matrix(matrix: np.ndarray, layout: str = DEFAULT_LAYOUT) -> None:
+    """Refuse what a block cannot store, so a writer finds out at append time."""
+    if layout not in LAYOUTS:
+        raise StoreError(f"unknown sample layout {layout!r}; known: {', '.join(LAYOUTS)}")
+    if not np.all(np.isfinite(matrix[:, 0])):
+        raise StoreError("sample times t_s must be finite")
+    flags = matrix[:, -1]
+    if not np.all((flags >= 0) & (flags <= 0xFFFFFFFF) & (flags == np.floor(flags))):
+        raise StoreError("sample flags must be integers in 0..2**32-1")
+    if layout == "v1-f4":
+        values = matrix[:, 1:-1]
+        too_big = np.isfinite(values) & (np.abs(values) > np.finfo(np.float32).max)
+        if np.any(too_big):
+            raise StoreError("a sample value is too large for float32; use layout v1-f8")
+
+
+def encode_block(matrix: np.ndarray, layout: str = DEFAULT_LAYOUT,
+                 compress: bool = True) -> EncodedBlock:
+    """Pack an (n, 24) float64 matrix into one block's bytes."""
+    matrix = as_matrix(matrix)
+    n = matrix.shape[0]
+    if n == 0:
+        raise StoreError("a sample block needs at least one sample")
+    check_matrix(matrix, layout)
+    t = matrix[:, 0]
+    flags = matrix[:, -1]
+    with np.errstate(over="ignore"):
+        values = matrix[:, 1:-1].T.astype(LAYOUTS[layout])
+    payload = (t.astype("<f8").tobytes() + np.ascontiguousarray(values).tobytes()
+               + flags.astype("<u4").tobytes())
+    codec = "zlib" if compress else "raw"
+    if compress:
+        payload = zlib.compress(payload, ZLIB_LEVEL)
+    return EncodedBlock(float(t[0]), float(t[-1]), n, layout, codec, payload)
+
+
+def decode_block(data: bytes, n: int, layout: str, codec: str) -> np.ndarray:
+    """The (n, 24) float64 matrix stored in one block."""
+    if layout not in LAYOUTS or codec not in CODECS:
+        raise StoreError(f"sample block in unknown layout {layout!r} / codec {codec!r}")
+    raw = zlib.decompress(data) if codec == "zlib" else bytes(data)
+    value_dtype = LAYOUTS[layout]
+    expected = n * (8 + len(VALUE_COLUMNS) * value_dtype.itemsize + 4)
+    if len(raw) != expected:
+        raise StoreError(f"sample block is {len(raw)} bytes; {n} samples in {layout} "
+                         f"need {expected}")
+    t_end = n * 8
+    v_end = t_end + n * len(VALUE_COLUMNS) * value_dtype.itemsize
+    matrix = np.empty((n, N_COLUMNS), dtype=np.float64)
+    matrix[:, 0] = np.frombuffer(raw[:t_end], dtype="<f8")
+    matrix[:, 1:-1] = np.frombuffer(raw[t_end:v_end], dtype=value_dtype).reshape(-1, n).T
+    matrix[:, -1] = np.frombuffer(raw[v_end:], dtype="<u4")
+    return matrix
+
+
+def frame_from_matrix(matrix: np.ndarray) -> pd.DataFrame:
+    frame = pd.DataFrame(matrix, columns=list(SAMPLE_COLUMNS))
+    frame["flags"] = frame["flags"].astype(np.uint32)
+    return frame
+
+
+def split_rows(matrix: np.ndarray, block_rows: int) -> list[np.ndarray]:
+    return [matrix[i:i + block_rows] for i in range(0, matrix.shape[0], block_rows)]
