@@ -1,0 +1,1 @@
+"""The protocol engine: protocols as data, counterbalancing, and the session state machine."""

@@ -1,0 +1,493 @@
+"""The session engine: a state machine driven by board events, end-effector
+positions, operator decisions and the clock. It never sleeps and does no I/O.
+
+Feed it inputs with ``handle``; it returns the actions the edges must carry out,
+in order (a hit's record always comes before the next stimulus is scheduled, so
+the runner commits every hit before it arms the next one). Which inputs each phase
+accepts is one table, ``ACCEPTS``; anything else raises ``EngineError`` and leaves
+the state unchanged.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from batak.board import messages as m
+from batak.engine import events as ev
+from batak.engine.protocol import Protocol, SectionSpec, StopRule, TestSpec
+from batak.engine.stopping import should_stop
+from batak.errors import EngineError
+
+ALL_TARGETS = (1 << m.N_TARGETS) - 1
+TIMEBASE_LOST = frozenset({"board_reset", "frames_lost", "watchdog"})
+"""Faults after which a trial in progress cannot be trusted to completion."""
+
+
+class Phase(Enum):
+    INSTRUCT = "instruct"  # waiting for the operator to confirm the instructions were read
+    CALIBRATE = "calibrate"  # waiting for the touch of one target centre
+    SWITCH = "switch"  # waiting for the operator to confirm the (blinded) mapping switch
+    REST = "rest"  # between trials
+    HOME = "home"  # waiting for the end-effector to be back home
+    SCHEDULED = "scheduled"  # an onset is scheduled on the board
+    LIT = "lit"  # a reaction stimulus is on
+    SEQ = "seq"  # a Seq trial is running
+    PAUSED = "paused"
+    DONE = "done"
+
+
+_ACTIVE = {Phase.REST, Phase.HOME, Phase.SCHEDULED, Phase.LIT, Phase.SEQ}
+_ANY = {"estop", "abort"}
+ACCEPTS: dict[Phase, frozenset[str]] = {
+    Phase.INSTRUCT: frozenset({"ack", *_ANY}),
+    Phase.CALIBRATE: frozenset(_ANY),
+    Phase.SWITCH: frozenset({"confirm", *_ANY}),
+    **{p: frozenset({"pause", *_ANY}) for p in _ACTIVE},
+    Phase.PAUSED: frozenset({"resume", *_ANY}),
+    Phase.DONE: frozenset(),
+}
+"""Operator decisions each phase accepts. Board events, positions and ticks are
+accepted in every phase but DONE (a hit outside a stimulus is kept as a stray)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SessionPlan:
+    """What one session runs: a section, its parts (mapping codes), the geometry."""
+
+    protocol: Protocol
+    section: SectionSpec
+    mapping_codes: tuple[str | None, ...]  # one per part; (None,) for the human section
+    arm_length_m: float  # of whoever strikes: the subject (human) or the robot
+    seed: int
+    subject: str
+
+    @property
+    def targets_m(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) * self.arm_length_m for k, v in self.protocol.targets_ndl.items()}
+
+    @property
+    def home_m(self) -> np.ndarray:
+        return np.array(self.protocol.home_ndl) * self.arm_length_m
+
+
+@dataclass(frozen=True, slots=True)
+class ResumePoint:
+    """What a test already has in the database when a session resumes."""
+
+    next_number: int
+    means_ms: tuple[float, ...]  # per-trial means of its complete trials, in order
+
+
+@dataclass(slots=True)
+class _Trial:
+    number: int
+    stimulus: int = 0  # stimuli presented (or attempted) so far
+    hit: int = 0  # hit rows so far
+    valid: int = 0
+    times_ms: list[float] = field(default_factory=list)
+    target: str | None = None  # the current stimulus (reaction) or the next target (Seq)
+    delay_us: int | None = None
+    onset_us: int | None = None
+    lit_at: float = 0.0
+    last_hit_us: int | None = None
+    seq_pos: int = 0
+    rng: np.random.Generator | None = None
+
+
+class SessionEngine:
+    """Runs one section of one subject's protocol."""
+
+    def __init__(self, plan: SessionPlan, *, track_home: bool = True, instructed: bool = False,
+                 calibrated: bool = False,
+                 resume: dict[tuple[int, str], ResumePoint] | None = None) -> None:
+        self.plan = plan
+        self.timing = plan.protocol.timing
+        self.track_home = track_home
+        self.resume = resume or {}
+        self.phase = Phase.INSTRUCT
+        self.now = 0.0
+        self.position: tuple[float, float, float] | None = None
+        self.part_index = 0  # 0-based into plan.mapping_codes
+        self.test_index = 0
+        self.trial: _Trial | None = None
+        self.means: list[float] = []
+        self.rest_until = 0.0
+        self.cal_index = 0
+        self.status: str | None = None
+        self._resume_to = Phase.REST
+        self._cal_deadline = 0.0
+        self._lines: tuple[str, ...] = ()
+        self._instructed = instructed
+        self._calibrated = calibrated
+        self._home = plan.home_m
+        self._home_r = self.timing.home_radius_ndl * plan.arm_length_m
+
+    # ------------------------------------------------------------ public API
+    @property
+    def done(self) -> bool:
+        return self.phase is Phase.DONE
+
+    @property
+    def test(self) -> TestSpec:
+        return self.plan.section.tests[self.test_index]
+
+    @property
+    def mapping_code(self) -> str | None:
+        return self.plan.mapping_codes[self.part_index]
+
+    def start(self) -> list[ev.Action]:
+        """The first actions of the session: instructions, or straight on when resumed."""
+        out: list[ev.Action] = [ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0))]
+        if self._instructed:
+            return out + self._after_instructions()
+        items = self.plan.protocol.instructions
+        lines = (*items.get("all", ()), *items.get(self.plan.section.name, ()))
+        text = "Read to the subject:\n" + "\n".join(f"  {i + 1}. {s}" for i, s in enumerate(lines))
+        self._lines = lines
+        return [*out, ev.Prompt(text, wait="ack")]
+
+    def next_deadline(self) -> float | None:
+        """Host time at which a Tick is needed even if nothing else happens."""
+        if self.phase is Phase.REST:
+            return self.rest_until
+        if self.phase is Phase.LIT and self.trial:
+            return self.trial.lit_at + self.timing.miss_timeout_s
+        if self.phase is Phase.SEQ and self.trial:
+            return self.trial.lit_at + self.timing.miss_timeout_s
+        if self.phase is Phase.CALIBRATE:
+            return self._cal_deadline
+        return None
+
+    @property
+    def wants_position(self) -> bool:
+        """True while the engine waits for the end-effector (home check, calibration)."""
+        return self.phase in (Phase.HOME, Phase.CALIBRATE)
+
+    def handle(self, inp: ev.Input) -> list[ev.Action]:
+        if self.phase is Phase.DONE:
+            raise EngineError(f"the session is finished; {type(inp).__name__} not accepted")
+        if isinstance(inp, ev.Operator):
+            if inp.kind not in ACCEPTS[self.phase]:
+                allowed = ", ".join(sorted(ACCEPTS[self.phase])) or "nothing"
+                raise EngineError(f"'{inp.kind}' is not possible while {self.phase.value}; "
+                                  f"possible: {allowed}")
+            return getattr(self, f"_op_{inp.kind}")(inp)
+        if isinstance(inp, ev.Tick):
+            self.now = max(self.now, inp.host_t)
+            return self._on_tick()
+        if isinstance(inp, ev.Effector):
+            self.now = max(self.now, inp.host_t)
+            self.position = inp.position
+            return self._on_position()
+        if isinstance(inp, ev.Onset):
+            return self._on_onset(inp)
+        if isinstance(inp, ev.Hit):
+            return self._on_hit(inp)
+        if isinstance(inp, ev.Fault):
+            return self._on_fault(inp)
+        raise EngineError(f"unknown engine input {inp!r}")
+
+    # ------------------------------------------------------- operator inputs
+    def _op_ack(self, _: ev.Operator) -> list[ev.Action]:
+        out: list[ev.Action] = [ev.RecordInstruction(f"{i + 1}", s)
+                                for i, s in enumerate(self._lines)]
+        return out + self._after_instructions()
+
+    def _op_confirm(self, op: ev.Operator) -> list[ev.Action]:
+        code = self.mapping_code
+        if op.code != code:
+            raise EngineError(f"the operator confirmed mapping {op.code!r}, "
+                              f"but the engine asked for mapping {code!r}")
+        out: list[ev.Action] = [ev.SwitchMapping(code),
+                                ev.RecordEvent("mapping_switch", {"code": code})]
+        return out + self._start_test()
+
+    def _op_pause(self, _: ev.Operator) -> list[ev.Action]:
+        return [*self._halt("paused"), ev.RecordEvent("pause", {}),
+                ev.Prompt("Paused.", wait="resume")]
+
+    def _op_estop(self, _: ev.Operator) -> list[ev.Action]:
+        phase = self.phase.value
+        return [*self._halt("estop"), ev.RecordEvent("estop", {"phase": phase}),
+                ev.Prompt("E-STOP: robot halted. Resume when safe.", wait="resume")]
+
+    def _halt(self, reason: str) -> list[ev.Action]:
+        out = self._interrupt(reason)
+        self._resume_to = self.phase if self.phase in (
+            Phase.INSTRUCT, Phase.CALIBRATE, Phase.SWITCH) else Phase.REST
+        self.phase = Phase.PAUSED
+        return out
+
+    def _op_resume(self, _: ev.Operator) -> list[ev.Action]:
+        out: list[ev.Action] = [ev.RecordEvent("resume", {})]
+        back = self._resume_to
+        if back is Phase.INSTRUCT:
+            return out + self.start()
+        if back is Phase.CALIBRATE:
+            self.phase = Phase.CALIBRATE
+            return out + self._calibration_step()
+        if back is Phase.SWITCH:
+            return out + self._start_part()
+        self.phase = Phase.REST
+        self.rest_until = self.now
+        return out + self._on_tick()
+
+    def _op_abort(self, _: ev.Operator) -> list[ev.Action]:
+        out = self._interrupt("aborted")
+        return [*out, *self._finish("aborted")]
+
+    def _interrupt(self, reason: str) -> list[ev.Action]:
+        out: list[ev.Action] = [ev.Board(m.CancelOnset()), ev.Board(m.SetLeds(0))]
+        if self.trial is not None and self.phase in _ACTIVE - {Phase.REST}:
+            out.append(ev.EndTrial(False, reason, None))
+            self.trial = None
+        return out
+
+    # ----------------------------------------------------------- the flow
+    def _after_instructions(self) -> list[ev.Action]:
+        if self._calibrated:
+            return self._start_part()
+        self.phase = Phase.CALIBRATE
+        self.cal_index = 0
+        return self._calibration_step()
+
+    def _calibration_step(self) -> list[ev.Action]:
+        name = m.TARGETS[self.cal_index]
+        i = self.cal_index
+        self._cal_deadline = self.now + self.timing.calibration_timeout_s
+        return [ev.Board(m.SetLeds(0)), ev.Board(m.SetLeds(1 << i)), ev.Board(m.Arm(1 << i)),
+                ev.Prompt(f"Calibration: touch the centre of {name}.")]
+
+    def _start_part(self) -> list[ev.Action]:
+        self.test_index = 0
+        out: list[ev.Action] = [ev.StartPart(self.part_index + 1, self.mapping_code)]
+        if self.mapping_code is None:
+            return out + self._start_test()
+        self.phase = Phase.SWITCH
+        code = self.mapping_code
+        return [*out, ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)),
+                ev.Prompt(f"Switch the teleoperation to mapping {code}, then confirm.",
+                          wait="confirm", code=code)]
+
+    def _start_test(self) -> list[ev.Action]:
+        spec = self.test
+        done = self.resume.get((self.part_index + 1, spec.name))
+        self.means = list(done.means_ms) if done else []
+        self._number = done.next_number if done else 1
+        if done and should_stop(spec.stop, self.means):
+            return self._next_test()
+        self.phase = Phase.REST
+        self.rest_until = self.now
+        return [ev.StartTest(spec.name, self.test_index + 1), ev.Board(m.Arm(ALL_TARGETS)),
+                *self._on_tick()]
+
+    def _next_test(self) -> list[ev.Action]:
+        self.test_index += 1
+        if self.test_index < len(self.plan.section.tests):
+            return self._start_test()
+        self.part_index += 1
+        if self.part_index < len(self.plan.mapping_codes):
+            return self._start_part()
+        return self._finish("complete")
+
+    def _finish(self, status: str) -> list[ev.Action]:
+        self.phase = Phase.DONE
+        self.status = status
+        self.trial = None
+        return [ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)), ev.Finished(status)]
+
+    def _trial_rng(self, number: int) -> np.random.Generator:
+        key = f"{self.plan.subject}/{self.plan.section.name}/{self.part_index + 1}/" \
+              f"{self.test.name}/{number}"
+        return np.random.default_rng([self.plan.seed, zlib.crc32(key.encode())])
+
+    def _begin_trial(self) -> list[ev.Action]:
+        number = self._number
+        self._number += 1
+        self.trial = _Trial(number, rng=self._trial_rng(number))
+        return [ev.StartTrial(number), *self._next_stimulus()]
+
+    def _next_stimulus(self) -> list[ev.Action]:
+        self.phase = Phase.HOME
+        return self._on_position()
+
+    def _at_home(self) -> bool:
+        if not self.track_home:
+            return True
+        if self.position is None:
+            return False
+        return float(np.linalg.norm(np.asarray(self.position) - self._home)) <= self._home_r
+
+    def _present(self) -> list[ev.Action]:
+        """Home reached: light the first Seq target, or schedule a reaction onset."""
+        t = self.trial
+        spec = self.test
+        if spec.name == "Seq":
+            self.phase = Phase.SEQ
+            t.seq_pos = 0
+            t.target = spec.targets[0]
+            t.lit_at = self.now
+            return [ev.Board(m.SetLeds(1 << m.target_index(t.target)))]
+        lo, hi = self.timing.delay_s
+        t.delay_us = int(round(t.rng.uniform(lo, hi) * 1e6))
+        t.target = spec.targets[int(t.rng.integers(len(spec.targets)))]
+        t.onset_us = None
+        self.phase = Phase.SCHEDULED
+        # Home-gated: the delay runs from now on the board (the subject is home).
+        # Without tracking: from the previous hit, as the paper words it.
+        if self.track_home or t.last_hit_us is None:
+            cmd = m.ScheduleOnset(m.target_index(t.target), m.OnsetMode.AFTER_NOW, t.delay_us)
+        else:
+            cmd = m.ScheduleOnset(m.target_index(t.target), m.OnsetMode.AFTER_HIT, t.delay_us)
+        return [ev.Board(m.SetLeds(0)), ev.Board(cmd)]
+
+    def _end_trial(self, complete: bool, reason: str | None) -> list[ev.Action]:
+        t = self.trial
+        mean = float(np.mean(t.times_ms)) if complete and t.times_ms else None
+        out: list[ev.Action] = [ev.Board(m.SetLeds(0)), ev.EndTrial(complete, reason, mean)]
+        self.trial = None
+        if mean is not None:
+            self.means.append(mean)
+        if should_stop(self.test.stop, self.means):
+            return out + self._next_test()
+        self.phase = Phase.REST
+        self.rest_until = self.now + self.timing.inter_trial_s
+        return out
+
+    # ------------------------------------------------------- world inputs
+    def _on_tick(self) -> list[ev.Action]:
+        t = self.trial
+        if self.phase is Phase.REST and self.now >= self.rest_until:
+            return self._begin_trial()
+        if self.phase is Phase.CALIBRATE and self.now >= self._cal_deadline:
+            # No touch in time: cue the target again (its LED goes off and on).
+            out = [ev.RecordEvent("calibration_retry", {"target": m.TARGETS[self.cal_index]})]
+            return out + self._calibration_step()
+        if self.phase is Phase.LIT and self.now >= t.lit_at + self.timing.miss_timeout_s:
+            out = self._record_hit(t.target, None, None, None, "miss", t.stimulus - 1)
+            return out + [ev.Board(m.SetLeds(0)), *self._next_stimulus()]
+        if self.phase is Phase.SEQ and self.now >= t.lit_at + self.timing.miss_timeout_s:
+            out = self._record_hit(t.target, None, None, None, "miss", None)
+            return out + self._end_trial(False, "timeout")
+        return []
+
+    def _on_fault(self, fault: ev.Fault) -> list[ev.Action]:
+        out: list[ev.Action] = [ev.RecordEvent("board_fault", {
+            "code": fault.code, "target": fault.target, "board_us": fault.board_us})]
+        if fault.code in TIMEBASE_LOST and self.phase in _ACTIVE - {Phase.REST}:
+            # Times before and after cannot be compared: the trial cannot be completed.
+            out += [*self._interrupt(fault.code), ev.Board(m.Arm(ALL_TARGETS))]
+            self.phase = Phase.REST
+            self.rest_until = self.now + self.timing.inter_trial_s
+        return out
+
+    def _on_position(self) -> list[ev.Action]:
+        if self.phase is Phase.HOME and self._at_home():
+            return self._present()
+        return []
+
+    def _on_onset(self, onset: ev.Onset) -> list[ev.Action]:
+        t = self.trial
+        if self.phase is not Phase.SCHEDULED or onset.target != t.target:
+            # An onset that fired while its cancel was on the way: put the light out.
+            return [ev.Board(m.SetLeds(0)),
+                    ev.RecordEvent("late_onset", {"target": onset.target,
+                                                  "board_us": onset.board_us})]
+        t.onset_us = onset.board_us
+        t.lit_at = self.now
+        self.phase = Phase.LIT
+        index = t.stimulus
+        t.stimulus += 1
+        return [ev.RecordStimulus(index, t.target, t.delay_us, onset.board_us)]
+
+    def _record_hit(self, target, source, board_us, rt_us, flag, stim) -> list[ev.Action]:
+        t = self.trial
+        index = t.hit
+        t.hit += 1
+        return [ev.RecordHit(index, target, source, board_us, rt_us, flag, stim)]
+
+    def _on_hit(self, hit: ev.Hit) -> list[ev.Action]:
+        if self.phase is Phase.CALIBRATE:
+            return self._calibration_hit(hit)
+        t = self.trial
+        if t is None or self.phase in (Phase.REST, Phase.PAUSED, Phase.SWITCH, Phase.INSTRUCT):
+            return [ev.RecordEvent("stray_hit", {"target": hit.target, "source": hit.source,
+                                                 "board_us": hit.board_us})]
+        if self.phase is Phase.SEQ:
+            return self._seq_hit(hit)
+        if self.phase is Phase.HOME:
+            return self._record_hit(hit.target, hit.source, hit.board_us, None, "stray", None)
+        if self.phase is Phase.SCHEDULED:
+            # Before the onset: an anticipation. Keep the planned stimulus, then repeat it.
+            index = t.stimulus
+            t.stimulus += 1
+            t.last_hit_us = hit.board_us
+            return [ev.Board(m.CancelOnset()),
+                    ev.RecordStimulus(index, t.target, t.delay_us, None),
+                    *self._record_hit(hit.target, hit.source, hit.board_us, None,
+                                      "anticipation", index),
+                    *self._next_stimulus()]
+        # LIT
+        rt = hit.board_us - t.onset_us
+        stim = t.stimulus - 1
+        t.last_hit_us = hit.board_us
+        if rt < self.timing.anticipation_ms * 1000:
+            flag = "anticipation"
+        elif hit.target != t.target:
+            flag = "wrong_target"
+        else:
+            flag = None
+        out = self._record_hit(hit.target, hit.source, hit.board_us, rt, flag, stim)
+        out.append(ev.Board(m.SetLeds(0)))
+        if flag is None:
+            t.valid += 1
+            t.times_ms.append(rt / 1000)
+            if t.valid >= self.test.hits:
+                return out + self._end_trial(True, None)
+        return out + self._next_stimulus()
+
+    def _seq_hit(self, hit: ev.Hit) -> list[ev.Action]:
+        t = self.trial
+        order = self.test.targets
+        if hit.target != t.target:
+            return self._record_hit(hit.target, hit.source, hit.board_us, None,
+                                    "wrong_target", None)
+        rt = None if t.last_hit_us is None else hit.board_us - t.last_hit_us
+        out = self._record_hit(hit.target, hit.source, hit.board_us, rt, None, None)
+        if rt is not None:
+            t.times_ms.append(rt / 1000)
+        t.last_hit_us = hit.board_us
+        t.seq_pos += 1
+        t.lit_at = self.now
+        if t.seq_pos >= len(order):
+            return out + self._end_trial(True, None)
+        t.target = order[t.seq_pos]
+        return [*out, ev.Board(m.SetLeds(1 << m.target_index(t.target)))]
+
+    def _calibration_hit(self, hit: ev.Hit) -> list[ev.Action]:
+        name = m.TARGETS[self.cal_index]
+        if hit.target != name:
+            return [ev.RecordEvent("stray_hit", {"target": hit.target, "phase": "calibrate"})]
+        mm = self.timing.proximity_mm
+        out: list[ev.Action] = []
+        position = self.position
+        if position is None:  # no end-effector tracking: keep the layout's position, say so
+            position = tuple(float(v) for v in self.plan.targets_m[name])
+            out.append(ev.RecordEvent("calibration_nominal", {"target": name}))
+        out += [ev.RecordCalibration(name, position, mm),
+                ev.Board(m.SetProximity(self.cal_index, mm))]
+        self.cal_index += 1
+        if self.cal_index < m.N_TARGETS:
+            return out + self._calibration_step()
+        self._calibrated = True
+        return [*out, ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)), *self._start_part()]
+
+
+def stop_rule_summary(rule: StopRule) -> str:
+    if rule.rule == "fixed":
+        return f"{rule.trials} trials"
+    return f"until stable ({rule.min_trials}-{rule.max_trials} trials)"

@@ -1,0 +1,246 @@
+"""The session runner: the thin edge between the engine and the world.
+
+It carries the engine's actions out in order (board commands wait for their ACK,
+records are committed by the store before the next action), feeds the engine
+board events, end-effector positions, operator decisions and ticks, and logs
+samples. The same runner drives a real session on the wall clock and a simulated
+one on virtual time: only the clock, the board port and the sources differ.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from batak.board import messages as m
+from batak.board.client import BoardClient, BoardReset, LinkDown
+from batak.board.host import FramesLost, Received
+from batak.engine import events as ev
+from batak.engine.machine import SessionEngine, ResumePoint
+from batak.store.store import Store
+
+POLL_S = 0.02
+"""Longest the runner waits for the board before it looks at the operator and sources."""
+MIN_WAIT_S = 0.0005
+
+
+class OperatorIO(Protocol):
+    """The operator's side: a console, a script, or a simulated experimenter."""
+
+    def prompt(self, text: str, wait: str | None, code: str | None) -> None: ...
+
+    def decisions(self) -> list[ev.Operator]: ...
+
+
+class EffectorSource(Protocol):
+    """Where the striking end-effector is; and the samples logged since the last call."""
+
+    def position(self, now: float) -> tuple[float, float, float] | None: ...
+
+    def samples(self, now: float) -> np.ndarray | None: ...
+
+
+@dataclass
+class ScriptedOperator:
+    """An operator who answers every prompt at once: acks, confirms what is asked."""
+
+    log: list[str] = field(default_factory=list)
+    _pending: list[ev.Operator] = field(default_factory=list)
+
+    def prompt(self, text: str, wait: str | None, code: str | None) -> None:
+        self.log.append(text)
+        if wait == "ack":
+            self._pending.append(ev.Operator("ack"))
+        elif wait == "confirm":
+            self._pending.append(ev.Operator("confirm", code))
+
+    def decisions(self) -> list[ev.Operator]:
+        out, self._pending = self._pending, []
+        return out
+
+
+def board_inputs(events) -> list[ev.Input]:
+    """Board client events as engine inputs."""
+    out: list[ev.Input] = []
+    for e in events:
+        if isinstance(e, Received):
+            msg = e.msg
+            if isinstance(msg, m.Onset):
+                out.append(ev.Onset(m.TARGETS[msg.target], e.board_us))
+            elif isinstance(msg, m.Hit):
+                out.append(ev.Hit(m.TARGETS[msg.target], m.Source(msg.source).name.lower(),
+                                  e.board_us))
+            elif isinstance(msg, m.Fault):
+                target = m.TARGETS[msg.target] if msg.target < m.N_TARGETS else None
+                out.append(ev.Fault(m.FaultCode(msg.code).name.lower(), target, e.board_us))
+        elif isinstance(e, FramesLost):
+            out.append(ev.Fault("frames_lost", None, None))
+        elif isinstance(e, BoardReset):
+            out.append(ev.Fault("board_reset", None, None))
+        elif isinstance(e, LinkDown):
+            out.append(ev.Fault("link_down", None, None))
+    return out
+
+
+class SessionRunner:
+    """Runs one engine to its end against a board client and a store."""
+
+    def __init__(self, engine: SessionEngine, client: BoardClient, store: Store,
+                 session_id: str, operator: OperatorIO,
+                 effector: EffectorSource | None = None,
+                 switch_mapping: Callable[[object], None] | None = None,
+                 sample_writer=None, on_action: Callable[[ev.Action], None] | None = None
+                 ) -> None:
+        self.engine = engine
+        self.client = client
+        self.clock = client.clock
+        self.store = store
+        self.session_id = session_id
+        self.operator = operator
+        self.effector = effector
+        self.switch_mapping = switch_mapping
+        self.writer = sample_writer
+        self.on_action = on_action
+        self.part_id: str | None = None
+        self.test_id: str | None = None
+        self.trial_id: str | None = None
+        self.stimulus_ids: dict[int, str] = {}
+        self._existing = _existing_ids(store, session_id)
+
+    # ------------------------------------------------------------------ loop
+    def run(self, stop_when: Callable[[SessionEngine], bool] | None = None) -> str:
+        """Run to the end of the session (or until ``stop_when(engine)``, leaving it open)."""
+        self._do(self.engine.start())
+        while not self.engine.done:
+            if stop_when is not None and stop_when(self.engine):
+                if self.writer is not None:
+                    self.writer.flush()
+                return "open"
+            now = self.clock.now()
+            wake = now + POLL_S
+            deadline = self.engine.next_deadline()
+            if deadline is not None:
+                # never a zero wait: time must move on even if a deadline is already due
+                wake = min(wake, max(deadline, now + MIN_WAIT_S))
+            for inp in board_inputs(self.client.poll(wake)):
+                self._feed(inp)
+            for decision in self.operator.decisions():
+                self._feed(decision)
+            now = self.clock.now()
+            if self.effector is not None:
+                self._log_samples(now)
+                pos = self.effector.position(now)
+                if pos is not None:
+                    self._feed(ev.Effector(pos, now))
+            self._feed(ev.Tick(now))
+        if self.effector is not None:
+            self._log_samples(self.clock.now())
+        if self.writer is not None:
+            self.writer.flush()
+        return self.engine.status
+
+    def interrupt(self) -> None:
+        """A safe stop from outside (Ctrl-C): what is committed stays; the session ends
+        aborted, the trial in progress incomplete."""
+        if not self.engine.done:
+            self._do(self.engine.handle(ev.Operator("abort")))
+
+    def _feed(self, inp: ev.Input) -> None:
+        if not self.engine.done:
+            self._do(self.engine.handle(inp))
+
+    def _log_samples(self, now: float) -> None:
+        rows = self.effector.samples(now)
+        if rows is not None and len(rows) and self.writer is not None:
+            self.writer.append(rows)
+
+    # --------------------------------------------------------------- actions
+    def _do(self, actions: list[ev.Action]) -> None:
+        for action in actions:
+            self._one(action)
+            if self.on_action is not None:
+                self.on_action(action)
+
+    def _one(self, a: ev.Action) -> None:  # noqa: PLR0912 - one branch per action type
+        s, sid = self.store, self.session_id
+        if isinstance(a, ev.Board):
+            self.client.command(a.msg)
+        elif isinstance(a, ev.RecordHit):
+            stim = self.stimulus_ids.get(a.stimulus_index) if a.stimulus_index is not None \
+                else None
+            s.add_hit(self.trial_id, a.index, a.target, a.source, a.board_us, a.rt_us, a.flag,
+                      stim)
+        elif isinstance(a, ev.RecordStimulus):
+            self.stimulus_ids[a.index] = s.add_stimulus(
+                self.trial_id, a.index, a.target, a.planned_delay_us, a.onset_board_us)
+        elif isinstance(a, ev.StartTrial):
+            self.trial_id = s.start_trial(self.test_id, a.number)
+            self.stimulus_ids = {}
+        elif isinstance(a, ev.EndTrial):
+            s.end_trial(self.trial_id, a.complete, a.reason)
+            self.trial_id = None
+        elif isinstance(a, ev.StartTest):
+            key = (self.part_id, a.name)
+            self.test_id = self._existing.get(key) or s.add_test(self.part_id, a.name, a.index)
+        elif isinstance(a, ev.StartPart):
+            self.part_id = self._existing.get(a.index) or s.add_part(sid, a.index, a.mapping_code)
+            self._existing[a.index] = self.part_id
+            if self.writer is not None:
+                self.writer.set_part(self.part_id)
+        elif isinstance(a, ev.Prompt):
+            self.operator.prompt(a.text, a.wait, a.code)
+        elif isinstance(a, ev.SwitchMapping):
+            if self.switch_mapping is not None:
+                self.switch_mapping(s.sealed_mapping(a.code))
+        elif isinstance(a, ev.RecordEvent):
+            s.add_event(sid, a.kind, a.detail, part_id=self.part_id)
+        elif isinstance(a, ev.RecordInstruction):
+            s.add_instruction(sid, a.key, a.text)
+        elif isinstance(a, ev.RecordCalibration):
+            s.add_calibration(sid, a.target, *a.position, a.proximity_mm)
+        elif isinstance(a, ev.Finished):
+            if self.writer is not None:
+                self.writer.flush()
+            s.end_session(sid, a.status)
+
+
+def _existing_ids(store: Store, session_id: str) -> dict:
+    """Part ids by index and test ids by (part id, name), for a resumed session."""
+    out: dict = {}
+    for part in store.session_progress(session_id).parts:
+        out[part.index] = part.part_id
+        for test in part.tests:
+            out[(part.part_id, test.name)] = test.test_id
+    return out
+
+
+def resume_state(store: Store, session_id: str
+                 ) -> tuple[dict[tuple[int, str], ResumePoint], bool, bool]:
+    """Where a session stands: per (part, test) the next trial number and the means of
+    its complete trials; whether instructions and calibration are done. Trials that
+    were started but never ended (a crash) are ended here as incomplete."""
+    progress = store.session_progress(session_id)
+    hits = store.hits(session_id=session_id)
+    resume: dict[tuple[int, str], ResumePoint] = {}
+    for part in progress.parts:
+        for test in part.tests:
+            for trial_id in test.interrupted_ids:
+                store.end_trial(trial_id, False, "interrupted")
+            h = hits[(hits["test_id"] == test.test_id) & hits["flag"].isna()
+                     & hits["rt_us"].notna() & ~hits["excluded"].astype(bool)] \
+                if len(hits) else hits
+            means = []
+            for number in sorted(test.complete):
+                rts = h[h["trial_number"] == number]["rt_us"].astype(float)
+                if len(rts):
+                    means.append(float(rts.mean()) / 1000)
+            resume[(part.index, test.name)] = ResumePoint(test.next_number, tuple(means))
+    tables = {name: store.table(name) for name in ("instruction", "calibration")}
+    instructed = bool((tables["instruction"]["session_id"] == session_id).any()) \
+        if len(tables["instruction"]) else False
+    calibrated = int((tables["calibration"]["session_id"] == session_id).sum()) \
+        >= m.N_TARGETS if len(tables["calibration"]) else False
+    return resume, instructed, calibrated
