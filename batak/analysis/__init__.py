@@ -1,0 +1,16 @@
+"""Analysis and export: the paper's tables, statistics and figures from the study database.
+
+Modules: ``load`` (the one DB read), ``tables`` (tidy tables), ``learning`` (learning
+curves, adaptation), ``stats`` (comparisons), ``trajectories`` (nondimensional paths,
+step responses), ``export`` + ``bids`` (files), ``figures`` + ``report`` (the page),
+``bench`` (``batak bench export``). Everything except ``load``, ``export``, ``report``
+and ``bench`` is pure functions over DataFrames.
+"""
+
+from batak.analysis.export import export_all, export_bids, export_table, read_table
+from batak.analysis.load import StudyData, load_study
+from batak.analysis.report import write_report
+from batak.analysis.schema import TABLE_NAMES
+
+__all__ = ["TABLE_NAMES", "StudyData", "export_all", "export_bids", "export_table",
+           "load_study", "read_table", "write_report"]

@@ -1,0 +1,23 @@
+"""``batak bench export``: how long all exports and the report take for one database."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from batak.analysis.export import export_all
+from batak.analysis.report import write_report
+from batak.store.store import open_store
+
+
+def run_bench(db: str, fmt: str = "csv") -> dict:
+    """Seconds for every tidy table + the BIDS tree (``export_tables_s``) and the report."""
+    with open_store(db) as store, tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        files = export_all(store, Path(tmp) / "export", fmt)
+        t1 = time.perf_counter()
+        report = write_report(store, Path(tmp) / "report")
+        t2 = time.perf_counter()
+    return {"export_tables_s": round(t1 - t0, 4), "report_s": round(t2 - t1, 4),
+            "format": fmt, "files": len(files), "figures": len(report.figures), "db": db}

@@ -1,0 +1,163 @@
+"""A BIDS-style behavioural export: one events.tsv per subject, session (section) and test.
+
+Layout: ``sub-<id>/ses-<section>/beh/sub-<id>_ses-<section>_task-<test>[_run-<n>]_events.tsv``
+with a JSON sidecar per file (columns with Levels and Units), plus ``dataset_description.json``
+and ``participants.tsv/json`` at the top. One row per recorded hit (misses included). Onsets are
+seconds from the session's first board event (board clock, so onsets and response times share
+one time base); a run entity is added only when a subject has several sessions of a section.
+The tree is built in a temporary directory and swapped into place, never half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import batak
+from batak.analysis.load import HUMAN_MAPPING, StudyData
+from batak.analysis.tables import hits_table
+
+BIDS_VERSION = "1.9.0"
+NA = "n/a"
+TRIAL_TYPES = {
+    "valid": "a valid strike of the lit (RxnS, RxnM) or next (Seq) target",
+    "anticipation": "a strike before the onset or within the anticipation window",
+    "wrong_target": "a strike of a target other than the lit or next one",
+    "miss": "no strike within the timeout",
+    "stray": "a strike while the subject should have been returning home",
+    "excluded": "a valid strike excluded afterwards by a recorded correction",
+    "incomplete_trial": "a valid strike in a trial that did not end complete",
+}
+TARGETS = {"TL": "top left", "TM": "top middle", "TR": "top right",
+           "BL": "bottom left", "BM": "bottom middle", "BR": "bottom right"}
+
+
+def label(text: str) -> str:
+    """A BIDS label: letters and digits only."""
+    return re.sub(r"[^A-Za-z0-9]", "", str(text)) or "x"
+
+
+def events_frame(hits: pd.DataFrame) -> pd.DataFrame:
+    """BIDS events for the hits of one session (all tests), onsets from its first board event."""
+    board = hits["board_us"].astype("Float64")
+    onset_b = hits["onset_board_us"].astype("Float64")
+    t0 = float(np.nanmin(pd.concat([board, onset_b]).astype(float).to_numpy()))
+    # When the target became due in Seq: the previous valid strike of the same trial.
+    valid_b = board.where(hits["valid"].fillna(False).astype(bool))
+    prev = valid_b.groupby([hits["part"], hits["test"], hits["trial"]]).transform(
+        lambda s: s.ffill().shift(1))
+    due = onset_b.fillna(prev.where(hits["test"] == "Seq")).fillna(board)
+    rt = hits["rt_ms"].astype(float) / 1000
+    miss = (hits["flag"] == "miss").fillna(False).to_numpy(bool)
+    out = pd.DataFrame({
+        "onset": (due.astype(float) - t0) / 1e6,
+        "duration": rt.where(rt.notna(), np.where(miss, np.nan, 0.0)),
+        "trial_type": hits["flag"].fillna("valid").astype(str),
+        "response_time": rt,
+        "test": hits["test"], "mapping": hits["mapping"], "part": hits["part"],
+        "trial": hits["trial"], "hit": hits["hit"], "target": hits["target"],
+        "source": hits["source"], "delay": hits["delay_ms"] / 1000,
+    })
+    return out[out["onset"].notna()].sort_values(["onset", "part", "trial", "hit"],
+                                                 kind="stable").reset_index(drop=True)
+
+
+def write_tsv(df: pd.DataFrame, path: Path) -> None:
+    text = df.astype(object).where(df.notna(), NA)
+    for col in ("onset", "duration", "response_time", "delay"):
+        if col in text:
+            text[col] = [v if v == NA else f"{float(v):.6f}" for v in text[col]]
+    text.to_csv(path, sep="\t", index=False, lineterminator="\n")
+
+
+def events_sidecar(data: StudyData, test: str) -> dict:
+    """Column descriptions with Levels and Units; mapping levels are codes until unblinded."""
+    mappings = {HUMAN_MAPPING: "human section: no teleoperation"}
+    for code in data.codes:
+        name = data.label("robot", code)
+        mappings[name] = ("blinded mapping code" if data.blinded
+                          else f"mapping {name} (code {code})")
+    return {
+        "onset": {"Description": "when the target became due: stimulus onset (RxnS, RxnM) or "
+                                 "the previous valid strike (Seq), else the strike itself; "
+                                 "from the session's first board event", "Units": "s"},
+        "duration": {"Description": "response time when known, 0 for untimed strikes",
+                     "Units": "s"},
+        "trial_type": {"Description": "outcome of the hit record", "Levels": TRIAL_TYPES},
+        "response_time": {"Description": "RxnS/RxnM: onset to strike; Seq: time since the "
+                                         "previous strike", "Units": "s"},
+        "test": {"Description": "reaction test", "Levels": {test: test}},
+        "mapping": {"Description": "teleoperation mapping", "Levels": mappings},
+        "part": {"Description": "part of the section, from 1"},
+        "trial": {"Description": "trial within subject, section, part and test, from 1"},
+        "hit": {"Description": "hit record within the trial, from 1"},
+        "target": {"Description": "target struck (or lit, for a miss)", "Levels": TARGETS},
+        "source": {"Description": "switch that fired",
+                   "Levels": {"button": "push button", "proximity": "infrared proximity"}},
+        "delay": {"Description": "planned delay before the onset", "Units": "s"},
+        "GeneratedBy": {"Name": "batak", "Version": batak.__version__},
+    }
+
+
+def _participants(data: StudyData) -> pd.DataFrame:
+    s = data.subjects
+    return pd.DataFrame({"participant_id": ["sub-" + label(c) for c in s["subject"]],
+                         "upper_arm_m": s["upper_arm_m"], "forearm_m": s["forearm_m"],
+                         "arm_length_m": s["arm_length_m"]})
+
+
+def _write_tree(data: StudyData, root: Path) -> None:
+    meta = {"Name": f"batak study {data.study_name or ''}".strip(), "BIDSVersion": BIDS_VERSION,
+            "DatasetType": "raw",
+            "GeneratedBy": [{"Name": "batak", "Version": batak.__version__}],
+            "SourceDatasets": [{"URL": data.source}]}
+    (root / "dataset_description.json").write_text(json.dumps(meta, indent=2) + "\n")
+    write_tsv(_participants(data), root / "participants.tsv")
+    (root / "participants.json").write_text(json.dumps({
+        c: {"Description": d, "Units": "m"} for c, d in
+        (("upper_arm_m", "upper-arm length"), ("forearm_m", "forearm length to the fist"),
+         ("arm_length_m", "arm length L = upper arm + forearm"))}, indent=2) + "\n")
+    hits = hits_table(data)
+    sessions = data.sessions.sort_values("started_at")
+    for (subject, section), ses in sessions.groupby(["subject", "section"], sort=True):
+        for run, sid in enumerate(ses["session_id"], start=1):
+            h = hits[hits["session_id"] == sid]
+            if not len(h):
+                continue
+            events = events_frame(h)
+            beh = root / f"sub-{label(subject)}" / f"ses-{label(section)}" / "beh"
+            beh.mkdir(parents=True, exist_ok=True)
+            run_part = f"_run-{run}" if len(ses) > 1 else ""
+            for test, e in events.groupby("test", sort=True):
+                stem = f"sub-{label(subject)}_ses-{label(section)}_task-{label(test)}{run_part}"
+                write_tsv(e.drop(columns="test"), beh / f"{stem}_events.tsv")
+                side = events_sidecar(data, test)
+                side.pop("test")
+                (beh / f"{stem}_events.json").write_text(json.dumps(side, indent=2) + "\n")
+
+
+def write_bids(data: StudyData, out_dir: Path) -> Path:
+    """Build the tree in a temporary sibling directory, then swap it onto ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        _write_tree(data, tmp)
+        old = None
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            out_dir.rename(old)
+        tmp.rename(out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir

@@ -1,0 +1,216 @@
+"""``write_report``: the paper's figures and statistics for one database, on one Markdown page.
+
+Each section degrades on its own: no samples yet means the page says so where the trajectory
+figures would be, instead of failing; the same for tests or sections not run yet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+import batak
+from batak.analysis import figures as F
+from batak.analysis import stats as S
+from batak.analysis import tables as T
+from batak.analysis import trajectories as TJ
+from batak.analysis.load import StudyData, load_samples, load_study
+from batak.store.store import Store
+from batak.teleop.rig import Rig, load_rig
+
+
+@dataclass
+class Report:
+    page: Path
+    figures: list[Path] = field(default_factory=list)
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def md_table(df: pd.DataFrame, digits: int = 4) -> str:
+    """A DataFrame as a Markdown table (numbers to ``digits`` significant digits)."""
+    if df is None or not len(df):
+        return "_(no rows)_\n"
+
+    def cell(v) -> str:
+        if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)):
+            return ""
+        if isinstance(v, float):
+            return f"{v:.{digits}g}"
+        return str(v).replace("|", "\\|")
+
+    head = "| " + " | ".join(map(str, df.columns)) + " |"
+    rule = "|" + "|".join("---" for _ in df.columns) + "|"
+    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.astype(object).values]
+    return "\n".join([head, rule, *body]) + "\n"
+
+
+def _strikes_and_onsets(hits: pd.DataFrame, data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Valid strikes and reaction-test onsets on the host time axis of the samples."""
+    valid = hits[hits["valid"].fillna(False).astype(bool) & hits["board_us"].notna()]
+    strikes = pd.DataFrame(
+        {
+            "session_id": valid["session_id"],
+            "t_s": T.to_host_s(valid["session_id"], valid["board_us"], data.clock_sync),
+        }
+    )
+    timed = valid[valid["onset_board_us"].notna() & (valid["test"] != "Seq")]
+    onsets = pd.DataFrame(
+        {
+            "session_id": timed["session_id"],
+            "subject": timed["subject"],
+            "section": timed["section"],
+            "test": timed["test"],
+            "onset_s": T.to_host_s(timed["session_id"], timed["onset_board_us"], data.clock_sync),
+            "hit_s": T.to_host_s(timed["session_id"], timed["board_us"], data.clock_sync),
+        }
+    )
+    return strikes, onsets
+
+
+def _fastest_human(stable: pd.DataFrame) -> str | None:
+    g = stable[(stable["section"] == "human") & (stable["test"] == "RxnM")]
+    g = g.dropna(subset=["stable_mean_ms"])
+    return None if not len(g) else str(g.sort_values("stable_mean_ms")["subject"].iloc[0])
+
+
+def write_report(
+    store: Store, out_dir: str | Path, robot_length_m: float | None = None, rig: Rig | None = None
+) -> Report:
+    """Figures (PNG + SVG), statistics tables (CSV) and ``report.md`` into ``out_dir``."""
+    out = Path(out_dir)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    rig = rig or load_rig()
+    data = load_study(store)
+    colours = F.mapping_colours(data)
+    hits = T.hits_table(data)
+    trials = T.trials_table(data)
+    stable = T.stable_table(trials)
+    adaptation = T.adaptation_table(trials)
+    samples = T.samples_table(load_samples(store, data), data, robot_length_m or rig.robot.length)
+    strikes, onsets = _strikes_and_onsets(hits, data)
+    last5 = TJ.last_trials(samples, trials=trials)
+    robot_steps = TJ.robot_step_curves(rig)
+    fastest = _fastest_human(stable)
+    human_onsets = onsets[
+        (onsets["section"] == "human") & (onsets["test"] == "RxnM") & (onsets["subject"] == fastest)
+    ]
+    human_steps = TJ.human_step_curves(samples, human_onsets) if len(samples) else []
+    rep = Report(out / "report.md")
+    rep.tables = {
+        "stable": stable,
+        "adaptation": adaptation,
+        "robot_vs_human": S.robot_vs_human(trials),
+        "mappings_within_subject": S.mappings_within_subject(trials),
+        "mappings_across_subjects": S.mappings_across_subjects(stable),
+        "order": S.order_table(trials),
+        "order_effect": S.order_effect(trials),
+        "trajectory_metrics": TJ.trajectory_metrics(samples, strikes, trials=trials)
+        if len(last5)
+        else pd.DataFrame(),
+        "step_responses": TJ.compare_steps(robot_steps, human_steps),
+    }
+    for name, df in rep.tables.items():
+        df.to_csv(out / "tables" / f"{name}.csv", index=False)
+    fig = out / "figures"
+    drawn = {
+        "stable_means": F.stable_means(stable, colours, fig / "stable_means"),
+        "seq_windows": F.seq_windows(trials, colours, fig / "seq_windows"),
+        "trajectories_frontal": F.trajectories(
+            last5, colours, "frontal", fig / "trajectories_frontal"
+        ),
+        "trajectories_sagittal": F.trajectories(
+            last5, colours, "sagittal", fig / "trajectories_sagittal"
+        ),
+        "step_responses": F.step_responses(robot_steps, human_steps, fig / "step_responses"),
+    }
+    rep.figures = [p for paths in drawn.values() for p in paths]
+    if not len(samples):
+        rep.notes.append(
+            "No trajectory samples are logged in this database yet: the "
+            "trajectory figures and metrics and the human step responses are "
+            "left out."
+        )
+    rep.page.write_text(_page(data, rep, drawn, fastest), encoding="utf-8")
+    return rep
+
+
+def _figure(drawn: dict, name: str, caption: str, missing: str) -> str:
+    if not drawn.get(name):
+        return f"_{missing}_\n"
+    return f"![{caption}](figures/{name}.png)\n\n*{caption}* ([SVG](figures/{name}.svg))\n"
+
+
+def _page(data: StudyData, rep: Report, drawn: dict, fastest: str | None) -> str:
+    t = rep.tables
+    adapted = (
+        t["adaptation"].drop_duplicates(T.COMBO_KEYS)[
+            [
+                *T.COMBO_KEYS,
+                "adapted",
+                "mean_slope_ms",
+                "sd_slope_ms",
+                "last10_cv",
+                "last10_drift",
+                "curve_model",
+                "curve_asymptote_ms",
+                "curve_trials_to_half",
+            ]
+        ]
+        if len(t["adaptation"])
+        else None
+    )
+    blinding = (
+        "**Blinded**: robot mappings are shown by their codes."
+        if data.blinded
+        else "Unblinded: robot mappings are shown by name."
+    )
+    parts = [
+        f"# Study report{': ' + data.study_name if data.study_name else ''}\n",
+        f"Source database: `{data.source}`; batak {batak.__version__}. {blinding} "
+        f"{len(data.subjects)} subjects, {len(data.sessions)} sessions.\n",
+        *[f"> {n}\n" for n in rep.notes],
+        "## Stable mean reaction times\n",
+        _figure(
+            drawn,
+            "stable_means",
+            "Stable mean reaction time per testing combination",
+            "No complete trials yet.",
+        ),
+        md_table(t["stable"]),
+        "## Adaptation (sequential striking per mapping)\n",
+        _figure(
+            drawn,
+            "seq_windows",
+            "Per-trial means +- SD, first/second/last ten Seq trials",
+            "No robot-section Seq trials yet.",
+        ),
+        "Adapted = per-trial means decrease and SDs do not increase (Theil-Sen slopes) and the "
+        "last ten per-trial means vary by less than 10 % (CV) and drift by less than 10 %.\n",
+        md_table(adapted),
+        "## Robot vs human (last ten trial means, Welch t)\n",
+        md_table(t["robot_vs_human"]),
+        "## Mapping vs mapping within each subject (Welch t)\n",
+        md_table(t["mappings_within_subject"]),
+        "## Mapping vs mapping across subjects (paired t, exact Wilcoxon, d_z, g_av, 95 % CIs)\n",
+        md_table(t["mappings_across_subjects"]),
+        "## Mapping order\n",
+        md_table(t["order"]),
+        md_table(t["order_effect"]),
+        "## Nondimensional end-effector trajectories (last five trials)\n",
+        "Frontal view = y-z plane, sagittal = x-z plane (x forward, y left, z up, origin at the "
+        "shoulder); lengths divided by the arm length of the subject or the robot.\n",
+        _figure(drawn, "trajectories_frontal", "Frontal view", "No trajectory samples yet."),
+        _figure(drawn, "trajectories_sagittal", "Sagittal view", "No trajectory samples yet."),
+        md_table(t["trajectory_metrics"]),
+        "## Step responses\n",
+        f"Human benchmark: the fastest subject in RxnM of the human section "
+        f"({fastest or 'none yet'}).\n",
+        _figure(drawn, "step_responses", "Step responses per DoF", "No step responses."),
+        md_table(t["step_responses"]),
+    ]
+    return "\n".join(parts)

@@ -1,0 +1,165 @@
+"""Column schemas of the tidy tables: type and meaning of every exported column.
+
+One place for both: exports cast to these types (so CSV, parquet and JSON read back equal)
+and write the descriptions into their metadata, and the BIDS sidecars reuse them.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+DTYPES = {
+    "str": pd.StringDtype(),
+    "int": pd.Int64Dtype(),
+    "float": "float64",
+    "bool": pd.BooleanDtype(),
+}
+
+CONTEXT = [
+    ("subject", "str", "subject code"),
+    ("section", "str", "human (alone, wearing the linkage) or robot (teleoperating)"),
+    ("part", "int", "part of the section, from 1 (one mapping per robot part)"),
+    (
+        "mapping",
+        "str",
+        "none in the human section; the blinded mapping code in the robot "
+        "section until the study is unblinded, then the mapping's name",
+    ),
+    ("test", "str", "Seq (sequential striking), RxnS (single-target), RxnM (multi-target)"),
+    ("trial", "int", "trial within subject, section, part and test, from 1"),
+]
+COMBO = [c for c in CONTEXT if c[0] not in ("part", "trial")]
+
+COLUMNS: dict[str, list[tuple[str, str, str]]] = {
+    "hits": [
+        *CONTEXT,
+        ("hit", "int", "hit record within the trial, from 1"),
+        ("target", "str", "target struck (TL TM TR over BL BM BR); the lit one for a miss"),
+        ("delay_ms", "float", "planned delay before the onset (reaction tests; empty in Seq)"),
+        (
+            "rt_ms",
+            "float",
+            "reaction tests: onset to hit; Seq: time since the previous hit "
+            "(empty for the trial's first hit and for misses)",
+        ),
+        ("source", "str", "switch that fired: button or proximity (empty for a miss)"),
+        ("valid", "bool", "a valid strike: no flag and not excluded by a correction"),
+        (
+            "flag",
+            "str",
+            "anticipation, wrong_target, miss, stray, excluded or "
+            "incomplete_trial; empty for a valid hit of a complete trial",
+        ),
+        ("excluded", "bool", "excluded by a correction (of the hit or its trial)"),
+        ("trial_complete", "bool", "the trial ended complete"),
+        ("board_us", "int", "board time of the hit (us)"),
+        ("onset_board_us", "int", "board time of the stimulus onset (us; reaction tests)"),
+        ("session_id", "str", "session id in the study database"),
+    ],
+    "trials": [
+        *CONTEXT,
+        ("n_times", "int", "valid reaction times in the trial"),
+        ("mean_ms", "float", "mean of the trial's valid reaction times"),
+        ("sd_ms", "float", "sample SD (n-1) of the trial's valid reaction times"),
+        ("n_anticipations", "int", "hits flagged anticipation"),
+        ("n_errors", "int", "hits flagged wrong_target"),
+        ("n_misses", "int", "stimuli flagged miss (no strike within the timeout)"),
+        ("complete", "bool", "the trial ended complete"),
+        ("n_stray", "int", "hits flagged stray"),
+        ("excluded", "bool", "excluded by a correction"),
+        ("reason", "str", "why an incomplete trial ended"),
+        ("trial_id", "str", "trial id in the study database"),
+    ],
+    "stable": [
+        *COMBO,
+        ("n_trials", "int", "trials used: the last ten complete trials (fewer if not available)"),
+        ("stable_mean_ms", "float", "mean of the per-trial means of those trials"),
+        ("stable_sd_ms", "float", "SD (n-1) of the per-trial means of those trials"),
+        ("mean_trial_sd_ms", "float", "mean of the per-trial SDs of those trials"),
+        ("first_trial", "int", "first trial used"),
+        ("last_trial", "int", "last trial used"),
+    ],
+    "adaptation": [
+        *COMBO,
+        ("window", "str", "first10, second10 or last10 complete trials of the combination"),
+        ("mean_ms", "float", "mean of the window's per-trial means"),
+        ("sd_ms", "float", "mean of the window's per-trial SDs"),
+        ("n_trials", "int", "trials in the window"),
+        ("first_trial", "int", "first trial of the window"),
+        ("last_trial", "int", "last trial of the window"),
+        ("sd_of_means_ms", "float", "SD (n-1) of the window's per-trial means"),
+        (
+            "curve_model",
+            "str",
+            "learning curve fitted to all per-trial means: exp, power, "
+            "loglinear (fallback) or none",
+        ),
+        ("curve_asymptote_ms", "float", "fitted asymptote"),
+        ("curve_amplitude_ms", "float", "fitted initial excess over the asymptote"),
+        ("curve_rate", "float", "exp: per trial; power: exponent"),
+        ("curve_trials_to_half", "float", "trial at which half the initial excess is gone"),
+        ("curve_rmse_ms", "float", "root-mean-square residual of the fit"),
+        ("mean_slope_ms", "float", "Theil-Sen slope of the per-trial means (ms per trial)"),
+        ("sd_slope_ms", "float", "Theil-Sen slope of the per-trial SDs (ms per trial)"),
+        ("last10_cv", "float", "coefficient of variation of the last ten per-trial means"),
+        (
+            "last10_drift",
+            "float",
+            "change over the last ten trials by their trend, relative to their mean",
+        ),
+        ("adapted", "bool", "means and SDs decreased and the last ten converged"),
+    ],
+    "samples": [
+        ("session_id", "str", "session id in the study database"),
+        *CONTEXT[:5],
+        ("trial", "int", "trial the sample falls in (empty between trials)"),
+        ("t_s", "float", "host time (s)"),
+        *[(f"theta_h{i}", "float", "human topological arm angle (rad)") for i in range(1, 5)],
+        *[
+            (
+                f"human_ee_{a}",
+                "float",
+                "human end-effector (m; x forward, y left, z up, origin at the shoulder)",
+            )
+            for a in "xyz"
+        ],
+        *[(f"theta_cmd{i}", "float", "commanded robot arm angle (rad)") for i in range(1, 5)],
+        *[
+            (f"theta_dot_cmd{i}", "float", "commanded robot arm angular velocity (rad/s)")
+            for i in range(1, 5)
+        ],
+        *[(f"phi{i}", "float", "robot actuator position (rad)") for i in range(1, 5)],
+        *[(f"robot_ee_{a}", "float", "robot end-effector (m, same frame)") for a in "xyz"],
+        ("flags", "int", "teleop loop flag bits"),
+        *[
+            (f"human_ee_{a}_ndl", "float", "human end-effector / subject arm length L_H")
+            for a in "xyz"
+        ],
+        *[
+            (f"robot_ee_{a}_ndl", "float", "robot end-effector / robot arm length L_R")
+            for a in "xyz"
+        ],
+    ],
+}
+TABLE_NAMES = tuple(COLUMNS)
+
+
+def conform(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """The table's columns in schema order and types (extra columns are dropped)."""
+    out = pd.DataFrame(index=range(len(df)))
+    for col, kind, _ in COLUMNS[name]:
+        values = df[col].reset_index(drop=True) if col in df else pd.Series([None] * len(df))
+        if kind == "float":
+            values = pd.to_numeric(values, errors="coerce").astype("float64")
+        elif kind == "int":
+            values = pd.array(pd.to_numeric(values, errors="coerce"), dtype="Int64")
+        elif kind == "bool":
+            values = pd.array(values.astype(object).where(values.notna(), None), dtype="boolean")
+        else:
+            values = pd.array(values.astype(object).where(values.notna(), None), dtype="string")
+        out[col] = values
+    return out
+
+
+def descriptions(name: str) -> dict[str, str]:
+    return {col: text for col, _, text in COLUMNS[name]}

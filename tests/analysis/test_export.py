@@ -1,0 +1,160 @@
+"""Exports: round trips, provenance, atomic writes, blinding, and the BIDS tree."""
+
+import json
+import re
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+import batak
+from batak.analysis.export import ExportError, export_all, export_table, read_table, write_frame
+from batak.analysis.schema import TABLE_NAMES
+
+NAMES = ("joint", "task", "task3d")
+
+
+def _text_has_mapping_name(text: str) -> bool:
+    return bool(re.search(r"\b(joint|task3d)\b", text)) or bool(re.search(r"\btask\b(?!-)", text))
+
+
+@pytest.fixture(scope="module")
+def exported(known, tmp_path_factory):
+    store, _ = known
+    out = tmp_path_factory.mktemp("exp")
+    for fmt in ("csv", "parquet", "json"):
+        export_all(store, out / fmt, fmt)
+    return out
+
+
+@pytest.mark.parametrize("name", TABLE_NAMES)
+def test_formats_read_back_equal(exported, name):
+    csv, meta = read_table(exported / "csv" / f"{name}.csv")
+    parquet, pmeta = read_table(exported / "parquet" / f"{name}.parquet")
+    js, jmeta = read_table(exported / "json" / f"{name}.json")
+    pd.testing.assert_frame_equal(csv, parquet)
+    pd.testing.assert_frame_equal(csv, js)
+    assert len(csv) == meta["n_rows"] > 0
+    for m in (meta, pmeta, jmeta):
+        assert m["version"] == batak.__version__ and m["source_database"].endswith("known.sqlite")
+        assert m["table"] == name and m["blinded"] is True
+
+
+def test_csv_cells_and_provenance_places(exported):
+    text = (exported / "csv" / "hits.csv").read_text().splitlines()
+    assert text[0].split(",")[:13] == [
+        "subject",
+        "section",
+        "part",
+        "mapping",
+        "test",
+        "trial",
+        "hit",
+        "target",
+        "delay_ms",
+        "rt_ms",
+        "source",
+        "valid",
+        "flag",
+    ]
+    assert text[1].startswith("S01,human,1,none,Seq,1,1,TL,,,button,True,,")
+    assert json.loads((exported / "csv" / "hits.meta.json").read_text())["columns"]["rt_ms"]
+    assert b"batak" in pq.read_schema(exported / "parquet" / "hits.parquet").metadata
+    doc = json.loads((exported / "json" / "stable.json").read_text())
+    assert set(doc) == {"meta", "rows"} and doc["rows"][0]["subject"] == "S01"
+
+
+def test_write_is_atomic(tmp_path):
+    out = tmp_path / "t.json"
+    out.write_text("old")
+    bad = pd.DataFrame({"x": [object()]})
+    with pytest.raises(TypeError):
+        write_frame(bad, out, "json", {})
+    assert out.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["t.json"]
+    with pytest.raises(ExportError):
+        write_frame(bad, tmp_path / "t.xlsx", "xlsx", {})
+
+
+def test_unknown_table_is_a_clear_error(known, tmp_path):
+    with pytest.raises(ExportError, match="unknown table"):
+        export_table(known[0], "nope", out=tmp_path / "x.csv")
+
+
+def test_blinded_exports_name_no_mapping(exported):
+    for path in exported.rglob("*"):
+        if path.is_file() and path.suffix in (".csv", ".json", ".tsv"):
+            assert not _text_has_mapping_name(path.read_text()), path
+    for name in TABLE_NAMES:
+        df = pq.read_table(exported / "parquet" / f"{name}.parquet").to_pandas()
+        if "mapping" in df:
+            assert set(df["mapping"]) <= {"none", "A", "B"}
+            assert not set(df["mapping"]) & set(NAMES)
+
+
+def test_unblinded_exports_name_mappings(known_unblinded, tmp_path):
+    store, _ = known_unblinded
+    export_all(store, tmp_path, "csv")
+    stable, meta = read_table(tmp_path / "stable.csv")
+    assert set(stable["mapping"]) == {"none", "joint", "task"} and meta["blinded"] is False
+    a = stable[(stable.subject == "S01") & (stable.test == "Seq") & (stable.mapping == "joint")]
+    assert a["stable_mean_ms"].tolist() == [325.0]
+    side = json.loads(
+        next(tmp_path.glob("bids/sub-S01/ses-robot/beh/*Seq_events.json")).read_text()
+    )
+    assert set(side["mapping"]["Levels"]) == {"none", "joint", "task"}
+
+
+def test_bids_tree(exported):
+    root = exported / "csv" / "bids"
+    desc = json.loads((root / "dataset_description.json").read_text())
+    assert desc["BIDSVersion"] and desc["GeneratedBy"][0]["Version"] == batak.__version__
+    assert desc["SourceDatasets"][0]["URL"].endswith("known.sqlite")
+    parts = pd.read_csv(root / "participants.tsv", sep="\t")
+    assert parts["participant_id"].tolist() == ["sub-S01", "sub-S02"]
+    assert parts["arm_length_m"].tolist() == pytest.approx([0.65, 0.60])
+    files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*_events.tsv"))
+    assert files == [
+        f"sub-{s}/ses-{x}/beh/sub-{s}_ses-{x}_task-{t}_events.tsv"
+        for s in ("S01", "S02")
+        for x in ("human", "robot")
+        for t in ("RxnS", "Seq")
+    ]
+    beh = root / "sub-S01" / "ses-human" / "beh"
+    seq = pd.read_csv(
+        beh / "sub-S01_ses-human_task-Seq_events.tsv", sep="\t", dtype=str, keep_default_na=False
+    )
+    assert list(seq.columns[:4]) == ["onset", "duration", "trial_type", "response_time"]
+    first = seq.iloc[:6]
+    assert first["onset"].tolist() == [
+        "0.000000",
+        "0.000000",
+        "0.270000",
+        "0.550000",
+        "0.840000",
+        "1.140000",
+    ]
+    assert first["response_time"].tolist() == [
+        "n/a",
+        "0.270000",
+        "0.280000",
+        "0.290000",
+        "0.300000",
+        "0.310000",
+    ]
+    assert (first["trial_type"] == "valid").all() and (first["mapping"] == "none").all()
+    assert seq["trial_type"].tolist()[-3:] == ["incomplete_trial", "incomplete_trial", "miss"]
+    assert seq["duration"].tolist()[-1] == "n/a"
+    rx = pd.read_csv(
+        beh / "sub-S01_ses-human_task-RxnS_events.tsv", sep="\t", dtype=str, keep_default_na=False
+    )
+    assert rx["trial_type"].tolist()[:2] == ["valid", "anticipation"]
+    assert rx["response_time"].tolist()[0] == "0.250000" and rx["delay"].tolist()[0] == "0.600000"
+    # first RxnS onset: the session origin is the first Seq strike at 1 s board time
+    assert float(rx["onset"].iloc[0]) > float(seq["onset"].iloc[-1])
+    side = json.loads((beh / "sub-S01_ses-human_task-RxnS_events.json").read_text())
+    assert side["onset"]["Units"] == "s" and side["response_time"]["Units"] == "s"
+    assert "miss" in side["trial_type"]["Levels"] and set(side["mapping"]["Levels"]) == {
+        "none",
+        "A",
+        "B",
+    }

@@ -1,0 +1,71 @@
+"""write_report on a small real study (engine + virtual board) and on the known study."""
+
+import numpy as np
+import pytest
+from matplotlib import image
+
+from batak.analysis.bench import run_bench
+from batak.analysis.report import write_report
+from tests.engine.rig import make_rig, run_section
+
+PNG = b"\x89PNG\r\n\x1a\n"
+ALL = ("stable_means", "seq_windows", "trajectories_frontal", "trajectories_sagittal",
+       "step_responses")
+
+
+def assert_real_png(path):
+    assert path.read_bytes()[:8] == PNG
+    pixels = image.imread(path)
+    assert pixels.ndim == 3 and pixels.shape[0] > 100 and pixels.shape[1] > 100
+    assert float(pixels[..., :3].std()) > 0.01  # not one flat colour
+
+
+@pytest.fixture(scope="module")
+def real_db(tmp_path_factory):
+    db = str(tmp_path_factory.mktemp("real") / "study.sqlite")
+    subjects = {"S01": (0.06, 0.27, 0.33), "S02": (0.05, 0.26, 0.31)}
+    store, _, _, client, _ = make_rig(db, "short", seed=4, subjects=subjects)
+    for code in subjects:
+        for section in ("human", "robot"):
+            assert run_section(store, client, code, section)[1] == "complete"
+    store.close()
+    return db
+
+
+def test_report_on_a_real_study_without_samples(real_db, tmp_path):
+    from batak.store import open_store
+
+    with open_store(real_db) as store:
+        rep = write_report(store, tmp_path)
+    names = {p.stem for p in rep.figures}
+    assert names == {"stable_means", "seq_windows", "step_responses"}
+    for p in rep.figures:
+        assert p.exists() and p.stat().st_size > 1000
+        if p.suffix == ".png":
+            assert_real_png(p)
+        else:
+            assert p.read_text().lstrip().startswith("<?xml")
+    page = rep.page.read_text()
+    assert "No trajectory samples" in page
+    for stem in names:
+        assert f"figures/{stem}.png" in page
+    assert "Mapping vs mapping across subjects" in page and "| test | mapping_a |" in page
+    assert "joint" not in page and "task3d" not in page  # blinded
+    assert (tmp_path / "tables" / "mappings_across_subjects.csv").exists()
+
+
+def test_report_with_samples_draws_every_figure(known, tmp_path):
+    rep = write_report(known[0], tmp_path)
+    assert {p.stem for p in rep.figures} == set(ALL)
+    assert all(p.suffix in (".png", ".svg") for p in rep.figures) and len(rep.figures) == 10
+    for p in rep.figures:
+        if p.suffix == ".png":
+            assert_real_png(p)
+    assert "No trajectory samples" not in rep.page.read_text()
+    assert rep.tables["trajectory_metrics"]["offset_frontal_deg"].iloc[0] == pytest.approx(30)
+
+
+def test_bench_reports_both_keys(real_db):
+    out = run_bench(real_db)
+    assert out["export_tables_s"] > 0 and out["report_s"] > 0 and out["figures"] == 6
+    assert np.isfinite([out["export_tables_s"], out["report_s"]]).all()

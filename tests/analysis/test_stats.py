@@ -1,0 +1,106 @@
+"""Statistics against hand-computed numbers and against the known study."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from batak.analysis import stats as S
+from batak.analysis import tables as T
+from batak.analysis.load import load_study
+
+
+def test_paired_comparison_hand_numbers():
+    a = [10, 12, 14, 16, 18, 20]
+    b = [9, 10, 11, 12, 13, 14]  # d = 1..6
+    r = S.paired_comparison(a, b)
+    sd = math.sqrt(17.5 / 5)  # SD of 1..6
+    assert r["n"] == 6 and r["mean_diff_ms"] == 3.5 and r["sd_diff_ms"] == pytest.approx(sd)
+    assert r["t"] == pytest.approx(3.5 / (sd / math.sqrt(6)))
+    assert r["df"] == 5 and r["p_t"] == pytest.approx(0.005934, abs=2e-6)
+    assert r["w"] == 0 and r["p_wilcoxon"] == pytest.approx(2 / 64)  # exact: all six positive
+    assert r["dz"] == pytest.approx(3.5 / sd)
+    g_av = 3.5 / ((2 * sd + sd) / 2) * (1 - 3 / 19)
+    assert r["g_av"] == pytest.approx(g_av)
+    half = 2.5705818356363146 * sd / math.sqrt(6)
+    assert (r["ci_low_ms"], r["ci_high_ms"]) == pytest.approx((3.5 - half, 3.5 + half))
+    assert 1 <= r["boot_low_ms"] < 3.5 < r["boot_high_ms"] <= 6
+
+
+def test_welch_hand_numbers():
+    t, df, p = S.welch([1, 2, 3, 4], [2, 4, 6, 8, 10])
+    va, vb = (5 / 3) / 4, 10 / 5
+    assert t == pytest.approx((2.5 - 6) / math.sqrt(va + vb))
+    assert df == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 4))
+    ref = stats.ttest_ind([1, 2, 3, 4], [2, 4, 6, 8, 10], equal_var=False)
+    assert (t, p) == pytest.approx((ref.statistic, ref.pvalue))
+    assert all(math.isnan(x) for x in S.welch([1], [1, 2]))
+
+
+def test_learning_curve_recovers_exponential_and_power():
+    k = np.arange(1, 31)
+    fit = S.fit_learning_curve(k, 300 + 200 * np.exp(-0.3 * (k - 1)))
+    assert fit.model == "exp" and fit.asymptote_ms == pytest.approx(300, rel=1e-3)
+    assert fit.rate == pytest.approx(0.3, rel=1e-3)
+    assert fit.trials_to_half == pytest.approx(1 + math.log(2) / 0.3, rel=1e-3)
+    pw = S.fit_learning_curve(k, 250 + 300 * k ** -0.8)
+    assert pw.model == "power" and pw.rate == pytest.approx(0.8, rel=1e-2)
+    assert S.fit_learning_curve([1, 2, 3], [300, 290, 285]).model == "loglinear"
+    assert S.fit_learning_curve([1], [300]).model == "none"
+
+
+def test_detect_adaptation():
+    k = np.arange(1, 31)
+    ok = S.detect_adaptation(300 + 200 * np.exp(-0.3 * (k - 1)), 80 * np.exp(-0.1 * k) + 20)
+    assert ok.adapted and ok.decreasing and ok.converged and ok.last10_cv < 0.01
+    flat = S.detect_adaptation(np.full(30, 300.0) + np.tile([-5, 5], 15), np.full(30, 30.0))
+    assert not flat.decreasing and flat.converged and not flat.adapted
+    rising_sd = S.detect_adaptation(400 - 2 * k, 10 + 3 * k)
+    assert not rising_sd.decreasing
+
+
+def test_mappings_across_subjects_pairs_by_subject():
+    stable = pd.DataFrame({
+        "subject": [f"S{i}" for i in range(6)] * 2, "section": "robot", "test": "Seq",
+        "mapping": ["A"] * 6 + ["B"] * 6,
+        "stable_mean_ms": [10, 12, 14, 16, 18, 20, 9, 10, 11, 12, 13, 14]})
+    r = S.mappings_across_subjects(stable).iloc[0]
+    assert (r.mapping_a, r.mapping_b, r.n, r.mean_diff_ms) == ("A", "B", 6, 3.5)
+    assert r.p_wilcoxon == pytest.approx(2 / 64)
+
+
+@pytest.fixture(scope="module")
+def trials(known):
+    return T.trials_table(load_study(known[0]))
+
+
+def test_robot_vs_human_and_within_subject(trials):
+    rv = S.robot_vs_human(trials).set_index(["subject", "test", "mapping"])
+    row = rv.loc[("S01", "Seq", "A")]
+    assert row.human_mean_ms == 280.0 and row.robot_mean_ms == 325.0 and row.diff_ms == 45.0
+    assert row.ratio == pytest.approx(325 / 280)
+    t, df, p = S.welch([400 - 10 * k for k in range(3, 13)], [290, 280, 270])
+    assert (row.t, row.df, row.p) == pytest.approx((t, df, p))
+    ws = S.mappings_within_subject(trials).set_index(["subject", "test"])
+    seq = ws.loc[("S01", "Seq")]
+    assert (seq.mapping_a, seq.mapping_b, seq.diff_ms) == ("A", "B", 40.0)
+    assert seq.t == pytest.approx(40 / math.sqrt(2 * 30.276503540974915 ** 2 / 10))
+    assert seq.df == pytest.approx(18.0)
+    rx = ws.loc[("S02", "RxnS")]
+    assert rx.diff_ms == 10.0 and math.isnan(rx.t)  # zero variance: no test
+
+
+def test_order_table_and_effect(trials):
+    order = S.order_table(trials).set_index(["subject", "test"])
+    s1 = order.loc[("S01", "Seq")]
+    assert (s1.first_mapping, s1.second_mapping) == ("A", "B")
+    assert s1.transfer_ms == 305.0 - 325.0 and s1.second_minus_first_ms == 285.0 - 325.0
+    s2 = order.loc[("S02", "Seq")]
+    assert (s2.first_mapping, s2.transfer_ms) == ("B", 365.0 - 305.0)
+    eff = S.order_effect(trials)
+    row = eff[(eff.test == "Seq") & (eff.metric == "transfer_ms")].iloc[0]
+    assert (row.first_a, row.first_b, row.n_a, row.n_b) == ("A", "B", 1, 1)
+    assert (row.mean_a_ms, row.mean_b_ms) == (-20.0, 60.0)
+    assert row.p_mannwhitney == pytest.approx(1.0)
