@@ -11,7 +11,7 @@ import sys
 import typer
 
 from batak import __version__
-from batak.cli import bench, board
+from batak.cli import bench, board, export, session, study, teleop
 from batak.errors import BatakError
 
 app = typer.Typer(
@@ -21,7 +21,19 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+app.command("init")(study.init)
+app.add_typer(study.subject_app, name="subject")
+app.command("allocate")(study.allocate)
+app.command("calibrate")(session.calibrate)
+app.command("run")(session.run)
+app.command("resume")(session.resume)
+app.command("questionnaire")(study.questionnaire)
+app.command("status")(study.status)
+app.command("unblind")(study.unblind)
+app.command("export")(export.export)
+app.command("report")(export.report)
 app.add_typer(board.app, name="board")
+app.add_typer(teleop.app, name="teleop")
 app.add_typer(bench.app, name="bench")
 
 

@@ -40,3 +40,37 @@ def board(
 
         figures.update(firmware_timing_bench())
     _show("batak bench board", figures, as_json)
+
+
+@app.command("teleop")
+def teleop(
+    as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+    loop_seconds: float = typer.Option(2.0, min=0.5, help="Seconds of each wall-clock loop run."),
+) -> None:
+    """Loop step cost per mapping, batch mapping throughput, robot sim speed, loop jitter."""
+    from batak.teleop.bench import run_bench
+
+    _show("batak bench teleop", run_bench(loop_seconds=loop_seconds), as_json)
+
+
+@app.command("store")
+def store(
+    as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+    hours: float = typer.Option(6.0, min=0.01, help="Simulated session length, hours."),
+    db: str = typer.Option(None, "--db", help="Database URL to bench (default: a temporary SQLite file)."),
+) -> None:
+    """A simulated session logging 1 kHz samples plus hits: throughput, commit latency, size."""
+    from batak.store.bench import run_bench
+
+    _show("batak bench store", run_bench(db, hours=hours), as_json)
+
+
+@app.command("export")
+def export(
+    db: str = typer.Option(None, "--db", help="Study database (default: the demo study in data/)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+) -> None:
+    """Time all exports and the report on a study database."""
+    from batak.analysis.bench import run_bench
+
+    _show("batak bench export", run_bench(db or "data/study.sqlite"), as_json)

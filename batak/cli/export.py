@@ -1,0 +1,54 @@
+"""``batak export`` and ``batak report``: tidy tables, BIDS files and the paper's figures."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from batak.cli.common import console, db_option, open_db
+
+
+class Table(str, Enum):
+    hits = "hits"
+    trials = "trials"
+    stable = "stable"
+    adaptation = "adaptation"
+    samples = "samples"
+    bids = "bids"
+
+
+class Format(str, Enum):
+    csv = "csv"
+    parquet = "parquet"
+    json = "json"
+
+
+def export(
+    table: Table = typer.Argument(..., help="Table: hits, trials, stable, adaptation, samples, or bids."),
+    fmt: Format = typer.Option(Format.csv, "--format", help="File format (bids is always TSV + JSON)."),
+    out: Path = typer.Option(None, help="Output file (bids: a folder); default data/<table>.<format>."),
+    db: str = db_option(),
+) -> None:
+    """Export a tidy table (or the BIDS tree); mapping names only after an unblinding."""
+    from batak.analysis.export import export_bids, export_table
+
+    store = open_db(db)
+    if table is Table.bids:
+        path = export_bids(store, out or Path("data") / "bids")
+    else:
+        path = export_table(store, table.value, fmt.value,
+                            out or Path("data") / f"{table.value}.{fmt.value}")
+    console.print(f"Wrote {path}")
+
+
+def report(
+    out: Path = typer.Option(Path("data") / "report", help="Output folder."),
+    db: str = db_option(),
+) -> None:
+    """Figures like the paper's (PNG and SVG), statistics tables and a Markdown page."""
+    from batak.analysis.report import write_report
+
+    rep = write_report(open_db(db), out)
+    console.print(f"Wrote {len(rep.figures)} figures and {rep.page}")

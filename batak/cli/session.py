@@ -1,0 +1,125 @@
+"""``batak run``, ``batak resume``, ``batak calibrate``: a subject's session at the rig."""
+
+from __future__ import annotations
+
+import getpass
+
+import typer
+
+from batak.cli.common import console, db_option, open_db
+from batak.errors import ConfigError, StoreError
+
+SECTION_HELP = "Section: human or robot."
+BOARD_HELP = "Board serial port or pyserial URL, or 'virtual' for the virtual board."
+
+
+def _arm_length(store, subject: str, section: str) -> float:
+    subj = {s.code: s for s in store.subjects()}.get(subject)
+    if subj is None:
+        raise StoreError(f"unknown subject {subject!r}: add it with 'batak subject add'")
+    if section == "human":
+        return subj.upper_arm_m + subj.forearm_m
+    from batak.teleop.rig import load_rig
+
+    robot = load_rig().robot
+    return robot.length
+
+
+def _session(subject: str, section: str, board: str, db: str | None, operator: str | None,
+             realtime: bool, resume: bool, calibrate_only: bool, show: bool) -> None:
+    from batak.board.client import BoardClient
+    from batak.clock import WallClock
+    from batak.engine.runner import SessionRunner
+    from batak.engine.study import open_or_resume
+
+    if section not in ("human", "robot"):
+        raise ConfigError(f"--section is {section!r}; allowed: human, robot")
+    store = open_db(db)
+    length = _arm_length(store, subject, section)
+    press = None
+    if board == "virtual":
+        if not realtime:
+            raise ConfigError("--board virtual needs --realtime (rehearsal at the keyboard); "
+                              "simulated subjects run with 'batak demo'")
+        from batak.board.virtual import BoardWorld, VirtualBoard, VirtualPort
+
+        clock = WallClock()
+        vboard = VirtualBoard(clock, BoardWorld())
+        client = BoardClient(lambda: VirtualPort(vboard, clock), clock)
+
+        def press(i: int) -> None:
+            vboard.press(i, vboard.board_us(clock.now()) + 1000)
+
+    else:
+        client = BoardClient.for_url(board, WallClock())
+    hello = client.connect()
+    sid, engine = open_or_resume(
+        store, subject, section, operator or getpass.getuser(), f"board={board}", length,
+        resume=resume, firmware=f"{hello.fw_major}.{hello.fw_minor}.{hello.fw_patch}",
+        board_id=f"{hello.board_id:08x}", boot_count=hello.boot_count, track_home=False)
+    est = client.sync(n=10, spacing_s=0.02)
+    store.add_clock_sync(sid, est.offset_us, est.drift_ppm, est.residual_us, est.rtt_us_min)
+    from batak.cli.console import LiveConsole
+
+    live = LiveConsole(engine.plan, client, console=console, press=press, keyboard=show)
+    runner = SessionRunner(engine, client, store, sid, live, on_action=live.observe)
+    stop = (lambda e: e._calibrated) if calibrate_only else None
+    try:
+        with live:
+            status = runner.run(stop_when=stop)
+    except KeyboardInterrupt:
+        runner.interrupt()
+        status = "aborted"
+    finally:
+        client.close()
+    console.print(f"Session {sid}: {status}. Data in {store.where}.")
+
+
+def run(
+    subject: str = typer.Option(..., help="Subject code."),
+    section: str = typer.Option(..., help=SECTION_HELP),
+    board: str = typer.Option("virtual", help=BOARD_HELP),
+    realtime: bool = typer.Option(False, "--realtime",
+                                  help="With --board virtual: rehearse in real time, keys 1-6 press targets."),
+    operator: str = typer.Option(None, help="Operator name (default: the login name)."),
+    db: str = db_option(),
+) -> None:
+    """Run a subject's section with the live operator console."""
+    _session(subject, section, board, db, operator, realtime, resume=_calibrated_only(
+        db, subject, section), calibrate_only=False, show=True)
+
+
+def resume(
+    subject: str = typer.Option(..., help="Subject code."),
+    section: str = typer.Option(..., help=SECTION_HELP),
+    board: str = typer.Option("virtual", help=BOARD_HELP),
+    realtime: bool = typer.Option(False, "--realtime", help="Rehearsal on the virtual board."),
+    operator: str = typer.Option(None, help="Operator name (default: the login name)."),
+    db: str = db_option(),
+) -> None:
+    """Resume an interrupted session at its next trial (the interrupted trial is kept, incomplete)."""
+    _session(subject, section, board, db, operator, realtime, resume=True,
+             calibrate_only=False, show=True)
+
+
+def calibrate(
+    subject: str = typer.Option(..., help="Subject code."),
+    section: str = typer.Option(..., help=SECTION_HELP),
+    board: str = typer.Option("virtual", help=BOARD_HELP),
+    realtime: bool = typer.Option(False, "--realtime", help="Rehearsal on the virtual board."),
+    operator: str = typer.Option(None, help="Operator name (default: the login name)."),
+    db: str = db_option(),
+) -> None:
+    """Open a session and run its instructions and calibration touches only; 'run' goes on."""
+    _session(subject, section, board, db, operator, realtime, resume=False,
+             calibrate_only=True, show=True)
+
+
+def _calibrated_only(db, subject: str, section: str) -> bool:
+    """True when the open session of this subject and section has calibrated but no trials."""
+    store = open_db(db)
+    open_ = [s for s in store.sessions(subject) if s.section == section and s.status is None]
+    if not open_:
+        return False
+    progress = store.session_progress(open_[-1].id)
+    return not any(t.ended or t.interrupted for p in progress.parts for t in p.tests)

@@ -1,0 +1,51 @@
+"""``batak teleop``: kinematic and control checks of a rig (no study data involved)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import typer
+
+from batak.cli.common import console
+
+app = typer.Typer(help="Teleoperation: mapping offsets and robot step responses for a rig.",
+                  no_args_is_help=True)
+RIG_HELP = "Rig file (default: protocols/rig_default.toml)."
+
+
+@app.command("offsets")
+def offsets(
+    rig: Path = typer.Option(None, help=RIG_HELP),
+    as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
+) -> None:
+    """Orientational offset of the robot's nondimensional path vs the human's, per mapping.
+
+    The paper's experiment: the forearm swept horizontally in the frontal plane at
+    theta_H2 = 45 deg and at 0 deg; angles in degrees.
+    """
+    from batak.teleop.offset import format_offsets, orientation_offsets
+    from batak.teleop.rig import load_rig
+
+    r = load_rig(rig)
+    rows = orientation_offsets(r.human, r.robot)
+    typer.echo(json.dumps(rows, indent=2) if as_json else format_offsets(rows))
+
+
+@app.command("steps")
+def steps(
+    rig: Path = typer.Option(None, help=RIG_HELP),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+) -> None:
+    """Step response of each robot DoF: rise time, overshoot, settling time."""
+    from batak.teleop.rig import load_rig
+    from batak.teleop.step_response import robot_step_responses
+
+    metrics = {k: asdict(v) for k, v in robot_step_responses(load_rig(rig)).items()}
+    if as_json:
+        typer.echo(json.dumps(metrics, indent=2))
+        return
+    for dof, m in metrics.items():
+        console.print(f"{dof:>10}: rise {m['rise_time'] * 1e3:6.1f} ms  overshoot "
+                      f"{m['overshoot'] * 100:5.1f} %  settling {m['settling_time'] * 1e3:6.1f} ms")

@@ -1,0 +1,135 @@
+"""The experimenter CLI, command by command, with its error paths."""
+
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from batak.cli import app
+from batak.engine.protocol import PROJECT_PROTOCOLS
+from batak.store import open_store
+
+runner = CliRunner()
+SUBJECTS = PROJECT_PROTOCOLS.parent / "subjects"
+NAMES = ("joint", "task3d")
+
+
+def ok(*args, input=None):
+    result = runner.invoke(app, list(args), input=input)
+    assert result.exit_code == 0, (args, result.output, result.exception)
+    return result.output
+
+
+def fails(*args, input=None):
+    """Run through the real entry point: one line on stderr, a non-zero exit."""
+    proc = subprocess.run([sys.executable, "-m", "batak", *args], capture_output=True,
+                          text=True, input=input, timeout=60, check=False)
+    assert proc.returncode != 0, proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    return proc.returncode, lines[0]
+
+
+@pytest.fixture
+def db(tmp_path):
+    path = str(tmp_path / "study.sqlite")
+    ok("init", "--protocol", "short", "--seed", "5", "--db", path)
+    return path
+
+
+def test_init_records_the_study_and_refuses_a_second(db):
+    store = open_store(db)
+    assert store.study().name == "short" and store.study().seed == 5
+    assert len(store.allocation()) == 6
+    code, line = fails("init", "--protocol", "short", "--db", db)
+    assert code == 5 and "already holds study 'short'" in line
+
+
+def test_init_with_a_bad_protocol_writes_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[study]\nname = "x"\nmappings = ["joint", "teleport"]\n')
+    code, line = fails("init", "--protocol", str(bad), "--db", str(tmp_path / "s.sqlite"))
+    assert code == 2 and "study.mappings" in line and "joint, task, task3d" in line
+    assert not (tmp_path / "s.sqlite").exists()
+
+
+def test_subjects_from_files_and_options(db):
+    ok("subject", "add", "--file", str(SUBJECTS / "S01.toml"), "--db", db)
+    ok("subject", "add", "P07", "--l1", "0.05", "--upper-arm", "0.28", "--forearm", "0.31",
+       "--db", db)
+    out = ok("subject", "list", "--db", db)
+    assert "S01" in out and "P07" in out and "0.605" in out
+    code, line = fails("subject", "add", "P08", "--l1", "0.05", "--db", db)
+    assert code == 2 and "--upper-arm" in line
+    code, line = fails("subject", "add", "P07", "--l1", "0.05", "--upper-arm", "0.3",
+                       "--forearm", "0.3", "--db", db)
+    assert "already exists" in line
+
+
+def test_allocate_prints_codes_only(db):
+    ok("subject", "add", "--file", str(SUBJECTS / "S02.toml"), "--db", db)
+    out = ok("allocate", "--subject", "S02", "--db", db)
+    assert "S02: mapping order" in out
+    assert not any(n in out for n in NAMES) and " task " not in out
+    assert open_store(db).allocation()[0].subject_code == "S02"
+    code, line = fails("allocate", "--subject", "NOPE", "--db", db)
+    assert "unknown subject 'NOPE'" in line
+
+
+def test_status_and_questionnaire_before_anything_ran(db):
+    ok("subject", "add", "--file", str(SUBJECTS / "S03.toml"), "--db", db)
+    out = ok("status", "--db", db)
+    assert "batak run --subject S03 --section human" in out
+    code, line = fails("questionnaire", "--subject", "S03", "--answer", "preference=A",
+                       "--db", db)
+    assert "no completed robot section" in line
+
+
+def test_unblind_asks_then_records_who_and_why(db):
+    out = runner.invoke(app, ["unblind", "--reason", "analysis", "--db", db], input="n\n")
+    assert out.exit_code != 0 and not open_store(db).unblindings()
+    out = ok("unblind", "--reason", "final analysis", "--who", "pi", "--yes", "--db", db)
+    assert "task3d" in out
+    [u] = open_store(db).unblindings()
+    assert (u.who, u.reason) == ("pi", "final analysis")
+
+
+def test_run_error_paths(db):
+    ok("subject", "add", "--file", str(SUBJECTS / "S01.toml"), "--db", db)
+    code, line = fails("run", "--subject", "S09", "--section", "human", "--board", "virtual",
+                       "--realtime", "--db", db)
+    assert "unknown subject 'S09'" in line
+    code, line = fails("run", "--subject", "S01", "--section", "arm", "--db", db)
+    assert "--section is 'arm'" in line
+    code, line = fails("run", "--subject", "S01", "--section", "human", "--board",
+                       "/dev/no-such-board", "--db", db)
+    assert code == 3 and "cannot open board port" in line
+    code, line = fails("resume", "--subject", "S01", "--section", "human", "--board", "virtual",
+                       "--realtime", "--db", db)
+    assert "no open human session" in line
+
+
+def test_a_file_that_is_not_a_database(tmp_path):
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"this is not sqlite" * 100)
+    code, line = fails("status", "--db", str(junk))
+    assert code == 5 and "junk.sqlite" in line
+
+
+def test_exports_and_report_on_a_study(db, tmp_path):
+    from tests.engine.rig import make_rig, run_section
+
+    store, clock, board, client, subject = make_rig(db, create=False)
+    store.add_subject("S01", 0.06, 0.27, 0.33)
+    run_section(store, client, "S01", "human")
+    out_csv = tmp_path / "hits.csv"
+    ok("export", "hits", "--db", db, "--out", str(out_csv))
+    header = out_csv.read_text().splitlines()[0].split(",")
+    assert header[:13] == ["subject", "section", "part", "mapping", "test", "trial", "hit",
+                           "target", "delay_ms", "rt_ms", "source", "valid", "flag"]
+    ok("export", "trials", "--format", "parquet", "--db", db, "--out", str(tmp_path / "t.parquet"))
+    ok("export", "bids", "--db", db, "--out", str(tmp_path / "bids"))
+    assert list((tmp_path / "bids").rglob("*_events.tsv"))
+    ok("report", "--db", db, "--out", str(tmp_path / "report"))
+    assert (tmp_path / "report" / "report.md").exists()
