@@ -25,8 +25,37 @@ def _arm_length(store, subject: str, section: str) -> float:
     return robot.length
 
 
+TELEOP_HELP = ("Teleop loop: 'none' (no end-effector tracking), 'sim' (a simulated pilot and "
+               "robot), or 'source=serial:URL,robot=serial:URL' for the rig's linkage and robot.")
+
+
+def _teleop(spec: str, store, subject: str, section: str):
+    """Start the teleop loop in its own process, held (e-stopped) until a mapping is chosen."""
+    if spec == "none":
+        return None
+    from batak.teleop.ipc import LoopSpec, TeleopProcess
+
+    opts = {"source": "sim", "robot": "sim"}
+    if spec != "sim":
+        for item in spec.split(","):
+            key, sep, value = item.partition("=")
+            if not sep or key not in opts:
+                raise ConfigError(f"--teleop {spec!r}: expected none, sim, or "
+                                  "source=...,robot=... (source: sim|replay:F|serial:URL; "
+                                  "robot: sim|serial:URL)")
+            opts[key] = value
+    subj = {x.code: x for x in store.subjects()}[subject]
+    proc = TeleopProcess(LoopSpec(source=opts["source"], robot=opts["robot"],
+                                  human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m)))
+    proc.start()
+    if section == "robot":
+        proc.estop("held until the session selects a mapping")
+    return proc
+
+
 def _session(subject: str, section: str, board: str, db: str | None, operator: str | None,
-             realtime: bool, resume: bool, calibrate_only: bool, show: bool) -> None:
+             realtime: bool, resume: bool, calibrate_only: bool, show: bool,
+             teleop: str = "none") -> None:
     from batak.board.client import BoardClient
     from batak.clock import WallClock
     from batak.engine.runner import SessionRunner
@@ -53,24 +82,52 @@ def _session(subject: str, section: str, board: str, db: str | None, operator: s
     else:
         client = BoardClient.for_url(board, WallClock())
     hello = client.connect()
-    sid, engine = open_or_resume(
-        store, subject, section, operator or getpass.getuser(), f"board={board}", length,
-        resume=resume, firmware=f"{hello.fw_major}.{hello.fw_minor}.{hello.fw_patch}",
-        board_id=f"{hello.board_id:08x}", boot_count=hello.boot_count, track_home=False)
-    est = client.sync(n=10, spacing_s=0.02)
-    store.add_clock_sync(sid, est.offset_us, est.drift_ppm, est.residual_us, est.rtt_us_min)
-    from batak.cli.console import LiveConsole
-
-    live = LiveConsole(engine.plan, client, console=console, press=press, keyboard=show)
-    runner = SessionRunner(engine, client, store, sid, live, on_action=live.observe)
-    stop = (lambda e: e._calibrated) if calibrate_only else None
+    proc = _teleop(teleop, store, subject, section)
+    effector = writer = None
     try:
-        with live:
-            status = runner.run(stop_when=stop)
-    except KeyboardInterrupt:
-        runner.interrupt()
-        status = "aborted"
+        sid, engine = open_or_resume(
+            store, subject, section, operator or getpass.getuser(),
+            f"board={board} teleop={teleop}", length, resume=resume,
+            firmware=f"{hello.fw_major}.{hello.fw_minor}.{hello.fw_patch}",
+            board_id=f"{hello.board_id:08x}", boot_count=hello.boot_count,
+            track_home=proc is not None and teleop != "sim")
+        est = client.sync(n=10, spacing_s=0.02)
+        store.add_clock_sync(sid, est.offset_us, est.drift_ppm, est.residual_us,
+                             est.rtt_us_min)
+        from batak.cli.console import LiveConsole
+
+        kw = {}
+        if proc is not None:
+            from batak.store import SampleWriter
+            from batak.teleop.effector import LoopEffector
+
+            effector = LoopEffector(proc, section)
+            writer = SampleWriter(store, sid, clock=client.clock)
+
+            def switch(sealed) -> None:
+                proc.set_mapping(sealed.unseal())
+                proc.reset_estop()
+
+            kw = {"effector": effector, "sample_writer": writer, "switch_mapping": switch,
+                  "robot_stop": lambda on: proc.estop("operator e-stop") if on
+                  else proc.reset_estop()}
+        live = LiveConsole(engine.plan, client, console=console, press=press, keyboard=show,
+                           health=effector.health if effector else None)
+        runner = SessionRunner(engine, client, store, sid, live, on_action=live.observe, **kw)
+        stop = (lambda e: e._calibrated) if calibrate_only else None
+        try:
+            with live:
+                status = runner.run(stop_when=stop)
+        except KeyboardInterrupt:
+            runner.interrupt()
+            status = "aborted"
     finally:
+        if writer is not None:
+            report = writer.close()
+            if report.dropped:
+                console.print(f"[red]{report.dropped} samples could not be written[/]")
+        if proc is not None:
+            proc.stop()
         client.close()
     console.print(f"Session {sid}: {status}. Data in {store.where}.")
 
@@ -82,11 +139,12 @@ def run(
     realtime: bool = typer.Option(False, "--realtime",
                                   help="With --board virtual: rehearse in real time, keys 1-6 press targets."),
     operator: str = typer.Option(None, help="Operator name (default: the login name)."),
+    teleop: str = typer.Option("none", help=TELEOP_HELP),
     db: str = db_option(),
 ) -> None:
     """Run a subject's section with the live operator console."""
     _session(subject, section, board, db, operator, realtime, resume=_calibrated_only(
-        db, subject, section), calibrate_only=False, show=True)
+        db, subject, section), calibrate_only=False, show=True, teleop=teleop)
 
 
 def resume(
@@ -95,11 +153,12 @@ def resume(
     board: str = typer.Option("virtual", help=BOARD_HELP),
     realtime: bool = typer.Option(False, "--realtime", help="Rehearsal on the virtual board."),
     operator: str = typer.Option(None, help="Operator name (default: the login name)."),
+    teleop: str = typer.Option("none", help=TELEOP_HELP),
     db: str = db_option(),
 ) -> None:
-    """Resume an interrupted session at its next trial (the interrupted trial is kept, incomplete)."""
+    """Resume an interrupted session at its next trial (the interrupted one stays, incomplete)."""
     _session(subject, section, board, db, operator, realtime, resume=True,
-             calibrate_only=False, show=True)
+             calibrate_only=False, show=True, teleop=teleop)
 
 
 def calibrate(
@@ -108,11 +167,12 @@ def calibrate(
     board: str = typer.Option("virtual", help=BOARD_HELP),
     realtime: bool = typer.Option(False, "--realtime", help="Rehearsal on the virtual board."),
     operator: str = typer.Option(None, help="Operator name (default: the login name)."),
+    teleop: str = typer.Option("none", help=TELEOP_HELP),
     db: str = db_option(),
 ) -> None:
     """Open a session and run its instructions and calibration touches only; 'run' goes on."""
     _session(subject, section, board, db, operator, realtime, resume=False,
-             calibrate_only=True, show=True)
+             calibrate_only=True, show=True, teleop=teleop)
 
 
 def _calibrated_only(db, subject: str, section: str) -> bool:

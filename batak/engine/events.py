@@ -86,6 +86,13 @@ class SwitchMapping:
 
 
 @dataclass(frozen=True, slots=True)
+class RobotStop:
+    """Engage (True) or release (False) the teleop loop's e-stop."""
+
+    engaged: bool
+
+
+@dataclass(frozen=True, slots=True)
 class RecordInstruction:
     key: str
     text: str
@@ -152,6 +159,6 @@ class Finished:
     status: str  # 'complete' | 'aborted'
 
 
-Action = (Board | Prompt | SwitchMapping | RecordInstruction | RecordCalibration | StartPart
+Action = (Board | Prompt | SwitchMapping | RobotStop | RecordInstruction | RecordCalibration | StartPart
           | StartTest | StartTrial | RecordStimulus | RecordHit | EndTrial | RecordEvent
           | Finished)

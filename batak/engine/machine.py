@@ -120,6 +120,7 @@ class SessionEngine:
         self.status: str | None = None
         self._resume_to = Phase.REST
         self._cal_deadline = 0.0
+        self._estopped = False
         self._lines: tuple[str, ...] = ()
         self._instructed = instructed
         self._calibrated = calibrated
@@ -212,7 +213,8 @@ class SessionEngine:
 
     def _op_estop(self, _: ev.Operator) -> list[ev.Action]:
         phase = self.phase.value
-        return [*self._halt("estop"), ev.RecordEvent("estop", {"phase": phase}),
+        self._estopped = True
+        return [ev.RobotStop(True), *self._halt("estop"), ev.RecordEvent("estop", {"phase": phase}),
                 ev.Prompt("E-STOP: robot halted. Resume when safe.", wait="resume")]
 
     def _halt(self, reason: str) -> list[ev.Action]:
@@ -224,6 +226,9 @@ class SessionEngine:
 
     def _op_resume(self, _: ev.Operator) -> list[ev.Action]:
         out: list[ev.Action] = [ev.RecordEvent("resume", {})]
+        if self._estopped:  # the operator's resume is the explicit release
+            self._estopped = False
+            out.insert(0, ev.RobotStop(False))
         back = self._resume_to
         if back is Phase.INSTRUCT:
             return out + self.start()

@@ -92,8 +92,8 @@ class SessionRunner:
                  session_id: str, operator: OperatorIO,
                  effector: EffectorSource | None = None,
                  switch_mapping: Callable[[object], None] | None = None,
-                 sample_writer=None, on_action: Callable[[ev.Action], None] | None = None
-                 ) -> None:
+                 sample_writer=None, on_action: Callable[[ev.Action], None] | None = None,
+                 robot_stop: Callable[[bool], None] | None = None) -> None:
         self.engine = engine
         self.client = client
         self.clock = client.clock
@@ -104,6 +104,7 @@ class SessionRunner:
         self.switch_mapping = switch_mapping
         self.writer = sample_writer
         self.on_action = on_action
+        self.robot_stop = robot_stop
         self.part_id: str | None = None
         self.test_id: str | None = None
         self.trial_id: str | None = None
@@ -132,6 +133,8 @@ class SessionRunner:
             now = self.clock.now()
             if self.effector is not None:
                 self._log_samples(now)
+                for detail in getattr(self.effector, "events", lambda _: [])(now):
+                    self.store.add_event(self.session_id, "safety", detail, part_id=self.part_id)
                 pos = self.effector.position(now)
                 if pos is not None:
                     self._feed(ev.Effector(pos, now))
@@ -192,6 +195,9 @@ class SessionRunner:
                 self.writer.set_part(self.part_id)
         elif isinstance(a, ev.Prompt):
             self.operator.prompt(a.text, a.wait, a.code)
+        elif isinstance(a, ev.RobotStop):
+            if self.robot_stop is not None:
+                self.robot_stop(a.engaged)
         elif isinstance(a, ev.SwitchMapping):
             if self.switch_mapping is not None:
                 self.switch_mapping(s.sealed_mapping(a.code))

@@ -159,11 +159,13 @@ def test_robot_part_waits_for_the_blinded_switch():
 def test_estop_ends_the_trial_incomplete_and_resume_starts_a_new_one():
     e, _ = rxn_engine()
     out = e.handle(ev.Operator("estop"))
+    assert out[0] == ev.RobotStop(True)  # the robot first
     assert ev.EndTrial(False, "estop", None) in out and m.SetLeds(0) in board_msgs(out)
     assert e.phase is Phase.PAUSED
     with pytest.raises(EngineError):
         e.handle(ev.Operator("pause"))
     out = e.handle(ev.Operator("resume"))
+    assert out[0] == ev.RobotStop(False)  # released only by the operator's resume
     assert ev.StartTrial(2) in out  # numbering continues
 
 
