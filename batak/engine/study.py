@@ -54,6 +54,9 @@ def open_or_resume(store: Store, subject: str, section: str, operator: str, rig_
         if not open_:
             raise EngineError(f"subject {subject} has no open {section} session to resume")
         sid = open_[-1].id
+        # Claim the resume first: a second process resuming the same session is refused.
+        store.resume_session(sid, store.session_progress(sid).resumes, operator, firmware,
+                             board_id, boot_count)
         state, instructed, calibrated = resume_state(store, sid)
         return sid, SessionEngine(plan, track_home=track_home, instructed=instructed,
                                   calibrated=calibrated, resume=state)
