@@ -112,6 +112,8 @@ class VirtualBoard:
         self._boot_host_t = clock.now()
         self._start_us = world.start_us
         self.listeners: list[Listener] = []
+        self.setting_listeners: list[Callable[[float], None]] = []
+        """Called with the host time at which a host command changed a detection distance."""
         self.tracers: list[Callable[[m.Message, int], None]] = []
         """Called with every hit and onset the board stamps, and its full board time."""
         self.core = self._boot(world.boot_count)
@@ -189,6 +191,9 @@ class VirtualBoard:
 
         self.at(t, boot)
 
+    def _settings(self) -> tuple[int, ...]:
+        return tuple(t.proximity_mm for t in self.core.targets)
+
     def _boot(self, boot_count: int) -> BoardCore:
         core = BoardCore(self.world.firmware, boot_count)
         core.trace = self._trace
@@ -235,8 +240,12 @@ class VirtualBoard:
             if kind == 0:
                 heapq.heappop(self._agenda).action()
             elif kind == 1:
+                before = self._settings()
                 self.core.receive(self._up.due(nt), self.board_us(nt))
                 self._flush(nt)
+                if self.setting_listeners and self._settings() != before:
+                    for fn in self.setting_listeners:
+                        fn(nt)
             else:
                 self.core.step(due)
                 self._flush(nt)

@@ -11,7 +11,7 @@ import sys
 import typer
 
 from batak import __version__
-from batak.cli import bench, board, export, session, study, teleop
+from batak.cli import bench, board, demo, export, session, study, teleop
 from batak.errors import BatakError
 
 app = typer.Typer(
@@ -30,6 +30,7 @@ app.command("resume")(session.resume)
 app.command("questionnaire")(study.questionnaire)
 app.command("status")(study.status)
 app.command("unblind")(study.unblind)
+app.command("demo")(demo.demo)
 app.command("export")(export.export)
 app.command("report")(export.report)
 app.add_typer(board.app, name="board")

@@ -74,3 +74,13 @@ def export(
     from batak.analysis.bench import run_bench
 
     _show("batak bench export", run_bench(db or "data/study.sqlite"), as_json)
+
+
+@app.command("sim")
+def sim(
+    as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+) -> None:
+    """Simulated trial time per wall-clock second for wang2021, and the demo's wall time."""
+    from batak.sim.bench import run_bench
+
+    _show("batak bench sim", run_bench(), as_json)

@@ -23,7 +23,10 @@ from batak.engine.machine import SessionEngine, ResumePoint
 from batak.store.store import Store
 
 POLL_S = 0.02
-"""Longest the runner waits for the board before it looks at the operator and sources."""
+"""Longest the runner waits for the board before it looks at the operator and sources
+(a person at a console: keys must feel immediate)."""
+POSITION_S = 0.005
+"""How often the end-effector is read while the engine waits for it (home, calibration)."""
 MIN_WAIT_S = 0.0005
 
 
@@ -93,7 +96,8 @@ class SessionRunner:
                  effector: EffectorSource | None = None,
                  switch_mapping: Callable[[object], None] | None = None,
                  sample_writer=None, on_action: Callable[[ev.Action], None] | None = None,
-                 robot_stop: Callable[[bool], None] | None = None) -> None:
+                 robot_stop: Callable[[bool], None] | None = None,
+                 poll_s: float = POLL_S) -> None:
         self.engine = engine
         self.client = client
         self.clock = client.clock
@@ -105,6 +109,7 @@ class SessionRunner:
         self.writer = sample_writer
         self.on_action = on_action
         self.robot_stop = robot_stop
+        self.poll_s = poll_s
         self.part_id: str | None = None
         self.test_id: str | None = None
         self.trial_id: str | None = None
@@ -121,7 +126,10 @@ class SessionRunner:
                     self.writer.flush()
                 return "open"
             now = self.clock.now()
-            wake = now + POLL_S
+            # Board events end the wait at once; otherwise wake for the operator, for the
+            # end-effector while the engine waits on it, and for the engine's deadline.
+            wake = now + (min(self.poll_s, POSITION_S) if self.engine.wants_position
+                          and self.effector is not None else self.poll_s)
             deadline = self.engine.next_deadline()
             if deadline is not None:
                 # never a zero wait: time must move on even if a deadline is already due

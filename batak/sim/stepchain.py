@@ -1,0 +1,118 @@
+"""The stepwise evaluator: the real 1 kHz ``TeleopLoop`` ticked on the board's agenda.
+
+Every millisecond of virtual time: the fist's planned position -> human IK (natural swivel)
+-> ``TeleopLoop.tick`` (mapping, blend, velocity approximator, safety, ``SimulatedRobot``)
+-> robot end-effector -> ``board.effector(position, t)``. Slow on purpose: it is the
+reference the fast path is tested against, and what a hardware-in-the-loop run looks like.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from batak.board import messages as m
+from batak.teleop import arm
+from batak.teleop.chain import build_robot
+from batak.teleop.loop import TeleopLoop
+from batak.teleop.sources import NATURAL_SWIVEL
+
+NAN15 = [float("nan")] * 15
+
+
+class _TickClock:
+    """The loop's injected clock: the tick being run (the board may be ahead of it)."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+
+
+class StepChain:
+    def __init__(self, ctx) -> None:
+        from batak.sim.driver import RATE_HZ
+
+        self.ctx = ctx
+        self.rate = RATE_HZ
+        self.k = ctx.k0
+        self.rows_buf: list[tuple[int, list[float]]] = []
+        self._pos = None
+        self._since = 0
+        self.loop = None
+        if ctx.board.positions is None:
+            raise ValueError("the virtual board needs target positions (BoardWorld.positions)")
+        if ctx.section == "robot":
+            self.clock = _TickClock()
+            theta0 = ctx.mapping.command(self._theta_h(ctx.plan.start))
+            robot = build_robot(ctx.rig, theta0)
+            self.loop = TeleopLoop(ctx.rig, ctx.mapping, self, robot, self.clock,
+                                   sink=self._sink, human=ctx.human)
+        ctx.board.at(self.k / self.rate, self._tick)
+
+    # --- the loop's source: the simulated arm -------------------------------------------
+    def _theta_h(self, fist):
+        return arm.ik_position(self.ctx.human, tuple(float(v) for v in fist), NATURAL_SWIVEL,
+                               1.0, 0.0)
+
+    def read(self, t: float):
+        return self._theta_h(self.ctx.plan.position(t))
+
+    def _sink(self, s) -> None:
+        self.rows_buf.append((self.k, [s.t, *s.theta_h, *s.human_ee, *s.theta_cmd,
+                                       *s.theta_dot_cmd, *s.phi, *s.robot_ee, float(s.flags)]))
+
+    # --- one millisecond ------------------------------------------------------------------
+    def _tick(self) -> None:
+        ctx = self.ctx
+        k = self.k
+        t = k / self.rate
+        if self.loop is None:
+            pos = ctx.plan.position(t)
+            self._since += 1
+            if self._since >= 5:
+                self._since = 0
+                th = self._theta_h(pos)
+                self.rows_buf.append((k, [t, *th, *arm.end_effector(ctx.human, th), *NAN15, 0.0]))
+        else:
+            self.clock.t = t
+            self.loop.tick(t)
+            phi, _ = self.loop.robot.read(t)
+            th_r = ctx.rig.transmission.theta_from_phi(phi)
+            pos = np.array(arm.end_effector(ctx.rig.robot, th_r))
+        self._pos = pos
+        ctx.board.effector(pos, t)
+        w = ctx.watch
+        if w is not None and k >= w.k_start:
+            radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
+            d = np.linalg.norm(ctx.board.positions - np.asarray(pos, float), axis=1) * 1000.0
+            if d[w.target] <= radii[w.target]:
+                w.on_hit(k)
+            elif k >= w.k_check:
+                w.on_miss(k)
+        self.k = k + 1
+        ctx.board.at(self.k / self.rate, self._tick)
+
+    # --- the driver's interface -------------------------------------------------------------
+    def striker(self, k: int):
+        return self._pos if self._pos is not None else self.ctx.plan.start
+
+    def rows(self, k_lo: int, k_hi: int):
+        out = [r for kk, r in self.rows_buf if k_lo < kk <= k_hi]
+        self.rows_buf = [(kk, r) for kk, r in self.rows_buf if kk > k_hi]
+        return np.array(out, dtype=float).reshape(-1, 24) if out else None
+
+    def set_mapping(self, mapping, k_from: int) -> None:
+        self.loop.set_mapping(mapping)
+
+    def invalidate_from(self, k: int) -> None:
+        """Nothing is computed ahead of time here."""
+
+    def watch_changed(self) -> None:
+        """The watch is checked every tick."""
+
+
+__all__ = ["StepChain", "m"]

@@ -1,0 +1,261 @@
+"""The fast evaluator: the chain computed ahead in batch, cut and recomputed on plan changes.
+
+It keeps a sliding window of per-tick results and states (so a cut at any future tick is
+exact), schedules the striker's proximity edges on the board at their exact ticks
+(``board.hold``), and tells the subject when it sees a hit (or a miss) at the tick a
+stepwise loop would. A wake-up item on the board's agenda at the end of the computed
+horizon makes sure nothing is ever late: virtual time cannot pass the horizon unseen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from batak.board import messages as m
+from batak.engine.machine import Phase
+from batak.sim import fastchain as fc
+from batak.teleop import arm
+from batak.teleop.chain import build_robot
+from batak.teleop.safety import SafetyLayer
+from batak.teleop.sources import NATURAL_SWIVEL
+
+CHUNK_TICKS = 2000
+"""How far ahead the trace is computed at a time when nothing else asks for more ..."""
+SETTLE_TICKS = 300
+"""... unless the fist's plan ends sooner: then to its end plus this, since a new stroke
+(planned after the last one) cuts the trace there and the rest would be thrown away."""
+MIN_TICKS = 1000
+FIELDS = {"fist": 3, "theta_h": 4, "human_ee": 3, "cmd": 4, "tdot": 4, "phi": 4, "v": 4,
+          "z": 4, "vprev": 4, "robot_ee": 3, "striker": 3, "flags": 0, "inside": 6, "alpha": 0}
+
+
+class FastChain:
+    def __init__(self, ctx) -> None:
+        from batak.sim.driver import RATE_HZ
+
+        self.ctx = ctx
+        self.rate = RATE_HZ
+        self.kw = self.H = ctx.k0
+        self.win = {k: np.empty((0, n)) if n else np.empty(0) for k, n in FIELDS.items()}
+        self.win["inside"] = np.empty((0, 6), bool)
+        self.win["flags"] = np.empty(0, np.uint32)
+        self.inside = np.zeros(6, bool)
+        self.live: dict[int, int] = {}  # scheduled item id -> tick
+        self._ids = 0
+        self._wake_at = None
+        self._decision = None
+        self.robot = ctx.section == "robot"
+        if self.robot:
+            rig = ctx.rig
+            th0 = ctx.mapping.command(arm.ik_position(ctx.human, tuple(ctx.plan.start),
+                                                     NATURAL_SWIVEL, 1.0, 0.0))
+            sim = build_robot(rig, th0)
+            self.integrator = fc.RobotIntegrator(sim)
+            self.tr = rig.transmission
+            self.layer = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
+            theta_r = self.tr.theta_from_phi(sim.phi)
+            self.layer.reset(theta_r, ctx.k0 / self.rate)
+            self.z = np.array(theta_r, float)
+            self.phi = np.array(sim.phi, float)
+            self.v = np.zeros(4)
+            from batak.teleop.filters import VelocityApproximator
+
+            va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
+            self.a, self.gain = va.a, va.gain
+            lp = rig.loop
+            self.blend_step = 1.0 / max(1, round(lp.blend_time_s / lp.period_s))
+            self.blend_max = lp.blend_rate_rad_s * lp.period_s
+            self.blend = None
+            self.mapping = ctx.mapping
+            self.started = False
+        ctx.board.setting_listeners.append(self._settings_changed)
+        self._schedule_wake()
+
+    # ------------------------------------------------------------------ computing
+    def _compute(self, ka: int, kb: int) -> None:
+        ctx = self.ctx
+        t = np.arange(ka, kb) / self.rate
+        n = len(t)
+        fist = ctx.plan.positions(t)
+        th = arm.ik_position_batch(ctx.human, fist, np.full(n, NATURAL_SWIVEL), 1.0, 0.0)
+        hee = arm.end_effector_batch(ctx.human, th)
+        out = {"fist": fist, "theta_h": th, "human_ee": hee}
+        if not self.robot:
+            nan4, nan3 = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
+            out.update(cmd=nan4, tdot=nan4, phi=nan4, v=nan4, z=nan4, vprev=nan4, robot_ee=nan3,
+                       striker=fist, flags=np.zeros(n, np.uint32), alpha=np.ones(n))
+        else:
+            if self.blend is not None:
+                cmd, alpha, end = self.blend.commands(th)
+                if end < n:
+                    self.blend = None
+            else:
+                cmd, alpha = self.mapping.command_batch(th), np.ones(n)
+            tdot, z_before, self.z = fc.approximator_batch(self.a, self.gain, self.z, cmd)
+            theta, theta_dot, flags, vprev = fc.safety_batch(self.layer, t, cmd, tdot)
+            pc = fc.phi_from_theta(self.tr, theta)
+            pdc = fc.phi_dot_from_theta_dot(self.tr, theta_dot)
+            phis, vs = self.integrator.run(self.phi, self.v, pc, pdc)
+            self.phi, self.v = phis[n].copy(), vs[n].copy()
+            ree = arm.end_effector_batch(ctx.rig.robot, fc.theta_from_phi(self.tr, phis[:n]))
+            out.update(cmd=theta, tdot=theta_dot, phi=phis[:n], v=vs[:n], z=z_before,
+                       vprev=vprev, robot_ee=ree, striker=ree, flags=flags, alpha=alpha)
+        radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
+        inside = fc.inside_targets(ctx.board.positions, radii, out["striker"])
+        out["inside"] = inside
+        self._edges(ka, inside)
+        for key, arr in out.items():
+            self.win[key] = np.concatenate([self.win[key], arr])
+        self.H = kb
+        self._schedule_wake()
+        self._scan()
+
+    def _edges(self, ka: int, inside: np.ndarray) -> None:
+        prev = np.vstack([self.inside[None], inside[:-1]])
+        rows, cols = np.nonzero(prev != inside)
+        board = self.ctx.board
+        for r, c in sorted(zip(rows.tolist(), cols.tolist(), strict=True)):
+            k = ka + r
+            closed = bool(inside[r, c])
+            self._at(k, lambda k=k, c=c, closed=closed: board.hold(
+                c, m.Source.PROXIMITY, closed, board.board_us(k / self.rate)))
+        self.inside = inside[-1].copy()
+
+    def _at(self, k: int, action) -> int:
+        self._ids += 1
+        i = self._ids
+        self.live[i] = k
+
+        def run() -> None:
+            if self.live.pop(i, None) is not None:
+                action()
+
+        self.ctx.board.at(k / self.rate, run)
+        return i
+
+    def _schedule_wake(self) -> None:
+        if self._wake_at == self.H:
+            return
+        self._wake_at = self.H
+        h = self.H
+
+        def wake() -> None:
+            if self.H == h:
+                self._wake_at = None
+                self.ensure(h if self._lockstep() else h + CHUNK_TICKS - 1)
+
+        self.ctx.board.at(h / self.rate, wake)
+
+    def _lockstep(self) -> bool:
+        """Never: a changed detection distance (calibration) cuts the trace instead."""
+        return False
+
+    def _settings_changed(self, host_t: float) -> None:
+        """The board took a new detection distance at ``host_t``: ticks after it were
+        computed with the old one, so they are recomputed (as the stepwise loop sees them)."""
+        k = int(np.floor(host_t * self.rate + 1e-9)) + 1
+        if k < self.H:
+            self.invalidate_from(k)
+
+    def ensure(self, k: int) -> None:
+        """Compute at least up to tick k."""
+        while self.H <= k:
+            end = self.ctx.plan.end_time
+            plan_end = int(end * self.rate) + SETTLE_TICKS if end > 0 else 0
+            ahead = 1 if self._lockstep() else min(CHUNK_TICKS, max(MIN_TICKS, plan_end - self.H))
+            self._compute(self.H, max(k + 1, self.H + ahead))
+
+    # ------------------------------------------------------------------ perception
+    def _scan(self) -> None:
+        w = self.ctx.watch
+        if w is None or (self._decision is not None and self._decision[0] is w
+                         and self._decision[1] in self.live):
+            return
+        lo = max(w.k_start, self.kw)
+        hits = np.flatnonzero(self.win["inside"][lo - self.kw:, w.target])
+        if len(hits) and lo + int(hits[0]) <= w.k_check:
+            k = lo + int(hits[0])
+            self._decision = (w, self._at(k, lambda: self._decide(w, k, True)))
+        elif self.H > w.k_check:
+            k = w.k_check
+            self._decision = (w, self._at(k, lambda: self._decide(w, k, False)))
+
+    def _decide(self, w, k: int, hit: bool) -> None:
+        if self.ctx.watch is not w:
+            return
+        self._decision = None
+        (w.on_hit if hit else w.on_miss)(k)
+
+    def watch_changed(self) -> None:
+        w = self.ctx.watch
+        if w is not None:
+            self.ensure(w.k_check)
+            self._scan()
+
+    # ------------------------------------------------------------------ cutting
+    def invalidate_from(self, k: int) -> None:
+        """Forget ticks >= k (the plan changed there) and restore the state at tick k."""
+        if k >= self.H:
+            return
+        k = max(k, self.kw + 2)
+        i = k - self.kw
+        for key in self.win:
+            self.win[key] = self.win[key][:i + 1]
+        w = self.win
+        if self.robot:
+            self.z = w["z"][i].copy()
+            self.phi, self.v = w["phi"][i].copy(), w["v"][i].copy()
+            self.layer.prev = w["cmd"][i - 1].tolist()
+            self.layer.v_prev = w["vprev"][i - 1].tolist()
+            self.layer._active = int(w["flags"][i - 1])
+            self.layer.last_fresh_t = (k - 1) / self.rate
+            alpha = float(w["alpha"][i])
+            if alpha < 1.0 or self.blend is not None:
+                pair = self._pair
+                self.blend = fc.Blend(pair[0], pair[1], self.blend_step, self.blend_max, alpha) \
+                    if alpha < 1.0 else None
+        self.inside = w["inside"][i - 1].copy()
+        for key in self.win:
+            self.win[key] = self.win[key][:i]
+        for item, kk in list(self.live.items()):
+            if kk >= k:
+                del self.live[item]
+        self.H = k
+        self._schedule_wake()
+
+    def set_mapping(self, mapping, k_from: int) -> None:
+        self.ensure(k_from)
+        self.invalidate_from(k_from)
+        self._pair = (self.mapping, mapping)
+        self.blend = fc.Blend(self.mapping, mapping, self.blend_step, self.blend_max, 0.0)
+        self.mapping = mapping
+
+    # ------------------------------------------------------------------ reading
+    def striker(self, k: int):
+        self.ensure(k)
+        return self.win["striker"][k - self.kw]
+
+    def rows(self, k_lo: int, k_hi: int):
+        self.ensure(k_hi)
+        k0, kw, w = self.ctx.k0, self.kw, self.win
+        first = k_lo + 1 + ((k0 + 4 - (k_lo + 1)) % 5)
+        pub = np.arange(first, k_hi + 1, 5)
+        out = None
+        if len(pub):
+            i = pub - kw
+            flags = np.zeros(len(pub), np.uint32)
+            for back in range(5):
+                j = np.maximum(i - back, max(k0 - kw, 0))
+                flags |= w["flags"][j]
+            out = np.column_stack([pub / self.rate, w["theta_h"][i], w["human_ee"][i], w["cmd"][i],
+                                   w["tdot"][i], w["phi"][i], w["robot_ee"][i],
+                                   flags.astype(float)])
+        cut = max(k_hi - 8, self.kw) - self.kw
+        if cut > 0:
+            for key in self.win:
+                self.win[key] = self.win[key][cut:]
+            self.kw += cut
+        return out
+
+
+__all__ = ["FastChain"]
