@@ -16,14 +16,14 @@ from dataclasses import dataclass
 import serial
 
 from batak.board import messages as m
-from batak.board.host import FramesLost, HostProtocol, Received
+from batak.board.host import COMMAND_TIMEOUT_S, FramesLost, HostProtocol, Received
 from batak.board.timesync import SyncEstimate, SyncSample, estimate
 from batak.clock import Clock, WallClock
 from batak.errors import BoardError, BoardNotFound, BoardTimeout, BoardVersionError
 
 MIN_FIRMWARE = (1, 0, 0)
-READ_SLICE_S = 0.01
-"""Longest blocking read, so resends and heartbeats are never late by more."""
+READ_SLICE_S = 0.25
+"""Longest blocking read; shorter when a resend or a heartbeat falls due sooner."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,8 +147,15 @@ class BoardClient:
 
     def _pump(self, timeout: float) -> None:
         """Read for up to ``timeout`` seconds (returns early when bytes arrive)."""
+        now = self.clock.now()
+        due = [now + timeout, now + READ_SLICE_S]
+        if self.watchdog_ms:
+            due.append(self._last_sent + self.watchdog_ms / 3000)
+        resend = self.proto.next_deadline()
+        if resend is not None:
+            due.append(resend)
         try:
-            self.port.timeout = max(0.0, min(timeout, READ_SLICE_S))
+            self.port.timeout = max(0.0, min(due) - now)
             data = self.port.read(max(1, self.port.in_waiting))  # blocks for the first byte only
             if data and self.port.in_waiting:
                 data += self.port.read(self.port.in_waiting)
@@ -168,7 +175,7 @@ class BoardClient:
                     self._events.append(ev)
             self._write(reply)
         self._write(self.proto.poll(now))
-        if self.watchdog_ms and now - self._last_sent > self.watchdog_ms / 3000:
+        if self.watchdog_ms and now >= self._last_sent + self.watchdog_ms / 3000:
             self._write(self.proto.send(m.HostHeartbeat(), now))
 
     def _ask(self, msg: m.Message) -> m.Message:
@@ -178,7 +185,7 @@ class BoardClient:
                 else self.proto.command_answer()
             if ans is not None:
                 return ans
-            self._pump(READ_SLICE_S)
+            self._pump(COMMAND_TIMEOUT_S)
 
     # ------------------------------------------------------------------ API
     def command(self, msg: m.Message) -> None:

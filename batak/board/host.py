@@ -138,18 +138,27 @@ class HostProtocol:
                 code = str(ans.code)
             raise BoardNack(f"board refused command seq {ans.host_seq}: {code}", ans.code)
 
+    def next_deadline(self) -> float | None:
+        """Host time of the next resend this protocol will want (``poll`` then)."""
+        times = [p.sent_at + COMMAND_TIMEOUT_S for p in (self._command, self._query)
+                 if p is not None and p.answer is None]
+        if self._gap_asked_at is not None:
+            times.append(self._gap_asked_at + RESEND_TIMEOUT_S)
+        return min(times) if times else None
+
     def poll(self, now: float) -> bytes:
         """What is due at ``now``: a resend of the command or query in flight, a gap request."""
         out = b""
         for p in (self._command, self._query):
-            if p is not None and p.answer is None and now - p.sent_at >= COMMAND_TIMEOUT_S:
+            # the same expression as next_deadline: due then, whatever the float rounding
+            if p is not None and p.answer is None and now >= p.sent_at + COMMAND_TIMEOUT_S:
                 if p.tries > COMMAND_RETRIES:
                     raise BoardTimeout(f"board did not answer seq {p.seq} after {p.tries} tries")
                 p.tries += 1
                 p.sent_at = now
                 self.stats.command_retries += 1
                 out += p.wire
-        if self._gap_asked_at is not None and now - self._gap_asked_at >= RESEND_TIMEOUT_S:
+        if self._gap_asked_at is not None and now >= self._gap_asked_at + RESEND_TIMEOUT_S:
             self._gap_asked_at = None
         return out + self._ask_gap(now)
 

@@ -16,8 +16,9 @@ def connected(seq=10) -> HostProtocol:
     return p
 
 
-@given(st.integers(0, 2**40), st.lists(st.integers(-(2**30), 2**30), max_size=50))
+@given(st.integers(0, 2**40), st.lists(st.integers(-(2**24), 2**31 - 1), max_size=50))
 def test_unwrap_follows_any_walk(start, steps):
+    """Forward by anything under half the wrap; back (resent frames) by up to 16 s."""
     u = Unwrapper()
     t = start
     assert u(t & 0xFFFFFFFF) == t & 0xFFFFFFFF
