@@ -1,9 +1,11 @@
-"""The study database: SQLAlchemy 2.0 Core, SQLite by default, Alembic migrations.
+"""The study database: SQLAlchemy 2.0 Core, SQLite by default or PostgreSQL, Alembic migrations.
 
 Modules: ``db`` (engine, pragmas, error conversion), ``schema`` (tables and the rules
 they follow), ``migrate`` + ``migrations/`` (schema versions), ``store`` (the Store),
 ``queries`` (joined reads), ``records`` (returned records), ``samples`` and
-``sample_writer`` (trajectory blocks), ``bench`` (``batak bench store``).
+``sample_writer`` (trajectory blocks), ``bench`` (``batak bench store``), ``seal``
+(the blinding key's digest), ``sync`` (``batak db push|pull``), ``check``
+(``batak db check``). Multi-rig studies on PostgreSQL: MULTIRIG.md.
 """
 
 from batak.store.records import (

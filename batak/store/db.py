@@ -109,15 +109,47 @@ def writer(engine: Engine) -> Engine:
     return engine.execution_options(**{BEGIN_MODE: "IMMEDIATE"})
 
 
+#: PostgreSQL SQLSTATEs worded the way SQLite words the same failure, so callers and
+#: users see one vocabulary whatever the backend ("UNIQUE constraint failed: ...").
+_PG_CONSTRAINTS = {"23505": "UNIQUE", "23503": "FOREIGN KEY", "23514": "CHECK",
+                   "23502": "NOT NULL"}
+#: Lock and serialization failures: retried where the store retries SQLite's busy lock.
+PG_RETRYABLE = {"40001": "serialization failure", "40P01": "deadlock detected",
+                "55P03": "lock not available", "57014": "statement timeout"}
+
+
+def sqlstate(err: BaseException) -> str | None:
+    """The PostgreSQL SQLSTATE behind an error, or None (SQLite, or no server reply)."""
+    orig = getattr(err, "orig", None) or err
+    return getattr(orig, "sqlstate", None)
+
+
 def driver_message(err: BaseException) -> str:
     """The driver's own one-line message, without SQLAlchemy's SQL and parameters."""
     orig = getattr(err, "orig", None) or err
-    return str(orig).splitlines()[0] if str(orig) else type(orig).__name__
+    state = getattr(orig, "sqlstate", None)
+    if state in _PG_CONSTRAINTS:
+        diag = orig.diag
+        name = diag.constraint_name or ""
+        if state == "23502" and diag.table_name and diag.column_name:
+            name = f"{diag.table_name}.{diag.column_name}"
+        return f"{_PG_CONSTRAINTS[state]} constraint failed: {name}".rstrip(": ")
+    text = str(orig).strip()
+    return text.splitlines()[0] if text else type(orig).__name__
 
 
 def is_locked(err: BaseException) -> bool:
+    if sqlstate(err) in PG_RETRYABLE:
+        return True
     message = driver_message(err).lower()
     return "database is locked" in message or "database table is locked" in message
+
+
+def is_unreachable(err: BaseException) -> bool:
+    """A server that cannot be connected to (PostgreSQL: no SQLSTATE, OperationalError)."""
+    return isinstance(err, exc.OperationalError) and sqlstate(err) is None \
+        and getattr(err, "connection_invalidated", False) is False \
+        and "connection" in driver_message(err).lower()
 
 
 def is_not_a_database(err: BaseException) -> bool:
@@ -135,8 +167,12 @@ def converted(action: str, where: str = "") -> Iterator[None]:
         raise
     except (exc.SQLAlchemyError, sqlite3.Error) as err:
         if is_locked(err):
-            raise StoreError(f"database locked while trying to {action}{suffix}: "
-                             "another process holds the write lock") from err
+            state = sqlstate(err)
+            why = PG_RETRYABLE[state] if state else "another process holds the write lock"
+            raise StoreError(f"database locked while trying to {action}{suffix}: {why}") from err
+        if is_unreachable(err):
+            raise StoreError(f"cannot reach the database server{suffix} to {action}: "
+                             f"{driver_message(err)}") from err
         if is_not_a_database(err):
             raise StoreError(f"not a batak database{suffix}: not an SQLite file") from err
         raise StoreError(f"cannot {action}{suffix}: {driver_message(err)}") from err

@@ -90,6 +90,17 @@ blinding_key = sa.Table(
     _at("created_at"),
 )
 
+blinding_seal = sa.Table(
+    # A digest of the blinding key's rows (batak.store.seal), written in the key's own
+    # transaction; `batak db check` recomputes it to show the key is untouched.
+    "blinding_seal", metadata, _id(),
+    sa.Column("sha256", sa.String(64), nullable=False),
+    _at("created_at"),
+    sa.Column("singleton", sa.Integer, nullable=False, server_default="1"),
+    sa.UniqueConstraint("singleton"),
+    sa.CheckConstraint("singleton = 1", name="one_seal"),
+)
+
 unblinding = sa.Table(
     "unblinding", metadata, _id(),
     sa.Column("who", sa.String(200), nullable=False),

@@ -33,6 +33,7 @@ from batak.store.records import (
     Unblinding,
 )
 from batak.store.samples import DEFAULT_LAYOUT, as_matrix, encode_block, split_rows
+from batak.store.seal import key_digest
 
 
 def open_store(url_or_path: str | None = None, create: bool = False) -> Store:
@@ -104,8 +105,11 @@ class Store:
             return migrate.current_revision(conn)
 
     def integrity_check(self) -> str:
-        """SQLite's ``PRAGMA integrity_check`` ('ok' when healthy); 'ok' elsewhere."""
+        """SQLite's ``PRAGMA integrity_check`` ('ok' when healthy); elsewhere 'ok' once a
+        sanity query answers (``batak db check`` goes further)."""
         if self.url.get_backend_name() != "sqlite":
+            with self._read("check integrity") as conn:
+                conn.execute(sa.select(sa.func.count()).select_from(t.study)).scalar()
             return "ok"
         with self._read("check integrity") as conn:
             rows = conn.exec_driver_sql("PRAGMA integrity_check").scalars().all()
@@ -167,9 +171,12 @@ class Store:
         with self._write("write the blinding key") as conn:
             if conn.execute(sa.select(sa.func.count()).select_from(t.blinding_key)).scalar():
                 raise StoreError("blinding key already exists; it is written once")
-            conn.execute(t.blinding_key.insert(), [
-                {"id": db.new_id(), "code": code, "mapping": name, "created_at": now}
-                for code, name in key.items()])
+            rows = [{"id": db.new_id(), "code": code, "mapping": name, "created_at": now}
+                    for code, name in key.items()]
+            conn.execute(t.blinding_key.insert(), rows)
+            conn.execute(t.blinding_seal.insert().values(
+                id=db.new_id(), created_at=now, sha256=key_digest(
+                    (r["id"], r["code"], r["mapping"], r["created_at"]) for r in rows)))
 
     def mapping_codes(self) -> tuple[str, ...]:
         """The study's mapping codes (never their mappings)."""
@@ -286,7 +293,8 @@ class Store:
                     return _slot(claimed)
             except StoreError as err:
                 cause = err.__cause__
-                if not (isinstance(cause, exc.IntegrityError) and _is_unique(cause)):
+                lost_race = isinstance(cause, exc.IntegrityError) and _is_unique(cause)
+                if not (lost_race or db.sqlstate(cause) in db.PG_RETRYABLE):
                     raise
         raise StoreError(f"could not claim an allocation for {subject_code}: too much contention")
 

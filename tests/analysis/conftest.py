@@ -5,9 +5,9 @@ from tests.analysis.known import build
 
 
 @pytest.fixture(scope="module")
-def known(tmp_path_factory):
+def known(new_db):
     """The known-values study (blinded), opened read-only by convention."""
-    path = tmp_path_factory.mktemp("known") / "known.sqlite"
+    path = new_db("known")
     ids = build(path)
     store = open_store(str(path))
     yield store, ids
@@ -15,8 +15,8 @@ def known(tmp_path_factory):
 
 
 @pytest.fixture
-def known_unblinded(tmp_path):
-    path = tmp_path / "unblinded.sqlite"
+def known_unblinded(new_db):
+    path = new_db("unblinded")
     ids = build(path)
     store = open_store(str(path))
     store.record_unblinding("statistician", "analysis after the last session")

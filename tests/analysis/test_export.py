@@ -28,7 +28,7 @@ def exported(known, tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", TABLE_NAMES)
-def test_formats_read_back_equal(exported, name):
+def test_formats_read_back_equal(exported, name, known):
     csv, meta = read_table(exported / "csv" / f"{name}.csv")
     parquet, pmeta = read_table(exported / "parquet" / f"{name}.parquet")
     js, jmeta = read_table(exported / "json" / f"{name}.json")
@@ -36,7 +36,8 @@ def test_formats_read_back_equal(exported, name):
     pd.testing.assert_frame_equal(csv, js)
     assert len(csv) == meta["n_rows"] > 0
     for m in (meta, pmeta, jmeta):
-        assert m["version"] == batak.__version__ and m["source_database"].endswith("known.sqlite")
+        assert m["version"] == batak.__version__
+        assert m["source_database"].endswith(known[0].url.database)
         assert m["table"] == name and m["blinded"] is True
 
 
@@ -104,11 +105,11 @@ def test_unblinded_exports_name_mappings(known_unblinded, tmp_path):
     assert set(side["mapping"]["Levels"]) == {"none", "joint", "task"}
 
 
-def test_bids_tree(exported):
+def test_bids_tree(exported, known):
     root = exported / "csv" / "bids"
     desc = json.loads((root / "dataset_description.json").read_text())
     assert desc["BIDSVersion"] and desc["GeneratedBy"][0]["Version"] == batak.__version__
-    assert desc["SourceDatasets"][0]["URL"].endswith("known.sqlite")
+    assert desc["SourceDatasets"][0]["URL"].endswith(known[0].url.database)
     parts = pd.read_csv(root / "participants.tsv", sep="\t")
     assert parts["participant_id"].tolist() == ["sub-S01", "sub-S02"]
     assert parts["arm_length_m"].tolist() == pytest.approx([0.65, 0.60])

@@ -21,8 +21,8 @@ def assert_real_png(path):
 
 
 @pytest.fixture(scope="module")
-def real_db(tmp_path_factory):
-    db = str(tmp_path_factory.mktemp("real") / "study.sqlite")
+def real_db(new_db):
+    db = new_db("real")
     subjects = {"S01": (0.06, 0.27, 0.33), "S02": (0.05, 0.26, 0.31)}
     store, _, _, client, _ = make_rig(db, "short", seed=4, subjects=subjects)
     for code in subjects:

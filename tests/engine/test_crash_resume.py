@@ -7,8 +7,8 @@ import sys
 from tests.engine.rig import make_rig, run_section
 
 
-def test_sigkill_mid_session_then_resume(tmp_path):
-    db = str(tmp_path / "study.sqlite")
+def test_sigkill_mid_session_then_resume(new_db):
+    db = new_db("study")
     proc = subprocess.run([sys.executable, "-m", "tests.engine.crash_child", db, "23"],
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == -signal.SIGKILL, proc.stderr

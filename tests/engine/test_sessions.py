@@ -11,9 +11,9 @@ MAPPING_NAMES = ("joint", "task", "task3d")
 
 
 @pytest.fixture(scope="module")
-def wang_study(tmp_path_factory):
+def wang_study(new_db):
     """Two subjects through both sections of the full wang2021 protocol."""
-    db = str(tmp_path_factory.mktemp("wang") / "study.sqlite")
+    db = new_db("wang")
     subjects = {"S01": (0.06, 0.27, 0.33), "S02": (0.05, 0.26, 0.31)}
     link = LinkModel(latency_s=0.001, jitter_s=0.004, corrupt=0.003, drop=0.003)
     store, clock, board, client, subject = make_rig(db, "wang2021", seed=11, link=link,
@@ -86,8 +86,8 @@ def test_mapping_order_counterbalanced_and_blinded(wang_study):
                        for n in MAPPING_NAMES), table
 
 
-def test_anticipations_wrong_targets_and_misses_are_flagged_and_repeated(tmp_path):
-    store, clock, board, client, subject = make_rig(str(tmp_path / "s.sqlite"), "short",
+def test_anticipations_wrong_targets_and_misses_are_flagged_and_repeated(new_db):
+    store, clock, board, client, subject = make_rig(new_db("s"), "short",
                                                     wrong=0.15, miss=0.1)
     sid, status = run_section(store, client, "S01", "human")
     assert status == "complete"
@@ -99,10 +99,10 @@ def test_anticipations_wrong_targets_and_misses_are_flagged_and_repeated(tmp_pat
     assert (valid == 4).all()  # every reaction trial still has its valid hits
 
 
-def test_a_second_session_of_a_finished_section_is_refused(tmp_path):
+def test_a_second_session_of_a_finished_section_is_refused(new_db):
     from batak.errors import EngineError
 
-    store, clock, board, client, subject = make_rig(str(tmp_path / "s.sqlite"), "short")
+    store, clock, board, client, subject = make_rig(new_db("s"), "short")
     run_section(store, client, "S01", "human")
     with pytest.raises(EngineError, match="already completed the human section"):
         run_section(store, client, "S01", "human")

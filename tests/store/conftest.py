@@ -1,5 +1,6 @@
-"""Store test fixtures. ``store_url`` is the one place a database is chosen, so a later
-issue can parametrize it over PostgreSQL; SQLite-only tests ask for ``sqlite_path``."""
+"""Store test fixtures. ``store_url`` is the one place a database is chosen: it runs
+every store test on SQLite and on PostgreSQL (``new_db`` in tests/conftest.py);
+SQLite-only tests ask for ``sqlite_path``."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from tests.store.helpers import make_study
 
 
 @pytest.fixture
-def store_url(tmp_path: Path) -> str:
-    return f"sqlite+pysqlite:///{tmp_path / 'study.sqlite'}"
+def store_url(new_db) -> str:
+    return new_db("study")
 
 
 @pytest.fixture
