@@ -133,3 +133,18 @@ def test_exports_and_report_on_a_study(db, tmp_path):
     assert list((tmp_path / "bids").rglob("*_events.tsv"))
     ok("report", "--db", db, "--out", str(tmp_path / "report"))
     assert (tmp_path / "report" / "report.md").exists()
+
+
+def test_demo_runs_a_study_and_prints_the_summary(tmp_path):
+    db = str(tmp_path / "demo.sqlite")
+    out = ok("demo", "--protocol", "short", "--subjects", "2", "--seed", "3", "--db", db)
+    assert "stable mean reaction times" in out and "S01" in out and "S02" in out
+    assert f"Database: {db}" in out.replace("\n", "")
+    assert not any(n in out for n in NAMES)
+    store = open_store(db)
+    sessions = store.sessions()
+    assert len(sessions) == 4 and all(s.status == "complete" for s in sessions)
+    stim = store.stimuli()
+    assert set(stim[stim["test"] == "RxnS"]["target"]) == {"TM"}
+    code, line = fails("demo", "--protocol", "short", "--subjects", "1", "--db", db)
+    assert "already holds a study" in line
