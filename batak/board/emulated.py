@@ -20,10 +20,9 @@ after its LED-on edge.
 from __future__ import annotations
 
 import math
-import os
 import queue
-import select
 import random
+import select
 import shutil
 import statistics
 import subprocess
@@ -50,9 +49,11 @@ def missing_tools() -> list[str]:
     missing = [t for t in ("avr-gcc", "avr-objcopy", "make", "cc") if shutil.which(t) is None]
     if not Path("/usr/include/simavr/sim_avr.h").exists() and not (
             shutil.which("pkg-config") and subprocess.run(
-                ["pkg-config", "--exists", "simavr"], capture_output=True).returncode == 0):
+                ["pkg-config", "--exists", "simavr"], capture_output=True, check=False
+            ).returncode == 0):
         missing.append("libsimavr-dev")
-    if not any(Path(p).exists() for p in ("/usr/lib/avr/include/avr/io.h", "/usr/avr/include/avr/io.h")):
+    if not any(Path(p).exists()
+               for p in ("/usr/lib/avr/include/avr/io.h", "/usr/avr/include/avr/io.h")):
         missing.append("avr-libc")
     return missing
 
@@ -65,7 +66,7 @@ def build() -> tuple[Path, Path]:
             "the emulated firmware needs avr-gcc and simavr; missing: " + ", ".join(missing)
             + " (apt-get install gcc-avr avr-libc simavr libsimavr-dev libelf-dev)")
     r = subprocess.run(["make", "-C", str(FIRMWARE_DIR), "all", "harness"],
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, check=False)
     if r.returncode != 0:
         raise BoardError(f"building the firmware failed:\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
     return ELF, HARNESS
@@ -104,9 +105,10 @@ class EmulatedBoard:
     def start(self) -> str:
         elf, harness = build() if self._build else (ELF, HARNESS)
         if not harness.exists() or not elf.exists():
-            raise BoardError(f"no harness or image at {harness}, {elf}: run make -C firmware harness")
+            raise BoardError(
+                f"no harness or image at {harness}, {elf}: run make -C firmware harness")
         mode = ["--step"] if self.step else ["--free"] if self.free else []
-        args = [str(harness)] + mode + [str(elf)]
+        args = [str(harness), *mode, str(elf)]
         self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, text=True, bufsize=1)
         first = self.proc.stdout.readline().split() if self.proc.stdout else []
@@ -431,10 +433,12 @@ def firmware_timing_bench(n: int = 1000, seed: int = 0, samples: list | None = N
                         rt = rng.randrange(*SHORT_RT_CYCLES)
                     else:
                         rt = rng.randrange(RT_MIN_US * CYCLES_PER_US, RT_MAX_US * CYCLES_PER_US)
-                    delay = rng.randrange(0, 40) if rng.random() < 0.1 else rng.randrange(1_000, 20_000)
+                    delay = (rng.randrange(0, 40) if rng.random() < 0.1
+                             else rng.randrange(1_000, 20_000))
                     board.press(t, source, after_led_cycles=rt)
                     board.release(t, source, after_led_cycles=rt + HOLD_CYCLES)
-                    trials[t] = {"sched": board.at_cycle, "source": source, "rt": rt, "delay": delay}
+                    trials[t] = {"sched": board.at_cycle, "source": source, "rt": rt,
+                                 "delay": delay}
                     client.command(m.ScheduleOnset(t, m.OnsetMode.AFTER_NOW, delay))
                     pending = t
                     started += 1
@@ -476,4 +480,5 @@ if __name__ == "__main__":  # pragma: no cover
     import json
     import sys
 
-    print(json.dumps(firmware_timing_bench(int(sys.argv[1]) if len(sys.argv) > 1 else 1000), indent=2))
+    print(json.dumps(firmware_timing_bench(int(sys.argv[1]) if len(sys.argv) > 1 else 1000),
+                     indent=2))

@@ -57,7 +57,8 @@ def teleop(
 def store(
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
     hours: float = typer.Option(6.0, min=0.01, help="Simulated session length, hours."),
-    db: str = typer.Option(None, "--db", help="Database URL to bench (default: a temporary SQLite file)."),
+    db: str = typer.Option(None, "--db",
+                           help="Database URL to bench (default: a temporary SQLite file)."),
 ) -> None:
     """A simulated session logging 1 kHz samples plus hits: throughput, commit latency, size."""
     from batak.store.bench import run_bench

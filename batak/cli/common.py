@@ -5,7 +5,8 @@ from __future__ import annotations
 import typer
 from rich.console import Console
 
-DB_HELP = "Study database: a file path or an SQLAlchemy URL (default: $BATAK_DB or data/study.sqlite)."
+DB_HELP = ("Study database: a file path or an SQLAlchemy URL"
+           " (default: $BATAK_DB or data/study.sqlite).")
 
 
 def db_option():

@@ -34,8 +34,8 @@ class LiveConsole:
     """Renders the session and turns keystrokes into operator decisions."""
 
     def __init__(self, plan: SessionPlan, client, console: Console | None = None,
-                 press: Callable[[int], None] | None = None, health: Callable[[], dict] | None = None,
-                 keyboard: bool = True) -> None:
+                 press: Callable[[int], None] | None = None,
+                 health: Callable[[], dict] | None = None, keyboard: bool = True) -> None:
         self.plan = plan
         self.client = client
         self.console = console or Console()

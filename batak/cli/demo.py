@@ -15,9 +15,12 @@ DEMO_DB = Path("data") / "demo.sqlite"
 
 
 def demo(
-    db: str = typer.Option(None, "--db", help=f"Where to put the demo study (default: {DEMO_DB}, replaced on each run)."),
+    db: str = typer.Option(
+        None, "--db",
+        help=f"Where to put the demo study (default: {DEMO_DB}, replaced on each run)."),
     protocol: str = typer.Option("wang2021", help="Protocol file, or a name under protocols/."),
-    subjects: int = typer.Option(6, min=1, max=6, help="How many of the simulated subjects S01-S06."),
+    subjects: int = typer.Option(6, min=1, max=6,
+                                 help="How many of the simulated subjects S01-S06."),
     seed: int = typer.Option(0, help="Seed: the same seed gives the same study."),
 ) -> None:
     """Run a simulated study: six subjects, both sections, on virtual time; then a summary."""

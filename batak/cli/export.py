@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 
 import typer
@@ -10,7 +10,7 @@ import typer
 from batak.cli.common import console, db_option, open_db
 
 
-class Table(str, Enum):
+class Table(StrEnum):
     hits = "hits"
     trials = "trials"
     stable = "stable"
@@ -19,16 +19,19 @@ class Table(str, Enum):
     bids = "bids"
 
 
-class Format(str, Enum):
+class Format(StrEnum):
     csv = "csv"
     parquet = "parquet"
     json = "json"
 
 
 def export(
-    table: Table = typer.Argument(..., help="Table: hits, trials, stable, adaptation, samples, or bids."),
-    fmt: Format = typer.Option(Format.csv, "--format", help="File format (bids is always TSV + JSON)."),
-    out: Path = typer.Option(None, help="Output file (bids: a folder); default data/<table>.<format>."),
+    table: Table = typer.Argument(
+        ..., help="Table: hits, trials, stable, adaptation, samples, or bids."),
+    fmt: Format = typer.Option(Format.csv, "--format",
+                               help="File format (bids is always TSV + JSON)."),
+    out: Path = typer.Option(None,
+                             help="Output file (bids: a folder); default data/<table>.<format>."),
     db: str = db_option(),
 ) -> None:
     """Export a tidy table (or the BIDS tree); mapping names only after an unblinding."""

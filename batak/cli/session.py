@@ -136,8 +136,9 @@ def run(
     subject: str = typer.Option(..., help="Subject code."),
     section: str = typer.Option(..., help=SECTION_HELP),
     board: str = typer.Option("virtual", help=BOARD_HELP),
-    realtime: bool = typer.Option(False, "--realtime",
-                                  help="With --board virtual: rehearse in real time, keys 1-6 press targets."),
+    realtime: bool = typer.Option(
+        False, "--realtime",
+        help="With --board virtual: rehearse in real time, keys 1-6 press targets."),
     operator: str = typer.Option(None, help="Operator name (default: the login name)."),
     teleop: str = typer.Option("none", help=TELEOP_HELP),
     db: str = db_option(),

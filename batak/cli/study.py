@@ -18,8 +18,10 @@ subject_app = typer.Typer(help="Subjects: add them from subject files or options
 
 def init(
     protocol: str = typer.Option("wang2021", help="Protocol file, or a name under protocols/."),
-    seed: int = typer.Option(None, help="Seed of the allocation and stimuli (default: random, recorded)."),
-    slots: int = typer.Option(6, min=1, max=10_000, help="Allocation slots (subjects) to generate."),
+    seed: int = typer.Option(
+        None, help="Seed of the allocation and stimuli (default: random, recorded)."),
+    slots: int = typer.Option(6, min=1, max=10_000,
+                              help="Allocation slots (subjects) to generate."),
     db: str = db_option(),
 ) -> None:
     """Create a study from a protocol file: records the protocol, blinding key and allocation."""
@@ -168,7 +170,8 @@ def unblind(
 
 def questionnaire(
     subject: str = typer.Option(..., help="Subject code."),
-    answer: list[str] = typer.Option(None, help="KEY=TEXT answers (otherwise asked interactively)."),
+    answer: list[str] = typer.Option(None,
+                                     help="KEY=TEXT answers (otherwise asked interactively)."),
     db: str = db_option(),
 ) -> None:
     """Record the post-robot-section questions' answers for a subject."""

@@ -159,6 +159,6 @@ class Finished:
     status: str  # 'complete' | 'aborted'
 
 
-Action = (Board | Prompt | SwitchMapping | RobotStop | RecordInstruction | RecordCalibration | StartPart
-          | StartTest | StartTrial | RecordStimulus | RecordHit | EndTrial | RecordEvent
-          | Finished)
+Action = (Board | Prompt | SwitchMapping | RobotStop | RecordInstruction | RecordCalibration
+          | StartPart | StartTest | StartTrial | RecordStimulus | RecordHit | EndTrial
+          | RecordEvent | Finished)

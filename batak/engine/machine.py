@@ -338,7 +338,7 @@ class SessionEngine:
             t.lit_at = self.now
             return [ev.Board(m.SetLeds(1 << m.target_index(t.target)))]
         lo, hi = self.timing.delay_s
-        t.delay_us = int(round(t.rng.uniform(lo, hi) * 1e6))
+        t.delay_us = round(t.rng.uniform(lo, hi) * 1e6)
         t.target = spec.targets[int(t.rng.integers(len(spec.targets)))]
         t.onset_us = None
         self.phase = Phase.SCHEDULED
@@ -374,7 +374,7 @@ class SessionEngine:
             return out + self._calibration_step()
         if self.phase is Phase.LIT and self.now >= t.lit_at + self.timing.miss_timeout_s:
             out = self._record_hit(t.target, None, None, None, "miss", t.stimulus - 1)
-            return out + [ev.Board(m.SetLeds(0)), *self._next_stimulus()]
+            return [*out, ev.Board(m.SetLeds(0)), *self._next_stimulus()]
         if self.phase is Phase.SEQ and self.now >= t.lit_at + self.timing.miss_timeout_s:
             out = self._record_hit(t.target, None, None, None, "miss", None)
             return out + self._end_trial(False, "timeout")

@@ -19,7 +19,7 @@ from batak.board import messages as m
 from batak.board.client import BoardClient, BoardReset, LinkDown
 from batak.board.host import FramesLost, Received
 from batak.engine import events as ev
-from batak.engine.machine import SessionEngine, ResumePoint
+from batak.engine.machine import ResumePoint, SessionEngine
 from batak.store.store import Store
 
 POLL_S = 0.02
@@ -175,7 +175,7 @@ class SessionRunner:
             if self.on_action is not None:
                 self.on_action(action)
 
-    def _one(self, a: ev.Action) -> None:  # noqa: PLR0912 - one branch per action type
+    def _one(self, a: ev.Action) -> None:
         s, sid = self.store, self.session_id
         if isinstance(a, ev.Board):
             self.client.command(a.msg)

@@ -27,11 +27,12 @@ from batak.teleop.safety import SafetyEvent, SafetyFlag, SafetyLayer
 from batak.teleop.sources import ReplaySource, SerialLinkageSource, SerialRobotLink, SimulatedPilot
 
 __all__ = [
-    "ArmGeometry", "end_effector", "end_effector_batch", "forward", "forward_batch", "ik_fixed_roll",
-    "ik_position", "ik_position_batch", "jacobian", "swivel_angle", "swivel_angle_batch",
-    "ChainResult", "build_loop", "build_robot", "simulate_chain", "LoopSpec", "TeleopProcess",
-    "SAMPLE_DTYPE", "Sample", "TeleopLoop", "samples_to_array", "MAPPINGS", "JointMapping",
-    "Task3DMapping", "TaskMapping", "make_mapping", "format_offsets", "orientation_offsets",
-    "DEFAULT_RIG", "Rig", "load_rig", "SafetyEvent", "SafetyFlag", "SafetyLayer", "ReplaySource",
-    "SerialLinkageSource", "SerialRobotLink", "SimulatedPilot",
+    "DEFAULT_RIG", "MAPPINGS", "SAMPLE_DTYPE", "ArmGeometry", "ChainResult", "JointMapping",
+    "LoopSpec", "ReplaySource", "Rig", "SafetyEvent", "SafetyFlag", "SafetyLayer", "Sample",
+    "SerialLinkageSource", "SerialRobotLink", "SimulatedPilot", "Task3DMapping", "TaskMapping",
+    "TeleopLoop", "TeleopProcess", "build_loop", "build_robot", "end_effector",
+    "end_effector_batch", "format_offsets", "forward", "forward_batch", "ik_fixed_roll",
+    "ik_position", "ik_position_batch", "jacobian", "load_rig", "make_mapping",
+    "orientation_offsets", "samples_to_array", "simulate_chain", "swivel_angle",
+    "swivel_angle_batch",
 ]

@@ -16,9 +16,9 @@ Frames (right arm; both systems use the same ones, only link lengths differ)::
 O is the shoulder (inertial origin). theta = (t1 yaw about z, t2 roll = abduction, t3 pitch =
 flexion, t4 elbow flexion). R_OD = Rz(t1) Rx(-t2); its columns are x_D, y_D = -n, z_D. At theta = 0
 the arm hangs straight down and D sits L1 to the right of O. t3 > 0 swings the arm forward, t2 > 0
-raises it sideways, t4 > 0 bends the elbow (the human's branch). The *workplane* is the plane through
-D spanned by x_D and z_D; it is perpendicular to OD, so every point W satisfies n . W = L1 and
-|W - D|^2 = |W|^2 - L1^2. That is why a 3-D target fixes the elbow angle and leaves one free
+raises it sideways, t4 > 0 bends the elbow (the human's branch). The *workplane* is the plane
+through D spanned by x_D and z_D; it is perpendicular to OD, so every point W satisfies n . W = L1
+and |W - D|^2 = |W|^2 - L1^2. That is why a 3-D target fixes the elbow angle and leaves one free
 parameter, the swivel of the elbow about the line O-W.
 
 Swivel angle: the angle of E about the axis w = W/|W|, measured from the downward direction
@@ -37,7 +37,8 @@ from batak.errors import ConfigError
 
 _EPS = 1e-9
 _PITCH_LO = -0.5 * math.pi
-"""Pitch angles are returned in [-pi/2, 3pi/2): extension to overhead flexion without a 2 pi jump."""
+"""Pitch angles are returned in [-pi/2, 3pi/2): extension to overhead flexion without a 2 pi
+jump."""
 
 
 @dataclass(frozen=True)
@@ -72,14 +73,16 @@ class ArmGeometry:
 
     @classmethod
     def from_anthropometrics(
-        cls, upper_arm_m: float, forearm_m: float, hand_m: float = 0.0, deltoid_offset_m: float = 0.05
+        cls, upper_arm_m: float, forearm_m: float, hand_m: float = 0.0,
+        deltoid_offset_m: float = 0.05,
     ) -> ArmGeometry:
         """A human arm: the end-effector is the fist centre, half a hand beyond the wrist."""
         return cls(deltoid_offset_m, upper_arm_m, forearm_m + 0.5 * hand_m, math.radians(150.0))
 
     @classmethod
     def from_height(cls, height_m: float) -> ArmGeometry:
-        """Segment lengths from stature with Winter's ratios (upper .186 H, forearm .146 H, hand .108 H)."""
+        """Segment lengths from stature with Winter's ratios (upper .186 H, forearm .146 H,
+        hand .108 H)."""
         return cls.from_anthropometrics(
             0.186 * height_m, 0.146 * height_m, 0.108 * height_m, 0.03 * height_m
         )
@@ -299,7 +302,8 @@ def swivel_basis_batch(W):
     W = np.asarray(W, dtype=float)
     wn = np.linalg.norm(W, axis=-1)
     degenerate = wn < _EPS
-    u = np.where(degenerate[..., None], np.array([1.0, 0.0, 0.0]), W / np.where(degenerate, 1.0, wn)[..., None])
+    u = np.where(degenerate[..., None], np.array([1.0, 0.0, 0.0]),
+                 W / np.where(degenerate, 1.0, wn)[..., None])
     vertical = np.abs(u[..., 2]) >= 0.99
     ref = np.where(vertical[..., None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, -1.0]))
     e1 = ref - np.sum(ref * u, axis=-1, keepdims=True) * u
@@ -330,7 +334,8 @@ def ik_position_batch(geom: ArmGeometry, W, swivel, branch=1.0, yaw_hint=0.0):
     cb, sb = L1 / wn_c, r / wn_c
     psi0 = np.arctan2(Lu * np.sin(g), L1 * sb * (1.0 - Lu * np.cos(g) / np.maximum(r, _EPS)))
     phi = np.asarray(swivel, dtype=float) - psi0
-    n = cb[..., None] * u + sb[..., None] * (np.cos(phi)[..., None] * e1 + np.sin(phi)[..., None] * e2)
+    n = cb[..., None] * u + sb[..., None] * (np.cos(phi)[..., None] * e1
+                                             + np.sin(phi)[..., None] * e2)
     t2 = np.arcsin(np.clip(n[..., 2], -1.0, 1.0))
     t1 = np.arctan2(n[..., 0], -n[..., 1])
     t1 = t1 + 2.0 * np.pi * np.round((np.asarray(yaw_hint) - t1) / (2.0 * np.pi))

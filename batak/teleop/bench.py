@@ -65,7 +65,7 @@ def run_bench(loop_seconds: float = 2.0, rig_path=None) -> dict:
     for name, cls in MAPPINGS.items():
         m = cls(rig.human, rig.robot)
         m.command_batch(arr[:1000])
-        best = min(_timed(lambda: m.command_batch(arr)) for _ in range(3))
+        best = min(_timed(lambda: m.command_batch(arr)) for _ in range(3))  # noqa: B023 - run here
         rates[name] = len(arr) / best
         out[f"batch_samples_per_s_{name}"] = round(rates[name])
     out["batch_samples_per_s"] = round(min(rates.values()))
@@ -74,7 +74,8 @@ def run_bench(loop_seconds: float = 2.0, rig_path=None) -> dict:
     phi_cmd = rig.transmission.phi_from_theta_batch(np.asarray(theta * 4))
     n = len(phi_cmd)
     phi_dot = np.zeros_like(phi_cmd)
-    out["robot_sim_steps_per_s"] = round(n / min(_timed(lambda: robot.simulate(phi_cmd, phi_dot)) for _ in range(2)))
+    out["robot_sim_steps_per_s"] = round(
+        n / min(_timed(lambda: robot.simulate(phi_cmd, phi_dot)) for _ in range(2)))
 
     steps = int(loop_seconds * rig.loop.rate_hz)
     clock = WallClock()
@@ -85,7 +86,8 @@ def run_bench(loop_seconds: float = 2.0, rig_path=None) -> dict:
     out["loop_period_error_us_p99"] = round(float(np.percentile(err, 99)), 2)
     out["loop_overruns"] = loop.overruns
 
-    naive = build_loop(rig, "task3d", _pilot(rig, True, time.perf_counter()), clock, theta0=tuple(theta[0]))
+    naive = build_loop(rig, "task3d", _pilot(rig, True, time.perf_counter()), clock,
+                       theta0=tuple(theta[0]))
     naive.start()
     ticks = []
     T = naive.T

@@ -20,7 +20,8 @@ from batak.teleop.robot_sim import SimulatedRobot
 from batak.teleop.safety import SafetyLayer
 
 
-def build_robot(rig: Rig, theta0=(0.0, 0.0, 0.0, 0.0), rate_hz: float | None = None) -> SimulatedRobot:
+def build_robot(rig: Rig, theta0=(0.0, 0.0, 0.0, 0.0),
+                rate_hz: float | None = None) -> SimulatedRobot:
     return SimulatedRobot(
         rig.controller(), rig.transmission, rate_hz or rig.loop.rate_hz, rig.sim_substeps,
         rig.safety.watchdog_s, theta0,

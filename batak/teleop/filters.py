@@ -47,7 +47,8 @@ class VelocityApproximator:
         return out
 
     def filter_batch(self, x):
-        """Velocities for a whole (N, k) array, state carried in; blockwise closed-form recursion."""
+        """Velocities for a whole (N, k) array, state carried in; blockwise closed-form
+        recursion."""
         x = np.asarray(x, dtype=float)
         if not self.primed:
             self.reset(x[0])
@@ -72,5 +73,6 @@ class VelocityApproximator:
 
     def gain_at(self, freq_hz: float, period_s: float) -> complex:
         """Discrete frequency response at ``freq_hz`` (velocity per unit position amplitude)."""
-        zinv = complex(math.cos(2 * math.pi * freq_hz * period_s), -math.sin(2 * math.pi * freq_hz * period_s))
+        zinv = complex(math.cos(2 * math.pi * freq_hz * period_s),
+                       -math.sin(2 * math.pi * freq_hz * period_s))
         return self.gain * (1 - zinv) / (1 - self.a * zinv)

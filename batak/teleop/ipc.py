@@ -58,7 +58,8 @@ def _make_source(spec: LoopSpec, rig, human):
         return ReplaySource.from_samples(np.load(arg), t0=time.perf_counter())
     if kind == "serial":
         return SerialLinkageSource(open_port(arg), rig.linkage)
-    raise TeleopError(f"unknown source {spec.source!r}; allowed: sim, replay:<file.npy>, serial:<url>")
+    raise TeleopError(
+        f"unknown source {spec.source!r}; allowed: sim, replay:<file.npy>, serial:<url>")
 
 
 def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
@@ -88,7 +89,8 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
             raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>")
         clock = WallClock()
         samples: list = []
-        loop = build_loop(rig, spec.mapping, source, clock, human=human, robot=robot, sink=samples.append)
+        loop = build_loop(rig, spec.mapping, source, clock, human=human, robot=robot,
+                          sink=samples.append)
     except Exception as exc:  # report, do not hang the engine waiting for "ready"
         put(("error", f"{type(exc).__name__}: {exc}"))
         return
@@ -144,7 +146,8 @@ class TeleopProcess:
         ctx = mp.get_context("spawn")
         self._cmd_recv, self._cmd_send = ctx.Pipe(duplex=False)
         self._out = ctx.Queue(maxsize=queue_size)
-        self._proc = ctx.Process(target=_child_main, args=(spec, self._cmd_recv, self._out), daemon=True)
+        self._proc = ctx.Process(target=_child_main, args=(spec, self._cmd_recv, self._out),
+                                 daemon=True)
         self._samples: list[np.ndarray] = []
         self._events: list[dict] = []
         self._health: dict | None = None
@@ -173,7 +176,8 @@ class TeleopProcess:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TeleopError(f"teleop loop did not answer with {sorted(kinds)} within {timeout} s")
+                raise TeleopError(
+                    f"teleop loop did not answer with {sorted(kinds)} within {timeout} s")
             try:
                 msg = self._out.get(timeout=min(left, 0.1))
             except queue.Empty:

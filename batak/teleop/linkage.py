@@ -57,10 +57,12 @@ class Linkage:
     # ------------------------------------------------------------------ encoders
     def q_from_raw(self, raw):
         """Calibrated joint angles (..., 7) from raw encoder angles (rad)."""
-        return wrap(np.asarray(self.signs) * (np.asarray(raw, dtype=float) - np.asarray(self.zeros)))
+        return wrap(np.asarray(self.signs)
+                    * (np.asarray(raw, dtype=float) - np.asarray(self.zeros)))
 
     def raw_from_q(self, q):
-        return np.mod(np.asarray(q, dtype=float) * np.asarray(self.signs) + np.asarray(self.zeros), _TWO_PI)
+        return np.mod(np.asarray(q, dtype=float) * np.asarray(self.signs)
+                      + np.asarray(self.zeros), _TWO_PI)
 
     def q_from_counts(self, counts):
         return self.q_from_raw(np.asarray(counts, dtype=float) * (_TWO_PI / self.counts_per_rev))
@@ -73,7 +75,7 @@ class Linkage:
     def _chain(self, q5):
         """R_HOD and the world axes of the five joints for q (..., 5)."""
         q5 = np.asarray(q5, dtype=float)
-        R = np.broadcast_to(self.R_base, q5.shape[:-1] + (3, 3))
+        R = np.broadcast_to(self.R_base, (*q5.shape[:-1], 3, 3))
         axes = []
         for k in range(5):
             a = np.asarray(self.axes[k], dtype=float)

@@ -54,7 +54,8 @@ class Sample:
 def samples_to_array(samples) -> np.ndarray:
     return np.array(
         [
-            (s.t, s.theta_h, s.human_ee, s.theta_cmd, s.theta_dot_cmd, s.phi, s.robot_ee, s.flags, s.mapping)
+            (s.t, s.theta_h, s.human_ee, s.theta_cmd, s.theta_dot_cmd, s.phi, s.robot_ee, s.flags,
+             s.mapping)
             for s in samples
         ],
         dtype=SAMPLE_DTYPE,
@@ -64,7 +65,8 @@ def samples_to_array(samples) -> np.ndarray:
 class TeleopLoop:
     """One pilot, one robot, one mapping at a time."""
 
-    def __init__(self, rig, mapping, source, robot, clock, sink=None, publish_every=None, human=None):
+    def __init__(self, rig, mapping, source, robot, clock, sink=None, publish_every=None,
+                 human=None):
         self.rig = rig
         self.human = human if human is not None else mapping.human
         self.robot_geom = rig.robot
@@ -126,7 +128,8 @@ class TeleopLoop:
             return cmd
         old = self._blend_from.command(th)
         gap = max(abs(cmd[i] - old[i]) for i in range(4))
-        step = self._blend_step if gap * self._blend_step <= self._blend_max else self._blend_max / gap
+        step = (self._blend_step if gap * self._blend_step <= self._blend_max
+                else self._blend_max / gap)
         self._alpha = min(1.0, self._alpha + step)
         if self._alpha >= 1.0:
             self._blend_from = None
@@ -153,7 +156,8 @@ class TeleopLoop:
             tdot = self.velocity.update(cmd)
         theta, theta_dot, flags = self.safety.filter(t, cmd, tdot, fresh)
         tr = self.transmission
-        return theta, theta_dot, tr.phi_from_theta(theta), tr.phi_dot_from_theta_dot(theta_dot), flags
+        return (theta, theta_dot, tr.phi_from_theta(theta), tr.phi_dot_from_theta_dot(theta_dot),
+                flags)
 
     def start(self) -> None:
         """Align safety and approximator with the robot's present pose before the first tick."""

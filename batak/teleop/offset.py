@@ -79,8 +79,10 @@ def orientation_offsets(human: ArmGeometry, robot: ArmGeometry, rolls_deg=(45.0,
                     "theta_h2_deg": roll_deg,
                     "mapping": name,
                     "offset_3d_deg": round(_angle_between(dh, dr), 3),
-                    "offset_frontal_deg": round(_signed_line_diff(_view_angle(R, 1, 2), _view_angle(H, 1, 2)), 3),
-                    "offset_top_deg": round(_signed_line_diff(_view_angle(R, 0, 1), _view_angle(H, 0, 1)), 3),
+                    "offset_frontal_deg": round(
+                        _signed_line_diff(_view_angle(R, 1, 2), _view_angle(H, 1, 2)), 3),
+                    "offset_top_deg": round(
+                        _signed_line_diff(_view_angle(R, 0, 1), _view_angle(H, 0, 1)), 3),
                     "max_gap_nd": round(float(np.max(np.linalg.norm(R - H, axis=1))), 4),
                 }
             )

@@ -47,8 +47,8 @@ class TargetBoard:
     def centres(self) -> dict[str, tuple[float, float, float]]:
         """Target name -> centre (x, y, z): TL TM TR over BL BM BR."""
         out = {}
-        for row, rname in zip(self.rows_z, "TB"):
-            for col, cname in zip(self.cols_y, "LMR"):
+        for row, rname in zip(self.rows_z, "TB", strict=True):
+            for col, cname in zip(self.cols_y, "LMR", strict=True):
                 out[rname + cname] = (self.plane_x, col, row)
         return out
 
@@ -81,7 +81,7 @@ class _Reader:
     def _fail(self, key: str, expected: str, got) -> ConfigError:
         return ConfigError(f"{self.path}: key {self.prefix}{key}: expected {expected}, got {got!r}")
 
-    def table(self, key: str) -> "_Reader":
+    def table(self, key: str) -> _Reader:
         v = self.data.get(key)
         if not isinstance(v, dict):
             raise self._fail(key, "a table", v)
@@ -89,16 +89,19 @@ class _Reader:
 
     def num(self, key: str, lo: float = -math.inf, hi: float = math.inf, default=None) -> float:
         v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi or not math.isfinite(v):
+        if (isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi
+                or not math.isfinite(v)):
             raise self._fail(key, f"a number in [{lo}, {hi}]", v)
         return float(v)
 
-    def nums(self, key: str, n: int, lo: float = -math.inf, hi: float = math.inf) -> tuple[float, ...]:
+    def nums(self, key: str, n: int, lo: float = -math.inf,
+             hi: float = math.inf) -> tuple[float, ...]:
         v = self.data.get(key)
         if (
             not isinstance(v, list)
             or len(v) != n
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not lo <= x <= hi for x in v)
+            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not lo <= x <= hi
+                   for x in v)
         ):
             raise self._fail(key, f"a list of {n} numbers in [{lo}, {hi}]", v)
         return tuple(float(x) for x in v)
@@ -121,7 +124,8 @@ def _arm(r: _Reader) -> ArmGeometry:
 
 
 def _board(r: _Reader) -> TargetBoard:
-    return TargetBoard(r.num("plane_x_m", 0.05, 2.0), r.nums("cols_y_m", 3, -2, 2), r.nums("rows_z_m", 2, -2, 2))
+    return TargetBoard(r.num("plane_x_m", 0.05, 2.0), r.nums("cols_y_m", 3, -2, 2),
+                       r.nums("rows_z_m", 2, -2, 2))
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
@@ -145,7 +149,8 @@ def load_rig(path: str | Path | None = None) -> Rig:
         lp.num("blend_rate_rad_s", 0.01, 100.0),
     )
     if loop.publish_hz > loop.rate_hz:
-        raise ConfigError(f"{name}: key loop.publish_hz: must not exceed loop.rate_hz ({loop.rate_hz})")
+        raise ConfigError(
+            f"{name}: key loop.publish_hz: must not exceed loop.rate_hz ({loop.rate_hz})")
 
     human = _arm(top.table("human"))
     rob = top.table("robot")
@@ -154,7 +159,8 @@ def load_rig(path: str | Path | None = None) -> Rig:
     tr = rob.table("transmission")
     signs = tr.nums("signs", 4, -1, 1)
     if any(s not in (-1.0, 1.0) for s in signs):
-        raise ConfigError(f"{name}: key robot.transmission.signs: allowed values are 1 and -1, got {list(signs)}")
+        raise ConfigError(f"{name}: key robot.transmission.signs: allowed values are 1 and -1,"
+                          f" got {list(signs)}")
     transmission = Transmission(
         tr.num("differential_ratio", 0.05, 20),
         tr.num("pitch_ratio", 0.05, 20),
@@ -167,7 +173,7 @@ def load_rig(path: str | Path | None = None) -> Rig:
     ac = rob.table("actuators")
     kinds = ac.choices("kind", 4, ACTUATOR_KINDS)
     inertias = ac.nums("link_inertia_kgm2", 4, 0.0, 10.0)
-    actuators = tuple(ACTUATOR_KINDS[k](j) for k, j in zip(kinds, inertias))
+    actuators = tuple(ACTUATOR_KINDS[k](j) for k, j in zip(kinds, inertias, strict=True))
 
     ct = rob.table("control")
     gains = PDGains(ct.nums("kp", 4, 0, 1e4), ct.nums("kd", 4, 0, 1e3))
@@ -197,8 +203,10 @@ def load_rig(path: str | Path | None = None) -> Rig:
 
     lk = top.table("linkage")
     joints = lk.data.get("joint")
-    if not isinstance(joints, list) or len(joints) != 7 or not all(isinstance(j, dict) for j in joints):
-        raise ConfigError(f"{name}: key linkage.joint: expected 7 [[linkage.joint]] tables, got {joints!r}")
+    if (not isinstance(joints, list) or len(joints) != 7
+            or not all(isinstance(j, dict) for j in joints)):
+        raise ConfigError(
+            f"{name}: key linkage.joint: expected 7 [[linkage.joint]] tables, got {joints!r}")
     axes, jsigns, zeros, nominal = [], [], [], []
     for k, j in enumerate(joints):
         jr = _Reader(name, j, f"linkage.joint[{k + 1}].")
@@ -209,7 +217,8 @@ def load_rig(path: str | Path | None = None) -> Rig:
         axes.append(tuple(a / norm for a in ax))
         s = jr.num("sign", -1, 1)
         if s not in (-1.0, 1.0):
-            raise ConfigError(f"{name}: key linkage.joint[{k + 1}].sign: allowed values are 1 and -1, got {s}")
+            raise ConfigError(f"{name}: key linkage.joint[{k + 1}].sign: allowed values are 1"
+                              f" and -1, got {s}")
         jsigns.append(s)
         zeros.append(math.radians(jr.num("zero_deg", -360, 360)))
         nominal.append(math.radians(jr.num("nominal_deg", -180, 180)))

@@ -99,7 +99,8 @@ class SimulatedRobot:
 
     # ---------------------------------------------------------------- fast batch paths
     def simulate(self, phi_cmd, phi_dot_cmd, substeps: int | None = None):
-        """Run N control periods (each ``substeps`` integration steps) from the present state with commands (N, 4) held per period.
+        """Run N control periods (each ``substeps`` integration steps) from the present state
+        with commands (N, 4) held per period.
 
         A tight pure-Python loop over floats (no per-step object or numpy overhead); returns the
         actuator positions and velocities at the end of each period, (N, 4) each, and leaves the
@@ -115,7 +116,7 @@ class SimulatedRobot:
         st = [a.stall_torque for a in acts]
         w0 = [a.no_load_speed for a in acts]
         hJ = [h / j for j in self._J]
-        b, fric = self._b, [h * tc / j for tc, j in zip(self._tc, self._J)]
+        b, fric = self._b, [h * tc / j for tc, j in zip(self._tc, self._J, strict=True)]
         phi, v = list(self.phi), list(self.phi_dot)
         out_p = [None] * len(pc)
         out_v = [None] * len(pc)

@@ -20,7 +20,7 @@ def rx(angle):
     """Rotation about x by ``angle`` (scalar or array) -> (..., 3, 3)."""
     a = np.asarray(angle, dtype=float)
     c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
+    out = np.zeros((*a.shape, 3, 3))
     out[..., 0, 0] = 1.0
     out[..., 1, 1] = c
     out[..., 1, 2] = -s
@@ -33,7 +33,7 @@ def ry(angle):
     """Rotation about y by ``angle`` -> (..., 3, 3)."""
     a = np.asarray(angle, dtype=float)
     c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
+    out = np.zeros((*a.shape, 3, 3))
     out[..., 1, 1] = 1.0
     out[..., 0, 0] = c
     out[..., 0, 2] = s
@@ -46,7 +46,7 @@ def rz(angle):
     """Rotation about z by ``angle`` -> (..., 3, 3)."""
     a = np.asarray(angle, dtype=float)
     c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
+    out = np.zeros((*a.shape, 3, 3))
     out[..., 2, 2] = 1.0
     out[..., 0, 0] = c
     out[..., 0, 1] = -s

@@ -47,7 +47,8 @@ class SafetyLimits:
     def __post_init__(self) -> None:
         for i in range(4):
             if not self.joint_min[i] < self.joint_max[i]:
-                raise ConfigError(f"joint {i + 1}: min {self.joint_min[i]} must be < max {self.joint_max[i]}")
+                raise ConfigError(
+                    f"joint {i + 1}: min {self.joint_min[i]} must be < max {self.joint_max[i]}")
             if self.velocity[i] <= 0 or self.acceleration[i] <= 0:
                 raise ConfigError(f"joint {i + 1}: velocity and acceleration limits must be > 0")
         if self.wall_margin < 0 or self.watchdog_s <= 0:
@@ -109,7 +110,8 @@ class SafetyLayer:
         s2, c2 = math.sin(th[1]), math.cos(th[1])
         s3, c3 = math.sin(th[2]), math.cos(th[2])
         s34, c34 = math.sin(th[2] + th[3]), math.cos(th[2] + th[3])
-        return g.L1 * c2 * s1 + g.upper * (s3 * c1 + c3 * s1 * s2) + g.forearm * (s34 * c1 + c34 * s1 * s2)
+        return (g.L1 * c2 * s1 + g.upper * (s3 * c1 + c3 * s1 * s2)
+                + g.forearm * (s34 * c1 + c34 * s1 * s2))
 
     # ------------------------------------------------------------------ the filter
     def filter(self, t: float, theta_cmd, theta_dot_cmd, fresh: bool = True):
@@ -201,15 +203,20 @@ class SafetyLayer:
         lim = self.limits
         if f is SafetyFlag.JOINT_LIMIT:
             return "; ".join(
-                f"joint {i + 1} command {raw[i]:.3f} rad outside [{lim.joint_min[i]:.3f}, {lim.joint_max[i]:.3f}]"
+                f"joint {i + 1} command {raw[i]:.3f} rad outside"
+                f" [{lim.joint_min[i]:.3f}, {lim.joint_max[i]:.3f}]"
                 for i in js
             )
         if f is SafetyFlag.VELOCITY_LIMIT:
-            return "; ".join(f"joint {i + 1} command rate above {lim.velocity[i]:.2f} rad/s" for i in js)
+            return "; ".join(f"joint {i + 1} command rate above {lim.velocity[i]:.2f} rad/s"
+                             for i in js)
         if f is SafetyFlag.ACCEL_LIMIT:
-            return "; ".join(f"joint {i + 1} command acceleration above {lim.acceleration[i]:.1f} rad/s^2" for i in js)
+            return "; ".join(
+                f"joint {i + 1} command acceleration above {lim.acceleration[i]:.1f} rad/s^2"
+                for i in js)
         if f is SafetyFlag.WORKSPACE_WALL:
-            return f"end-effector command beyond x = {self.wall:.3f} m (target plane + margin); cut back"
+            return (f"end-effector command beyond x = {self.wall:.3f} m (target plane + margin);"
+                    " cut back")
         if f is SafetyFlag.WATCHDOG:
             return f"no fresh command for more than {lim.watchdog_s * 1e3:.0f} ms; holding position"
         if f is SafetyFlag.NON_FINITE:

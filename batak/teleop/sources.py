@@ -84,7 +84,8 @@ class _FrameReader:
 
 
 def encode_linkage_frame(seq: int, t_us: int, counts) -> bytes:
-    return frame_bytes(LINKAGE_FRAME.pack(b"L", seq & 0xFF, t_us & 0xFFFFFFFF, *(int(c) for c in counts)))
+    return frame_bytes(LINKAGE_FRAME.pack(b"L", seq & 0xFF, t_us & 0xFFFFFFFF,
+                                          *(int(c) for c in counts)))
 
 
 def encode_command_frame(seq: int, theta_cmd, theta_dot_cmd) -> bytes:
@@ -128,12 +129,13 @@ class ReplaySource:
         self.t0 = t0
         self.theta_h = [tuple(float(v) for v in row) for row in np.asarray(theta_h, dtype=float)]
         self.repeat = repeat
-        self.span = float(self.times[-1]) + (float(self.times[1] - self.times[0]) if len(self.times) > 1 else 1.0)
+        self.span = float(self.times[-1]) + (float(self.times[1] - self.times[0])
+                                             if len(self.times) > 1 else 1.0)
         self.i = -1
         self.lap = 0
 
     @classmethod
-    def from_samples(cls, samples: np.ndarray, t0: float = 0.0) -> "ReplaySource":
+    def from_samples(cls, samples: np.ndarray, t0: float = 0.0) -> ReplaySource:
         """From a SAMPLE_DTYPE record array (what the loop logged)."""
         return cls(samples["t"], samples["theta_h"], t0)
 
@@ -158,8 +160,9 @@ class SimulatedPilot(ReplaySource):
     """A pilot moving the fist along minimum-jerk reaches, through the real linkage chain.
 
     ``waypoints`` (M, 3) human-frame fist positions, ``durations`` (M-1,) seconds per reach;
-    the elbow keeps ``swivel`` (default ``NATURAL_SWIVEL``). With a ``linkage``, joint angles go through its inverse, encoder
-    quantisation and forward kinematics, exactly as a worn linkage would deliver them.
+    the elbow keeps ``swivel`` (default ``NATURAL_SWIVEL``). With a ``linkage``, joint angles go
+    through its inverse, encoder quantisation and forward kinematics, exactly as a worn linkage
+    would deliver them.
     """
 
     def __init__(self, human: ArmGeometry, waypoints, durations, swivel: float | None = None,
@@ -171,11 +174,11 @@ class SimulatedPilot(ReplaySource):
             swivel = NATURAL_SWIVEL
         segs = []
         for k in range(len(dur)):
-            n = max(2, int(round(dur[k] * rate_hz)))
+            n = max(2, round(dur[k] * rate_hz))
             s = np.arange(n) / n
             m = 10 * s**3 - 15 * s**4 + 6 * s**5
             segs.append(P[k] + m[:, None] * (P[k + 1] - P[k]))
-        nh = int(round(hold_s * rate_hz))
+        nh = round(hold_s * rate_hz)
         segs.append(np.repeat(P[-1:], max(1, nh), axis=0))
         path = np.concatenate(segs)
         theta = arm.ik_position_batch(human, path, np.full(len(path), swivel), 1.0, 0.0)
@@ -199,7 +202,8 @@ class SerialRobotLink:
     def send(self, t: float, theta_cmd, theta_dot_cmd) -> None:
         try:
             self.port.write(encode_command_frame(self.seq, theta_cmd, theta_dot_cmd))
-        except Exception as exc:  # a write timeout must not stall the loop; the robot's watchdog holds
+        # a write timeout must not stall the loop; the robot's watchdog holds
+        except Exception as exc:
             self.write_errors += 1
             if self.write_errors > 100:
                 raise TeleopError(f"robot link keeps failing to write: {exc}") from exc
@@ -244,7 +248,7 @@ class BytePipe:
         self.peer: BytePipe | None = None
 
     @classmethod
-    def pair(cls) -> tuple["BytePipe", "BytePipe"]:
+    def pair(cls) -> tuple[BytePipe, BytePipe]:
         a, b = cls(), cls()
         a.peer, b.peer = b, a
         return a, b

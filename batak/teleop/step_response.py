@@ -67,11 +67,12 @@ def robot_step_responses(rig, amplitudes=(0.3, 0.3, 0.5, 0.5), duration_s: float
                          theta0=(0.0, 0.3, 0.8, 1.0)) -> dict[str, StepMetrics]:
     """Step each robot DoF alone (others held) from ``theta0``; joint-space response metrics."""
     tr = rig.transmission
-    n = int(round(duration_s * rig.loop.rate_hz))
+    n = round(duration_s * rig.loop.rate_hz)
     t = np.arange(1, n + 1) * rig.loop.period_s
     out = {}
     for dof in range(4):
-        robot = SimulatedRobot(rig.controller(), tr, rig.loop.rate_hz, rig.sim_substeps, 1e9, theta0)
+        robot = SimulatedRobot(rig.controller(), tr, rig.loop.rate_hz, rig.sim_substeps, 1e9,
+                               theta0)
         target = list(theta0)
         target[dof] += amplitudes[dof]
         phi_cmd = np.tile(tr.phi_from_theta(target), (n, 1))

@@ -90,7 +90,8 @@ class Transmission:
         nd, s = self.differential_ratio, self.signs
         a, b = s[0] * pd[0] / nd, s[1] * pd[1] / nd
         t3 = s[2] * pd[2] / self.pitch_ratio
-        return (0.5 * (a + b), 0.5 * (a - b), t3, s[3] * pd[3] / self.elbow_ratio - self.elbow_coupling * t3)
+        return (0.5 * (a + b), 0.5 * (a - b), t3,
+                s[3] * pd[3] / self.elbow_ratio - self.elbow_coupling * t3)
 
     # batch paths
     def phi_from_theta_batch(self, theta):

@@ -82,8 +82,9 @@ class FirmwareAdapter:
         while not self._stop.is_set():
             n = len(self.board.input_edges)
             try:
-                self.board.wait_for(lambda: self._stop.is_set() or len(self.board.input_edges) != n,
-                                    timeout=0.5)
+                self.board.wait_for(
+                    lambda: self._stop.is_set() or len(self.board.input_edges) != n,  # noqa: B023
+                    timeout=0.5)
                 if not self._stop.is_set() and self.board.proc is not None:
                     self._presser._arm()
             except (BoardError, OSError, ValueError):

@@ -78,4 +78,4 @@ def run_section(store, client, subject_code: str, section: str, resume: bool = F
     return sid, status
 
 
-__all__ = ["SUBJECTS", "ScriptedSubject", "make_rig", "m", "run_section"]
+__all__ = ["SUBJECTS", "ScriptedSubject", "m", "make_rig", "run_section"]

@@ -38,7 +38,8 @@ def test_odd_subject_counts_as_balanced_as_possible(n):
 
 
 def test_allocation_is_reproducible_from_the_seed():
-    assert allocate(["joint", "task", "task3d"], 6, 42) == allocate(["joint", "task", "task3d"], 6, 42)
+    assert (allocate(["joint", "task", "task3d"], 6, 42)
+            == allocate(["joint", "task", "task3d"], 6, 42))
     keys = {tuple(sorted(allocate(["joint", "task", "task3d"], 6, s)[0].items()))
             for s in range(20)}
     assert len(keys) > 1  # the key really depends on the seed

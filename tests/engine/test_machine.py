@@ -4,7 +4,7 @@ import pytest
 
 from batak.board import messages as m
 from batak.engine import events as ev
-from batak.engine.machine import Phase, SessionEngine, SessionPlan, ResumePoint
+from batak.engine.machine import Phase, ResumePoint, SessionEngine, SessionPlan
 from batak.engine.protocol import StopRule, load_protocol
 from batak.engine.stopping import should_stop
 from batak.errors import EngineError

@@ -60,5 +60,5 @@ def test_missing_file_and_bad_toml(tmp_path: Path):
         load_protocol(tmp_path / "nope.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[study\n")
-    with pytest.raises(ConfigError, match="bad.toml: not valid TOML"):
+    with pytest.raises(ConfigError, match=r"bad\.toml: not valid TOML"):
         load_protocol(bad)

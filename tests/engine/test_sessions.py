@@ -1,6 +1,5 @@
 """Whole sessions on virtual time: virtual board, real codec, real store."""
 
-import numpy as np
 import pytest
 from scipy import stats
 
@@ -31,7 +30,6 @@ def test_counts_targets_and_times(wang_study):
     store, client, _ = wang_study
     trials = store.trials()
     hits = store.hits()
-    stim = store.stimuli()
     assert trials["complete"].all()
     valid = hits[hits["flag"].isna()]
     per_trial = valid.groupby("trial_id").size()

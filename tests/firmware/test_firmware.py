@@ -12,8 +12,13 @@ import pytest
 
 from batak.board import messages as m
 from batak.board.codec import FrameDecoder, encode
-from batak.board.emulated import (CYCLES_PER_US, FIRMWARE_DIR, EmulatedBoard,
-                                  firmware_timing_bench, missing_tools)
+from batak.board.emulated import (
+    CYCLES_PER_US,
+    FIRMWARE_DIR,
+    EmulatedBoard,
+    firmware_timing_bench,
+    missing_tools,
+)
 
 _missing = missing_tools()
 pytestmark = pytest.mark.skipif(
@@ -112,7 +117,7 @@ def test_scheduled_onset_is_stamped_at_the_led_edge(board, host):
         assert isinstance(host.command(m.ScheduleOnset(target, m.OnsetMode.AFTER_NOW, 30_000)).msg,
                           m.Ack)
         onset = host.of(m.Onset, target=target)
-        edge = board.wait_for(lambda: board.led_on_edges(target))[0]
+        edge = board.wait_for(lambda: board.led_on_edges(target))[0]  # noqa: B023
         times.append(onset.msg.time_us)
         cycles.append(edge)
     # board time and LED edge cycles advance together, to within a cycle or two
@@ -132,7 +137,7 @@ def test_hits_at_known_cycles(board, host):
         assert hit.msg.source == src_code
         led = board.led_on_edges(target)[-1]
         press = board.wait_for(lambda: [e.cycle for e in board.input_edges
-                                        if e.target == target and e.value == 1])[-1]
+                                        if e.target == target and e.value == 1])[-1]  # noqa: B023
         error = (hit.msg.time_us - onset.msg.time_us) - (press - led) / CYCLES_PER_US
         assert abs(error) <= 1.0
     # AFTER_HIT: the next onset is timed from the last hit

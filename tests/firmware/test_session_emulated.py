@@ -11,8 +11,14 @@ import numpy as np
 import pytest
 
 from batak.board.client import BoardClient
-from batak.board.emulated import (CYCLES_PER_US, EmulatedBoard, EmulatedClock, EmulatedPort,
-                                  ScriptedPresser, missing_tools)
+from batak.board.emulated import (
+    CYCLES_PER_US,
+    EmulatedBoard,
+    EmulatedClock,
+    EmulatedPort,
+    ScriptedPresser,
+    missing_tools,
+)
 from batak.engine.protocol import load_protocol
 from batak.engine.runner import ScriptedOperator, SessionRunner
 from batak.engine.study import create_study, open_or_resume
@@ -121,7 +127,7 @@ def test_hits_and_onsets_at_timer5_overflows():
             n = len(b.led_on_edges(target))
             client.command(m.ScheduleOnset(target, m.OnsetMode.AT, at_us))
             onset = first(m.Onset)
-            led = b.wait_for(lambda: b.led_on_edges(target)[n:])[0]
+            led = b.wait_for(lambda: b.led_on_edges(target)[n:])[0]  # noqa: B023
             assert onset.time_us == at_us
             assert abs((led - c0) / CYCLES_PER_US - at_us) <= 1.0
             client.command(m.SetLeds(0))

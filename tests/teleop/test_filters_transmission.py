@@ -16,7 +16,8 @@ def measured_gain(freq_hz, period=0.001, cutoff=3.0, seconds=6.0):
     v = np.array([f.update((xi,))[0] for xi in x])
     tail = slice(len(t) // 2, None)  # after the transient
     # least-squares fit of a sinusoid at freq_hz
-    A = np.column_stack([np.sin(2 * math.pi * freq_hz * t[tail]), np.cos(2 * math.pi * freq_hz * t[tail])])
+    A = np.column_stack([np.sin(2 * math.pi * freq_hz * t[tail]),
+                         np.cos(2 * math.pi * freq_hz * t[tail])])
     coef, *_ = np.linalg.lstsq(A, v[tail], rcond=None)
     return np.hypot(*coef) / (2 * math.pi * freq_hz)
 

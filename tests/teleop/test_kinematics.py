@@ -6,7 +6,12 @@ from hypothesis import strategies as st
 
 from batak.teleop import arm
 from batak.teleop.arm import ArmGeometry
-from batak.teleop.rotations import angles_from_rotation, rotation_about, rotation_from_angles, so3_log
+from batak.teleop.rotations import (
+    angles_from_rotation,
+    rotation_about,
+    rotation_from_angles,
+    so3_log,
+)
 
 HUMAN = ArmGeometry(0.05, 0.30, 0.34, math.radians(150))
 ROBOT = ArmGeometry(0.045, 0.19, 0.16, math.radians(140))
@@ -26,7 +31,8 @@ def test_extraction_inverts_rz_rx(a, b):
 @given(yaw, roll, st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3))
 def test_extraction_is_least_squares_projection(a, b, noise):
     """A perturbed matrix projects to the closest family member: no nearby pair is closer."""
-    R = rotation_from_angles(a, b) @ rotation_about(np.array(noise) + [1e-9, 0, 0], np.linalg.norm(noise))
+    R = rotation_from_angles(a, b) @ rotation_about(np.array(noise) + np.array([1e-9, 0, 0]),
+                                                    np.linalg.norm(noise))
     a2, b2 = angles_from_rotation(R)
     best = np.linalg.norm(R - rotation_from_angles(a2, b2))
     for da in (-1e-3, 0, 1e-3):
@@ -64,7 +70,8 @@ def test_batch_kinematics_match_scalar(t1, t2, t3, t4):
     D, E, W = arm.forward(HUMAN, th[0])
     Db, Eb, Wb = arm.forward_batch(HUMAN, th)
     assert np.allclose(Db[0], D) and np.allclose(Eb[0], E) and np.allclose(Wb[0], W)
-    assert math.isclose(arm.swivel_angle_batch(HUMAN, th)[0], arm.swivel_angle(HUMAN, th[0]), abs_tol=1e-9)
+    assert math.isclose(arm.swivel_angle_batch(HUMAN, th)[0], arm.swivel_angle(HUMAN, th[0]),
+                        abs_tol=1e-9)
     sw = arm.swivel_angle(HUMAN, th[0])
     assert np.allclose(arm.ik_position_batch(HUMAN, Wb, [sw], [t4], [t1])[0],
                        arm.ik_position(HUMAN, W, sw, t4, t1), atol=1e-9)
@@ -75,7 +82,8 @@ def test_workplane_invariants():
     th = rng.uniform([-1, -0.3, -0.5, 0], [1, 1.5, 2.5, 2.5], (500, 4))
     D, E, W = arm.forward_batch(HUMAN, th)
     n = D / HUMAN.L1
-    assert np.allclose(np.sum(n * W, axis=1), HUMAN.L1)  # W lies in the plane through D normal to OD
+    # W lies in the plane through D normal to OD
+    assert np.allclose(np.sum(n * W, axis=1), HUMAN.L1)
     assert np.allclose(np.sum(n * E, axis=1), HUMAN.L1)
 
 
@@ -84,14 +92,16 @@ def test_jacobian_matches_finite_differences():
     for th in rng.uniform([-1, -0.3, -0.5, 0], [1, 1.5, 2.5, 2.5], (50, 4)):
         J = arm.jacobian(HUMAN, th)
         h = 1e-6
-        num = np.stack([(np.array(arm.end_effector(HUMAN, th + h * e)) - arm.end_effector(HUMAN, th - h * e)) / (2 * h)
+        num = np.stack([(np.array(arm.end_effector(HUMAN, th + h * e))
+                         - arm.end_effector(HUMAN, th - h * e)) / (2 * h)
                         for e in np.eye(4)], axis=1)
         assert np.allclose(J, num, atol=1e-7)
 
 
 def test_frame_convention_zero_pose_and_signs():
     D, E, W = arm.forward(HUMAN, (0, 0, 0, 0))
-    assert np.allclose(D, (0, -0.05, 0)) and np.allclose(W, (0, -0.05, -0.64))  # hanging, right side
+    # hanging, right side
+    assert np.allclose(D, (0, -0.05, 0)) and np.allclose(W, (0, -0.05, -0.64))
     assert arm.end_effector(HUMAN, (0, 0, math.pi / 2, 0))[0] > 0.6  # pitch forward
     assert arm.end_effector(HUMAN, (0, math.pi / 2, 0, 0))[1] < -0.6  # roll raises sideways (right)
 
@@ -121,7 +131,8 @@ def test_ik_position_any_target_is_finite_and_on_the_shell(x, y, z):
 def test_ik_fixed_roll_reaches_and_keeps_roll():
     th = arm.ik_fixed_roll(HUMAN, arm.end_effector(HUMAN, (0.3, 0.7, 0.9, 1.1)), 0.7, 1.0, 0.3)
     assert math.isclose(th[1], 0.7)
-    assert np.allclose(arm.end_effector(HUMAN, th), arm.end_effector(HUMAN, (0.3, 0.7, 0.9, 1.1)), atol=1e-9)
+    assert np.allclose(arm.end_effector(HUMAN, th), arm.end_effector(HUMAN, (0.3, 0.7, 0.9, 1.1)),
+                       atol=1e-9)
 
 
 def test_so3_log_round_trip():

@@ -34,7 +34,8 @@ def test_loop_on_virtual_clock_publishes_at_200_hz(rig):
     t = np.array([s.t for s in samples])
     assert np.allclose(np.diff(t), 0.005)
     s = samples[-1]
-    assert len(s.theta_h) == 4 and len(s.human_ee) == 3 and len(s.robot_ee) == 3 and s.mapping == "task"
+    assert (len(s.theta_h) == 4 and len(s.human_ee) == 3 and len(s.robot_ee) == 3
+            and s.mapping == "task")
     arr = samples_to_array(samples)
     assert arr["theta_cmd"].shape == (200, 4)
 
@@ -126,7 +127,8 @@ def test_simulate_chain_batch(rig):
         r = simulate_chain(th, name, rig=rig)
         assert r.robot_ee.shape == (len(th), 3) and np.all(np.isfinite(r.robot_ee))
         k = simulate_chain(th, name, rig=rig, dynamics=False)
-        assert np.linalg.norm(r.robot_ee[-1] - k.robot_ee[-1]) < 0.01  # dynamics settle on the command
+        # dynamics settle on the command
+        assert np.linalg.norm(r.robot_ee[-1] - k.robot_ee[-1]) < 0.01
 
 
 def test_robot_sim_batch_equals_step_path(rig):

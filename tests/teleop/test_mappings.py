@@ -10,7 +10,8 @@ from batak.teleop import arm
 from batak.teleop.mappings import MAPPINGS, JointMapping, Task3DMapping, TaskMapping, make_mapping
 from batak.teleop.rotations import rotation_from_angles
 
-theta = st.tuples(st.floats(-1.0, 1.0), st.floats(-0.2, 1.4), st.floats(-0.5, 2.4), st.floats(0.05, 2.4))
+theta = st.tuples(st.floats(-1.0, 1.0), st.floats(-0.2, 1.4), st.floats(-0.5, 2.4),
+                  st.floats(0.05, 2.4))
 
 
 def workplane_of(geom, th):
@@ -41,7 +42,8 @@ def test_hybrid_mapping_is_the_papers_equations(rig, th):
     if r.reach_min + 1e-9 < dist < r.reach_max - 1e-9:
         assert np.allclose(reached, target, atol=1e-9)
     else:  # clamped onto the boundary along the same direction
-        assert math.isclose(np.linalg.norm(reached), min(max(dist, r.reach_min), r.reach_max), abs_tol=1e-9)
+        assert math.isclose(np.linalg.norm(reached), min(max(dist, r.reach_min), r.reach_max),
+                            abs_tol=1e-9)
         assert np.allclose(reached / np.linalg.norm(reached), target / dist, atol=1e-7)
     assert (cmd[3] >= 0) == (th[3] >= 0)  # elbow branch follows the human's
 
@@ -74,8 +76,9 @@ def test_task3d_keeps_swivel_and_scaled_position(rig, th):
     reach = math.sqrt(max(Wt @ Wt - r.L1**2, 0))
     if r.reach_min + 1e-6 < reach < r.reach_max - 1e-6:
         assert np.allclose(arm.end_effector(r, cmd), Wt, atol=1e-9)
-        assert math.isclose(math.remainder(arm.swivel_angle(r, cmd) - arm.swivel_of(E, W), 2 * math.pi), 0,
-                            abs_tol=1e-7)
+        assert math.isclose(
+            math.remainder(arm.swivel_angle(r, cmd) - arm.swivel_of(E, W), 2 * math.pi), 0,
+            abs_tol=1e-7)
     assert all(math.isfinite(v) for v in cmd)
 
 
@@ -105,13 +108,15 @@ def test_registry_and_errors(rig):
 
 
 def test_targets_board_reachable_within_robot_limits(rig):
-    """Every target centre is reachable by the robot with a natural swivel inside its joint limits."""
+    """Every target centre is reachable by the robot with a natural swivel inside its joint
+    limits."""
     lo, hi = np.array(rig.safety.joint_min), np.array(rig.safety.joint_max)
     for name, c in rig.robot_targets.centres().items():
         ok = False
         for sw in np.linspace(-1.2, 0.3, 31):
             th = np.array(arm.ik_position(rig.robot, c, sw, 1.0))
-            if np.allclose(arm.end_effector(rig.robot, th), c, atol=1e-9) and np.all((th >= lo) & (th <= hi)):
+            if (np.allclose(arm.end_effector(rig.robot, th), c, atol=1e-9)
+                    and np.all((th >= lo) & (th <= hi))):
                 ok = True
                 break
         assert ok, name

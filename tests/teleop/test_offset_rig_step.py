@@ -31,7 +31,8 @@ def test_default_rig_loads_and_robot_is_smaller_with_shorter_forearm():
 
 
 def test_rig_errors_name_file_key_and_allowed(tmp_path):
-    text = DEFAULT_RIG.read_text().replace('kind = ["xm540_w270", "xm540_w270"', 'kind = ["xm430", "xm540_w270"')
+    text = DEFAULT_RIG.read_text().replace('kind = ["xm540_w270", "xm540_w270"',
+                                           'kind = ["xm430", "xm540_w270"')
     p = tmp_path / "bad.toml"
     p.write_text(text)
     with pytest.raises(ConfigError) as e:
@@ -39,7 +40,7 @@ def test_rig_errors_name_file_key_and_allowed(tmp_path):
     msg = str(e.value)
     assert str(p) in msg and "robot.actuators.kind" in msg and "mini_cheetah" in msg
     p.write_text(DEFAULT_RIG.read_text().replace("rate_hz = 1000", "rate_hz = 5"))
-    with pytest.raises(ConfigError, match="loop.rate_hz"):
+    with pytest.raises(ConfigError, match=r"loop\.rate_hz"):
         load_rig(p)
     p.write_text("not = [toml")
     with pytest.raises(ConfigError, match="not valid TOML"):
@@ -52,9 +53,11 @@ def test_step_metrics_of_a_known_second_order_response():
     wn, zeta = 40.0, 0.5
     t = np.linspace(0, 1, 20001)
     wd = wn * math.sqrt(1 - zeta**2)
-    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t)
+                                      + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
     m = step_metrics(t, y, 0.0, 1.0)
-    assert math.isclose(m.overshoot, math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel_tol=1e-3)
+    assert math.isclose(m.overshoot, math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)),
+                        rel_tol=1e-3)
     assert math.isclose(m.rise_time, 1.8 / wn * 0.91, rel_tol=0.15)  # textbook approximation
     assert 3.0 / (zeta * wn) * 0.6 < m.settling_time < 4.6 / (zeta * wn) * 1.2
 
@@ -64,6 +67,7 @@ def test_robot_step_responses_and_human_comparison(rig):
     assert set(robot) == {"yaw", "roll", "pitch", "elbow"}
     for m in robot.values():
         assert 0 < m.rise_time < 0.2 and m.overshoot < 0.2
-    slow = {k: [type(v)(v.rise_time * 2, 0.0, v.settling_time * 2, v.amplitude)] for k, v in robot.items()}
+    slow = {k: [type(v)(v.rise_time * 2, 0.0, v.settling_time * 2, v.amplitude)]
+            for k, v in robot.items()}
     cmp = compare_with_human(robot, slow)
     assert all(v["matches_or_beats"] for v in cmp.values())

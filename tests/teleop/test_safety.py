@@ -8,8 +8,9 @@ T = 0.001
 
 
 def layer(**kw):
-    lim = dict(joint_min=(-1.2, -0.2, -0.7, -0.1), joint_max=(1.2, 1.6, 2.8, 2.4), velocity=(3, 3, 20, 25),
-               acceleration=(60, 60, 400, 500), target_plane_x=0.26, wall_margin=0.03, watchdog_s=0.010)
+    lim = dict(joint_min=(-1.2, -0.2, -0.7, -0.1), joint_max=(1.2, 1.6, 2.8, 2.4),
+               velocity=(3, 3, 20, 25), acceleration=(60, 60, 400, 500), target_plane_x=0.26,
+               wall_margin=0.03, watchdog_s=0.010)
     lim.update(kw)
     s = SafetyLayer(SafetyLimits(**lim), ROBOT, T)
     s.reset((0.0, 0.3, 0.5, 1.0), 0.0)
@@ -35,7 +36,8 @@ def test_joint_limit_fires_and_is_logged():
     s = layer(velocity=(1e5,) * 4, acceleration=(1e9,) * 4)
     out, _, flags = s.filter(T, (0.0, 0.3, 0.5, 2.45), (0, 0, 0, 0))
     assert flags & SafetyFlag.JOINT_LIMIT and out[3] == 2.4
-    assert s.events[0].kind == "joint_limit" and s.events[0].joints == (3,) and "joint 4" in s.events[0].reason
+    assert (s.events[0].kind == "joint_limit" and s.events[0].joints == (3,)
+            and "joint 4" in s.events[0].reason)
 
 
 def test_velocity_and_acceleration_limits_fire():
