@@ -5,11 +5,20 @@ approximator -> safety -> IK_phi_theta -> simulated robot), evaluated over array
 
 * stateless stages (IK, mappings, transmission, forward kinematics) are numpy batches;
 * the velocity approximator is its exact linear recursion run by ``scipy.signal.lfilter``;
-* the safety layer is checked in batch for "passes untouched" and the real ``SafetyLayer``
-  runs, step by step, only on the ticks where it intervenes;
-* the robot's PD + friction dynamics (nonlinear, sequential) run per actuator in a tight
-  scalar loop with the arithmetic of ``SimulatedRobot._substep``; stretches where an actuator
-  sticks (friction holds it, which is most of the time at rest) are found in batch and skipped.
+* the safety layer is checked in batch for "passes untouched"; on the ticks where it
+  intervenes (and a few after) ``filter_fresh`` runs step by step: ``SafetyLayer.filter``'s
+  arithmetic without its event log, the real ``filter`` for anything unusual;
+* the robot's PD + friction dynamics run per actuator regime by regime: stretches where
+  an actuator sticks are found in batch and skipped, free stretches (no clamp, constant
+  friction sign: a linear time-invariant system) are solved in batch by ``lfilter`` and
+  verified substep by substep, and only the ticks where the regime changes run the scalar
+  recursion with the arithmetic of ``SimulatedRobot._substep`` (``RobotIntegrator``).
+
+Shared with the stepwise reference (``stepchain``: the real ``TeleopLoop``, ``SafetyLayer``
+and ``SimulatedRobot``): the mappings, IK and forward kinematics, the transmission's
+formulas and the model's parameters. Not shared: the batch forms above, which restate the
+loop's arithmetic (the velocity filter, the limiter, the robot's substep); the fast==stepwise
+test in ``tests/simdriver`` checks them end to end, ``test_fastchain`` stage by stage.
 
 Everything is kept per tick in a sliding window, so the trace can be cut at any future tick
 and recomputed from there when the subject changes its plan (a new stroke).
@@ -23,7 +32,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from batak.teleop import arm
-from batak.teleop.safety import SafetyFlag, SafetyLayer
+from batak.teleop.safety import _WALL_BISECT, SafetyFlag, SafetyLayer
 
 PASS_FLAGS = int(SafetyFlag.JOINT_LIMIT)
 """Flags the batch safety check can raise itself (a clamp); anything else runs the real layer."""
@@ -65,9 +74,35 @@ class RobotIntegrator:
     """``SimulatedRobot``'s physics for arrays of held commands, one actuator at a time.
 
     The four actuators are independent (PD in actuator space, no coupling in the model), so
-    each runs its own scalar recursion; an actuator at rest is checked in batch for how long
-    friction keeps it stuck, and that stretch costs nothing.
+    each runs on its own, regime by regime (``_one``):
+
+    * **stuck**: at v = 0, the stretch during which friction keeps the actuator still is
+      found in batch and costs nothing;
+    * **free**: no torque clamp active and a constant sign s of the pre-friction velocity
+      (s vf > tau_c h / J). There the substep ``vf = v + h (tau - b v) / J; v = vf - s df;
+      phi += h v`` with ``tau = kp (c - phi) + kd (cd - v)`` is a linear time-invariant
+      affine system in (phi, v) driven by (c, cd) and is solved in batch (``_free``): the
+      velocity by ``scipy.signal.lfilter`` (its second-order difference equation, from the
+      2x2 transition matrix by Cayley-Hamilton), the position by a sequential ``cumsum``
+      (the loop's own ``phi += h v``). The regime is then *verified on every substep* from
+      the batched states (the clamp bounds and the friction test, evaluated as the loop
+      evaluates them); the stretch is accepted up to the first tick whose substeps do not
+      all pass;
+    * **everything else** (torque or speed clamp active, friction changing sign or
+      sticking: a few ticks per movement) runs the scalar recursion, ``_scalar_tick``,
+      which is the arithmetic of ``PDController.torque`` + ``SimulatedRobot._substep``.
+
+    The batched free stretches agree with the scalar recursion to rounding (~1e-13 rad over
+    a session; ``tests/simdriver/test_fastchain.py`` compares the two); regime decisions
+    are exact except for states within rounding of a clamp or stick boundary. The stepwise
+    reference (``stepchain`` -> ``TeleopLoop`` -> ``SimulatedRobot``) shares none of this
+    code: it runs the plain scalar physics, so the fast==stepwise test checks the batched
+    dynamics too.
     """
+
+    MAX_BATCH = 4096
+    """Most ticks a free stretch is solved for at once (the rest of the window, up to this:
+    a call costs mostly its fixed numpy overhead at these lengths)."""
 
     def __init__(self, robot) -> None:
         ctl = robot.controller
@@ -81,6 +116,13 @@ class RobotIntegrator:
         self.J = [a.inertia for a in acts]
         self.b = [a.damping for a in acts]
         self.df = [self.h * a.coulomb / a.inertia for a in acts]
+        h = self.h
+        self._g = [h / j for j in self.J]
+        # free regime, per substep: v' = alpha v - beta phi + f(c, cd) - s df
+        self._alpha = [1.0 - g * (kd + b) for g, kd, b in zip(self._g, self.kd, self.b,
+                                                                strict=True)]
+        self._beta = [g * kp for g, kp in zip(self._g, self.kp, strict=True)]
+        self.stats = {"free_ticks": 0, "scalar_ticks": 0, "stuck_ticks": 0, "batches": 0}
 
     def run(self, phi0, v0, pc: np.ndarray, pdc: np.ndarray):
         """States at the start of each of N periods and after the last: (N + 1, 4) twice."""
@@ -88,9 +130,24 @@ class RobotIntegrator:
         phis = np.empty((n + 1, 4))
         vs = np.empty((n + 1, 4))
         for i in range(4):
-            p_out, v_out = self._one(i, float(phi0[i]), float(v0[i]), pc[:, i], pdc[:, i])
-            phis[:, i] = p_out
-            vs[:, i] = v_out
+            self._one(i, float(phi0[i]), float(v0[i]), pc[:, i], pdc[:, i], phis[:, i],
+                      vs[:, i])
+        return phis, vs
+
+    def run_scalar(self, phi0, v0, pc: np.ndarray, pdc: np.ndarray):
+        """The same as ``run`` with the plain scalar recursion on every tick (reference)."""
+        n = len(pc)
+        phis = np.empty((n + 1, 4))
+        vs = np.empty((n + 1, 4))
+        for i in range(4):
+            phi, v = float(phi0[i]), float(v0[i])
+            c_l, cd_l = pc[:, i].tolist(), pdc[:, i].tolist()
+            p_out, v_out = [0.0] * (n + 1), [0.0] * (n + 1)
+            for m in range(n):
+                p_out[m], v_out[m] = phi, v
+                phi, v = self._scalar_tick(i, phi, v, c_l[m], cd_l[m])
+            p_out[n], v_out[n] = phi, v
+            phis[:, i], vs[:, i] = p_out, v_out
         return phis, vs
 
     def _stuck_until(self, i: int, phi: float, c: np.ndarray, cd: np.ndarray) -> int:
@@ -107,49 +164,123 @@ class RobotIntegrator:
         moving = np.flatnonzero((vf > self.df[i]) | (vf < -self.df[i]))
         return int(moving[0]) if len(moving) else len(c)
 
-    def _one(self, i, phi, v, c_arr, cd_arr):
-        n = len(c_arr)
-        c_l, cd_l = c_arr.tolist(), cd_arr.tolist()
-        p_out = [0.0] * (n + 1)
-        v_out = [0.0] * (n + 1)
+    def _scalar_tick(self, i: int, phi: float, v: float, c: float, cd: float):
+        """One control period of actuator i, substep by substep, as the stepwise robot."""
         kp, kd, lim, st, w0 = self.kp[i], self.kd[i], self.lim[i], self.st[i], self.w0[i]
         J, b, df, h = self.J[i], self.b[i], self.df[i], self.h
-        rk, nlim = range(self.substeps), -lim
+        nlim = -lim
+        for _ in range(self.substeps):
+            # the arithmetic of PDController.torque + SimulatedRobot._substep, inlined
+            # (comparisons instead of max/min: the same values, a third of the cost)
+            tau = kp * (c - phi) + kd * (cd - v)
+            w = v / w0
+            lo = st * (-1.0 - w)
+            if lo < nlim:  # noqa: PLR1730 (faster than min/max, same values)
+                lo = nlim
+            hi = st * (1.0 - w)
+            if hi > lim:  # noqa: PLR1730 (faster than min/max, same values)
+                hi = lim
+            if tau < lo:  # noqa: PLR1730 (faster than min/max, same values)
+                tau = lo
+            if tau > hi:  # noqa: PLR1730 (faster than min/max, same values)
+                tau = hi
+            vf = v + h * (tau - b * v) / J
+            v = vf - df if vf > df else (vf + df if vf < -df else 0.0)
+            phi += h * v
+        return phi, v
+
+    def _free_sign(self, i: int, phi: float, v: float, c: float, cd: float) -> float:
+        """+1 or -1 if the next substep is in a free regime (no clamp, friction sign s),
+        else 0 (the scalar recursion takes that tick)."""
+        tau = self.kp[i] * (c - phi) + self.kd[i] * (cd - v)
+        w = v / self.w0[i]
+        st, lim = self.st[i], self.lim[i]
+        if tau < max(-lim, st * (-1.0 - w)) or tau > min(lim, st * (1.0 - w)):
+            return 0.0
+        vf = v + self.h * (tau - self.b[i] * v) / self.J[i]
+        df = self.df[i]
+        return 1.0 if vf > df else (-1.0 if vf < -df else 0.0)
+
+    def _free(self, i: int, phi0: float, v0: float, s: float, c: np.ndarray, cd: np.ndarray):
+        """Solve the free regime with friction sign s over the ticks of ``c``, verify it.
+
+        Returns (A, phi, v): the number of leading ticks whose every substep passed the
+        regime checks, and the states at every substep boundary (len S * len(c) + 1); the
+        states at the start of ticks 0..A are ``phi[::S][:A + 1]``.
+        """
+        S = self.substeps
+        kp, kd, h, g = self.kp[i], self.kd[i], self.h, self._g[i]
+        alpha, beta, df = self._alpha[i], self._beta[i], self.df[i]
+        if S != 1:
+            c = np.repeat(c, S)
+            cd = np.repeat(cd, S)
+        # in coordinates relative to phi0 (better conditioned); input per substep
+        f = g * (kp * (c - phi0) + kd * cd) - s * df
+        # v[n+1] = t v[n] - alpha v[n-1] + f[n] - f[n-1]  (t = trace, alpha = det of the
+        # 2x2 substep matrix), with the filter state that encodes (phi0, v0)
+        t = 1.0 - h * beta + alpha
+        zi = np.array([alpha * v0, -alpha * v0])
+        v_next, _ = lfilter(_B_FREE, np.array([1.0, -t, alpha]), f, zi=zi)
+        nsub = len(f)
+        vs = np.empty(nsub + 1)
+        vs[0] = v0
+        vs[1:] = v_next
+        steps = h * vs
+        steps[0] = phi0
+        phis = np.cumsum(steps)
+        # verify the regime on every substep, from the state before it (the loop's tests)
+        p, vv = phis[:-1], vs[:-1]
+        tau = kp * (c - p) + kd * (cd - vv)
+        w = vv / self.w0[i]
+        st, lim = self.st[i], self.lim[i]
+        ok = (tau >= np.maximum(-lim, st * (-1.0 - w))) & (tau <= np.minimum(lim, st * (1.0 - w)))
+        vf = vv + h * (tau - self.b[i] * vv) / self.J[i]
+        ok &= (vf > df) if s > 0 else (vf < -df)
+        bad = np.flatnonzero(~ok)
+        a = (int(bad[0]) if len(bad) else nsub) // S
+        return a, phis, vs
+
+    def _one(self, i, phi, v, c_arr, cd_arr, p_out, v_out):
+        """Actuator i over the ticks of ``c_arr``: fills p_out, v_out (len n + 1)."""
+        n = len(c_arr)
+        c_l, cd_l = c_arr.tolist(), cd_arr.tolist()
+        S = self.substeps
+        st = self.stats
+        batch = self.MAX_BATCH
         m = 0
         while m < n:
             if v == 0.0:
                 run = self._stuck_until(i, phi, c_arr[m:], cd_arr[m:])
                 if run:
-                    for j in range(m, m + run):
-                        p_out[j] = phi
-                        v_out[j] = 0.0
+                    p_out[m:m + run] = phi
+                    v_out[m:m + run] = 0.0
                     m += run
+                    st["stuck_ticks"] += run
                     continue
+            s = self._free_sign(i, phi, v, c_l[m], cd_l[m])
+            if s:
+                L = min(n - m, batch)
+                a, phis, vs = self._free(i, phi, v, s, c_arr[m:m + L], cd_arr[m:m + L])
+                st["batches"] += 1
+                if a:
+                    p_out[m:m + a] = phis[:S * a:S]
+                    v_out[m:m + a] = vs[:S * a:S]
+                    phi, v = float(phis[S * a]), float(vs[S * a])
+                    m += a
+                    st["free_ticks"] += a
+                if a == L:
+                    continue
+            # a tick that leaves (or is not in) a free regime: the scalar recursion
             p_out[m] = phi
             v_out[m] = v
-            c, cd = c_l[m], cd_l[m]
-            for _ in rk:
-                # the arithmetic of PDController.torque + SimulatedRobot._substep, inlined
-                # (comparisons instead of max/min: the same values, a third of the cost)
-                tau = kp * (c - phi) + kd * (cd - v)
-                w = v / w0
-                lo = st * (-1.0 - w)
-                if lo < nlim:
-                    lo = nlim
-                hi = st * (1.0 - w)
-                if hi > lim:
-                    hi = lim
-                if tau < lo:
-                    tau = lo
-                if tau > hi:
-                    tau = hi
-                vf = v + h * (tau - b * v) / J
-                v = vf - df if vf > df else (vf + df if vf < -df else 0.0)
-                phi += h * v
+            phi, v = self._scalar_tick(i, phi, v, c_l[m], cd_l[m])
+            st["scalar_ticks"] += 1
             m += 1
         p_out[n] = phi
         v_out[n] = v
-        return p_out, v_out
+
+
+_B_FREE = np.array([1.0, -1.0])
 
 
 def wall_x_batch(robot: arm.ArmGeometry, th: np.ndarray) -> np.ndarray:
@@ -203,13 +334,82 @@ def safety_batch(layer: SafetyLayer, t: np.ndarray, cmd: np.ndarray, tdot: np.nd
         clean = 0
         k = j
         while k < n and clean < RESYNC_TICKS:
-            th, tdd, f = layer.filter(float(t[k]), cmd[k].tolist(), tdot[k].tolist(), True)
+            th, tdd, f = filter_fresh(layer, float(t[k]), cmd[k].tolist(), tdot[k].tolist())
             out_th[k], out_td[k], flags[k] = th, tdd, f
             vprev[k] = layer.v_prev
             clean = clean + 1 if not f & ~PASS_FLAGS else 0
             k += 1
         p = k
     return out_th, out_td, flags, vprev
+
+
+def filter_fresh(layer: SafetyLayer, t: float, theta_cmd, theta_dot_cmd):
+    """``layer.filter(t, theta_cmd, theta_dot_cmd, fresh=True)`` without its event log.
+
+    The fast path's safety layer is private to the chain (its events and counts are never
+    read), and in simulation every command is fresh and nothing e-stops, so only the
+    limiter's arithmetic matters: copied here from ``SafetyLayer.filter`` operation for
+    operation (the same values), with plain ints for the flags instead of ``IntFlag``
+    objects, a fifth of the cost. Anything off that path (a non-finite command, an e-stop, a
+    stale command) goes to the real ``filter``.
+    """
+    lim = layer.limits
+    isfinite = math.isfinite
+    # fresh and finite: last_fresh_t = t, so the watchdog cannot trip
+    if layer.estopped or not all(
+            isfinite(theta_cmd[i]) and isfinite(theta_dot_cmd[i]) for i in range(4)):
+        return layer.filter(t, theta_cmd, theta_dot_cmd, True)
+    layer.last_fresh_t = t
+    flags = 0
+    T = layer.T
+    prev, vp = layer.prev, layer.v_prev
+    cand = [0.0] * 4
+    tdot = [0.0] * 4
+    jmin, jmax, vel, acc = lim.joint_min, lim.joint_max, lim.velocity, lim.acceleration
+    for i in range(4):
+        x = theta_cmd[i]
+        if x < jmin[i] or x > jmax[i]:
+            flags |= _JOINT
+            x = jmin[i] if x < jmin[i] else jmax[i]
+        e = x - prev[i]
+        v = e / T
+        vmax, dv = vel[i], acc[i] * T
+        if abs(v) > vmax or abs(v - vp[i]) > dv:
+            if abs(v) > vmax:
+                flags |= _VEL
+            brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
+            mag = min(vmax, brake, abs(v))
+            v_lim = math.copysign(mag, e)
+            slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
+            if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
+                flags |= _ACC
+                v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
+            v = v_lim
+            x = prev[i] + v * T
+        cand[i] = x
+        td = theta_dot_cmd[i]
+        tdot[i] = vmax if td > vmax else (max(td, -vmax))
+    if layer.wall_x(cand) > layer.wall:
+        flags |= _WALL
+        lo, hi = 0.0, 1.0
+        if layer.wall_x(prev) > layer.wall:
+            hi = 0.0
+        for _ in range(_WALL_BISECT if hi > 0 else 0):
+            mid = 0.5 * (lo + hi)
+            if layer.wall_x([prev[i] + mid * (cand[i] - prev[i]) for i in range(4)]) > layer.wall:
+                hi = mid
+            else:
+                lo = mid
+        cand = [prev[i] + lo * (cand[i] - prev[i]) for i in range(4)]
+        tdot = [0.0] * 4
+    layer.v_prev = [(cand[i] - prev[i]) / T for i in range(4)]
+    layer.prev = cand
+    layer._active = flags
+    return tuple(cand), tuple(tdot), flags
+
+
+_JOINT, _VEL = int(SafetyFlag.JOINT_LIMIT), int(SafetyFlag.VELOCITY_LIMIT)
+_ACC, _WALL = int(SafetyFlag.ACCEL_LIMIT), int(SafetyFlag.WORKSPACE_WALL)
 
 
 class Blend:
@@ -262,6 +462,6 @@ def inside_targets(positions: np.ndarray, radii_mm: np.ndarray, p: np.ndarray) -
     return d <= radii_mm[None, :]
 
 
-__all__ = ["Blend", "RobotIntegrator", "approximator_batch", "inside_targets", "math",
+__all__ = ["Blend", "RobotIntegrator", "approximator_batch", "filter_fresh", "inside_targets",
            "phi_dot_from_theta_dot", "phi_from_theta", "safety_batch", "theta_from_phi",
            "wall_x_batch"]

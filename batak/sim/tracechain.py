@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from batak.board import messages as m
-from batak.engine.machine import Phase
 from batak.sim import fastchain as fc
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
@@ -26,7 +25,53 @@ SETTLE_TICKS = 300
 (planned after the last one) cuts the trace there and the rest would be thrown away."""
 MIN_TICKS = 1000
 FIELDS = {"fist": 3, "theta_h": 4, "human_ee": 3, "cmd": 4, "tdot": 4, "phi": 4, "v": 4,
-          "z": 4, "vprev": 4, "robot_ee": 3, "striker": 3, "flags": 0, "inside": 6, "alpha": 0}
+          "z": 4, "vprev": 4, "robot_ee": 3, "striker": 3, "flags": 0, "inside": 6, "alpha": 0,
+          "row": 23}
+"""Per-tick window fields; ``row`` is the sample row's values (SAMPLE_COLUMNS less flags),
+built once per computed tick so a 200 Hz read is one fancy index."""
+TRIM_TICKS = 4096
+"""The window's consumed head is dropped once it is this long (not on every read)."""
+
+
+class Window:
+    """Per-tick arrays with room to grow: appending a chunk copies the chunk only (not the
+    whole window, as ``np.concatenate`` would), ``truncate`` is free, and dropping the
+    consumed head moves the live part once. ``win[key]`` is a view of the valid ticks."""
+
+    def __init__(self, spec: dict) -> None:
+        self.spec = spec
+        self.n = 0
+        self.cap = 0
+        self.buf = {}
+        self._grow(8192)
+
+    def _grow(self, cap: int) -> None:
+        new = {k: np.empty((cap, w) if w else cap, dt) for k, (w, dt) in self.spec.items()}
+        for k, a in self.buf.items():
+            new[k][:self.n] = a[:self.n]
+        self.buf, self.cap = new, cap
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.buf[key][:self.n]
+
+    def __iter__(self):
+        return iter(self.buf)
+
+    def append(self, arrays: dict) -> None:
+        m = len(arrays["flags"])
+        if self.n + m > self.cap:
+            self._grow(max(2 * self.cap, self.n + m))
+        for k, a in arrays.items():
+            self.buf[k][self.n:self.n + m] = a
+        self.n += m
+
+    def truncate(self, n: int) -> None:
+        self.n = min(self.n, n)
+
+    def drop_head(self, cut: int) -> None:
+        for a in self.buf.values():
+            a[:self.n - cut] = a[cut:self.n]
+        self.n -= cut
 
 
 class FastChain:
@@ -36,9 +81,8 @@ class FastChain:
         self.ctx = ctx
         self.rate = RATE_HZ
         self.kw = self.H = ctx.k0
-        self.win = {k: np.empty((0, n)) if n else np.empty(0) for k, n in FIELDS.items()}
-        self.win["inside"] = np.empty((0, 6), bool)
-        self.win["flags"] = np.empty(0, np.uint32)
+        self.win = Window({**{k: (n, float) for k, n in FIELDS.items()},
+                           "inside": (6, bool), "flags": (0, np.uint32)})
         self.inside = np.zeros(6, bool)
         self.live: dict[int, int] = {}  # scheduled item id -> tick
         self._ids = 0
@@ -77,8 +121,7 @@ class FastChain:
         t = np.arange(ka, kb) / self.rate
         n = len(t)
         fist = ctx.plan.positions(t)
-        th = arm.ik_position_batch(ctx.human, fist, np.full(n, NATURAL_SWIVEL), 1.0, 0.0)
-        hee = arm.end_effector_batch(ctx.human, th)
+        th, hee = self._human_ik(fist)
         out = {"fist": fist, "theta_h": th, "human_ee": hee}
         if not self.robot:
             nan4, nan3 = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
@@ -103,12 +146,38 @@ class FastChain:
         radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
         inside = fc.inside_targets(ctx.board.positions, radii, out["striker"])
         out["inside"] = inside
+        row = np.empty((n, 23))
+        row[:, 0] = t
+        col = 1
+        for key in ("theta_h", "human_ee", "cmd", "tdot", "phi", "robot_ee"):
+            a = out[key]
+            row[:, col:col + a.shape[1]] = a
+            col += a.shape[1]
+        out["row"] = row
         self._edges(ka, inside)
-        for key, arr in out.items():
-            self.win[key] = np.concatenate([self.win[key], arr])
+        self.win.append(out)
         self.H = kb
         self._schedule_wake()
         self._scan()
+
+    def _human_ik(self, fist: np.ndarray):
+        """Human IK (natural swivel) and end-effector per tick, computed once per distinct
+        fist position: a resting fist (most of a session) repeats the same row, and a
+        repeated input gives the same output, so it is filled forward."""
+        human = self.ctx.human
+        n = len(fist)
+        new = np.empty(n, bool)
+        new[0] = True
+        np.any(fist[1:] != fist[:-1], axis=1, out=new[1:])
+        idx = np.flatnonzero(new)
+        if len(idx) > n // 2:
+            th = arm.ik_position_batch(human, fist, np.full(n, NATURAL_SWIVEL), 1.0, 0.0)
+            return th, arm.end_effector_batch(human, th)
+        th_u = arm.ik_position_batch(human, fist[idx], np.full(len(idx), NATURAL_SWIVEL),
+                                     1.0, 0.0)
+        hee_u = arm.end_effector_batch(human, th_u)
+        which = np.cumsum(new) - 1
+        return th_u[which], hee_u[which]
 
     def _edges(self, ka: int, inside: np.ndarray) -> None:
         prev = np.vstack([self.inside[None], inside[:-1]])
@@ -199,8 +268,6 @@ class FastChain:
             return
         k = max(k, self.kw + 2)
         i = k - self.kw
-        for key in self.win:
-            self.win[key] = self.win[key][:i + 1]
         w = self.win
         if self.robot:
             self.z = w["z"][i].copy()
@@ -215,8 +282,7 @@ class FastChain:
                 self.blend = fc.Blend(pair[0], pair[1], self.blend_step, self.blend_max, alpha) \
                     if alpha < 1.0 else None
         self.inside = w["inside"][i - 1].copy()
-        for key in self.win:
-            self.win[key] = self.win[key][:i]
+        self.win.truncate(i)
         for item, kk in list(self.live.items()):
             if kk >= k:
                 del self.live[item]
@@ -237,23 +303,25 @@ class FastChain:
 
     def rows(self, k_lo: int, k_hi: int):
         self.ensure(k_hi)
-        k0, kw, w = self.ctx.k0, self.kw, self.win
-        first = k_lo + 1 + ((k0 + 4 - (k_lo + 1)) % 5)
-        pub = np.arange(first, k_hi + 1, 5)
+        kw, w = self.kw, self.win
+        first = k_lo + 1 + ((self.ctx.k0 + 4 - (k_lo + 1)) % 5)
         out = None
-        if len(pub):
-            i = pub - kw
-            flags = np.zeros(len(pub), np.uint32)
-            for back in range(5):
-                j = np.maximum(i - back, max(k0 - kw, 0))
-                flags |= w["flags"][j]
-            out = np.column_stack([pub / self.rate, w["theta_h"][i], w["human_ee"][i], w["cmd"][i],
-                                   w["tdot"][i], w["phi"][i], w["robot_ee"][i],
-                                   flags.astype(float)])
+        if first <= k_hi:
+            # rows every 5th tick; a row's flags are the OR over its tick and the 4 before
+            # (ticks before the session's first one, window index < 0, count as no flags)
+            cnt = (k_hi - first) // 5 + 1
+            i0 = first - kw
+            i1 = i0 + 5 * (cnt - 1)
+            out = np.empty((cnt, 24))
+            out[:, :23] = w["row"][i0:i1 + 1:5]
+            lo = i0 - 4
+            f = w["flags"]
+            seg = f[lo:i1 + 1] if lo >= 0 else np.concatenate([np.zeros(-lo, f.dtype),
+                                                                f[:i1 + 1]])
+            out[:, 23] = np.bitwise_or.reduce(seg.reshape(cnt, 5), axis=1)
         cut = max(k_hi - 8, self.kw) - self.kw
-        if cut > 0:
-            for key in self.win:
-                self.win[key] = self.win[key][cut:]
+        if cut >= TRIM_TICKS:
+            self.win.drop_head(cut)
             self.kw += cut
         return out
 
