@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -89,6 +90,66 @@ def _json_value(v):
     return v.item() if hasattr(v, "item") else v
 
 
+_CSV_SPECIAL = (",", '"', "\n", "\r")
+CSV_CHUNK_ROWS = 100_000
+
+
+def _needs_quote(text: str) -> bool:
+    return text == "" or any(ch in text for ch in _CSV_SPECIAL) or text != text.strip()
+
+
+def _csv_cells(col: pd.Series) -> list[str] | None:
+    """A column's CSV text as ``to_csv(na_rep="")`` writes it, or None if it needs quoting."""
+    dtype = col.dtype
+    if dtype == "float64":
+        vals = col.to_numpy()
+        cells = list(map(repr, vals.tolist()))  # numpy's str of a float64 is its repr
+        for i in np.flatnonzero(np.isnan(vals)).tolist():
+            cells[i] = ""
+        return cells
+    if isinstance(dtype, pd.BooleanDtype):
+        return col.map({True: "True", False: "False"}).astype(object).where(
+            col.notna(), "").tolist()
+    if isinstance(dtype, pd.Int64Dtype):
+        mask = col.isna().to_numpy()
+        cells = list(map(str, col.to_numpy(dtype="int64", na_value=0).tolist()))
+        for i in np.flatnonzero(mask).tolist():
+            cells[i] = ""
+        return cells
+    if isinstance(dtype, pd.StringDtype):
+        mask = col.isna().to_numpy()
+        cells = col.astype(object).tolist()
+        for i in np.flatnonzero(mask).tolist():
+            cells[i] = ""
+        uniq = set(cells)
+        uniq.discard("")
+        return None if any(_needs_quote(u) for u in uniq) else cells
+    return None
+
+
+def write_csv(df: pd.DataFrame, path: Path) -> None:
+    """``df.to_csv(path, index=False, na_rep="", lineterminator="\\n")``, byte for byte, faster.
+
+    Columns are turned into text in one pass each (floats by their repr, as pandas does);
+    any frame with a cell that would need quoting goes to pandas' own writer.
+    """
+    cols = list(df.columns)
+    if len(cols) < 2 or any(_needs_quote(str(c)) for c in cols):
+        df.to_csv(path, index=False, na_rep="", lineterminator="\n")
+        return
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(map(str, cols)) + "\n")
+        for lo in range(0, len(df), CSV_CHUNK_ROWS):
+            chunk = df.iloc[lo:lo + CSV_CHUNK_ROWS]
+            cells = [_csv_cells(chunk[c]) for c in cols]
+            if any(c is None for c in cells):
+                fh.close()
+                df.to_csv(path, index=False, na_rep="", lineterminator="\n")
+                return
+            fh.write("\n".join(map(",".join, zip(*cells, strict=True))))
+            fh.write("\n")
+
+
 def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]:
     """Write one conformed table atomically; returns the files written."""
     if fmt not in FORMATS:
@@ -96,7 +157,7 @@ def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]
     if fmt == "csv":
         side = sidecar_path(out)
         with atomic_path(out) as tmp, atomic_path(side) as tmp_side:
-            df.to_csv(tmp, index=False, na_rep="", lineterminator="\n")
+            write_csv(df, tmp)
             tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         return [out, side]
     if fmt == "parquet":

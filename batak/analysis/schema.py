@@ -155,6 +155,8 @@ def conform(df: pd.DataFrame, name: str) -> pd.DataFrame:
             values = pd.array(pd.to_numeric(values, errors="coerce"), dtype="Int64")
         elif kind == "bool":
             values = pd.array(values.astype(object).where(values.notna(), None), dtype="boolean")
+        elif isinstance(values.dtype, pd.StringDtype):  # already text: a vectorised cast
+            values = values.astype(DTYPES["str"]).array
         else:
             values = pd.array(values.astype(object).where(values.notna(), None), dtype="string")
         out[col] = values

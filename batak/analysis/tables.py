@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from batak.analysis.learning import detect_adaptation, fit_learning_curve
-from batak.analysis.load import StudyData
+from batak.analysis.load import HUMAN_MAPPING, StudyData
 from batak.analysis.schema import conform
 
 COMBO_KEYS = ["subject", "section", "mapping", "test"]
@@ -231,16 +231,16 @@ def samples_table(
     """Samples with context, the trial they fall in, and nondimensional end-effector columns."""
     s = samples.copy()
     sessions = data.sessions.set_index("session_id")
-    s["subject"] = s["session_id"].map(sessions["subject"])
-    s["section"] = s["session_id"].map(sessions["section"])
+    s["subject"] = _map_few(s["session_id"], sessions["subject"])
+    s["section"] = _map_few(s["session_id"], sessions["section"])
     parts = data.trials.drop_duplicates("part_id").set_index("part_id")
-    s["part"] = s["part_id"].map(parts["part_index"]) if len(parts) else pd.NA
+    s["part"] = _map_few(s["part_id"], parts["part_index"]) if len(parts) else pd.NA
     codes = (
-        s["part_id"].map(parts["mapping_code"])
+        _map_few(s["part_id"], parts["mapping_code"])
         if len(parts)
         else pd.Series([None] * len(s), dtype=object)
     )
-    s["mapping"] = [data.label(sec, c) for sec, c in zip(s["section"], codes, strict=True)]
+    s["mapping"] = _labels(data, s["section"], codes)
     s = _assign_trials(s, trial_windows(data) if windows_ is None else windows_)
     arm = s["subject"].map(data.subjects.set_index("subject")["arm_length_m"]).astype(float)
     for a in "xyz":
@@ -249,27 +249,57 @@ def samples_table(
     return conform(s, "samples")
 
 
+def _map_few(keys: pd.Series, mapping: pd.Series) -> pd.Series:
+    """``keys.map(mapping)`` for many rows with few distinct keys: map the distinct ones."""
+    idx, uniq = pd.factorize(keys, use_na_sentinel=True)
+    mapped = pd.Series(uniq, dtype=object).map(mapping)
+    out = mapped.take(np.where(idx < 0, 0, idx)) if len(mapped) else keys.map(mapping)
+    out = out.set_axis(keys.index)
+    if (idx < 0).any():
+        out[idx < 0] = keys.map(mapping)[idx < 0]
+    return out
+
+
+def _labels(data: StudyData, section: pd.Series, codes: pd.Series) -> pd.Series:
+    """``data.label`` for many rows at once: one call per distinct code."""
+    codes = pd.Series(np.asarray(codes, dtype=object), index=section.index)
+    present = codes.notna()
+    uniq = pd.unique(codes[present])
+    lookup = {c: data.label("robot", c) for c in uniq}
+    out = codes.map(lookup).astype(object)
+    human = (section.astype(object) == "human").to_numpy(dtype=bool)
+    out[human | ~present.to_numpy()] = HUMAN_MAPPING
+    return out
+
+
 def _assign_trials(s: pd.DataFrame, win: pd.DataFrame) -> pd.DataFrame:
     """The trial (and its test) whose [start_s, end_s] holds each sample, else empty."""
     s = s.reset_index(drop=True)
     s["test"], s["trial"] = None, pd.NA
     if not len(s) or not len(win):
         return s
-    order = s.sort_values("t_s").reset_index()
-    order["session_id"] = order["session_id"].astype(object)
-    w = win.sort_values("start_s")[["session_id", "start_s", "end_s", "test", "trial"]].copy()
-    w["session_id"] = w["session_id"].astype(object)
-    m = pd.merge_asof(
-        order[["index", "t_s", "session_id"]],
-        w,
-        left_on="t_s",
-        right_on="start_s",
-        by="session_id",
-        direction="backward",
-    )
-    inside = m["t_s"] <= m["end_s"]
-    m.loc[~inside, ["test", "trial"]] = [None, np.nan]
-    m = m.set_index("index")
-    s["test"] = m["test"].reindex(s.index).astype(object)
-    s["trial"] = m["trial"].reindex(s.index)
+    w = win.sort_values("start_s")[["session_id", "start_s", "end_s", "test", "trial"]]
+    w = w.reset_index(drop=True)
+    sess = s["session_id"].astype(object).to_numpy()
+    wsess = w["session_id"].astype(object).to_numpy()
+    t = s["t_s"].to_numpy(dtype=float)
+    hit = np.full(len(s), -1, dtype=np.int64)
+    for sid in pd.unique(wsess):
+        rows = np.flatnonzero(sess == sid)
+        if not len(rows):
+            continue
+        cand = np.flatnonzero(wsess == sid)  # in start_s order, as merge_asof takes them
+        starts = w["start_s"].to_numpy(dtype=float)[cand]
+        ends = w["end_s"].to_numpy(dtype=float)[cand]
+        k = np.searchsorted(starts, t[rows], side="right") - 1
+        ok = k >= 0
+        ok[ok] = t[rows][ok] <= ends[k[ok]]
+        hit[rows[ok]] = cand[k[ok]]
+    inside = hit >= 0
+    test = np.full(len(s), None, dtype=object)
+    test[inside] = w["test"].astype(object).to_numpy()[hit[inside]]
+    trial = np.full(len(s), np.nan)
+    trial[inside] = pd.to_numeric(w["trial"], errors="coerce").to_numpy(dtype=float)[hit[inside]]
+    s["test"] = pd.Series(test, index=s.index, dtype=object)
+    s["trial"] = trial
     return s
