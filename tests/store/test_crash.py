@@ -56,7 +56,9 @@ def test_hits_survive_sigkill(study: Store, store_url: str) -> None:
     with open_store(store_url) as reopened:
         assert reopened.integrity_check() == "ok"
         hits = reopened.hits(session_id=session_id)
-        assert acknowledged <= len(hits) <= acknowledged + 1
+        # every acknowledged hit survived; the child may have committed more before the
+        # kill landed (the pipe and the scheduler decide how many), never fewer
+        assert len(hits) >= acknowledged
         assert hits["board_us"].tolist() == [n * 1000 for n in range(1, len(hits) + 1)]
         (test,) = reopened.session_progress(session_id).parts[0].tests
         assert test.ended == tuple(range(1, len(test.ended) + 1))
