@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import getpass
+from typing import Annotated
 
 import typer
 
-from batak.cli.common import console, db_option, open_db
+from batak.cli.common import DB_HELP, console, open_db
 from batak.errors import ConfigError, StoreError
 
 SECTION_HELP = "Section: human or robot."
@@ -132,45 +133,35 @@ def _session(subject: str, section: str, board: str, db: str | None, operator: s
     console.print(f"Session {sid}: {status}. Data in {store.where}.")
 
 
-def run(
-    subject: str = typer.Option(..., help="Subject code."),
-    section: str = typer.Option(..., help=SECTION_HELP),
-    board: str = typer.Option("virtual", help=BOARD_HELP),
-    realtime: bool = typer.Option(
-        False, "--realtime",
-        help="With --board virtual: rehearse in real time, keys 1-6 press targets."),
-    operator: str = typer.Option(None, help="Operator name (default: the login name)."),
-    teleop: str = typer.Option("none", help=TELEOP_HELP),
-    db: str = db_option(),
-) -> None:
+# The options every session command takes, declared once.
+Subject = Annotated[str, typer.Option(help="Subject code.")]
+Section = Annotated[str, typer.Option(help=SECTION_HELP)]
+Board = Annotated[str, typer.Option(help=BOARD_HELP)]
+Realtime = Annotated[bool, typer.Option(
+    "--realtime", help="With --board virtual: rehearse in real time, keys 1-6 press targets.")]
+Operator = Annotated[str | None, typer.Option(help="Operator name (default: the login name).")]
+Teleop = Annotated[str, typer.Option(help=TELEOP_HELP)]
+Db = Annotated[str | None, typer.Option("--db", help=DB_HELP, show_default=False)]
+
+
+def run(subject: Subject, section: Section, board: Board = "virtual", realtime: Realtime = False,
+        operator: Operator = None, teleop: Teleop = "none", db: Db = None) -> None:
     """Run a subject's section with the live operator console."""
     _session(subject, section, board, db, operator, realtime, resume=_calibrated_only(
         db, subject, section), calibrate_only=False, show=True, teleop=teleop)
 
 
-def resume(
-    subject: str = typer.Option(..., help="Subject code."),
-    section: str = typer.Option(..., help=SECTION_HELP),
-    board: str = typer.Option("virtual", help=BOARD_HELP),
-    realtime: bool = typer.Option(False, "--realtime", help="Rehearsal on the virtual board."),
-    operator: str = typer.Option(None, help="Operator name (default: the login name)."),
-    teleop: str = typer.Option("none", help=TELEOP_HELP),
-    db: str = db_option(),
-) -> None:
+def resume(subject: Subject, section: Section, board: Board = "virtual",
+           realtime: Realtime = False, operator: Operator = None, teleop: Teleop = "none",
+           db: Db = None) -> None:
     """Resume an interrupted session at its next trial (the interrupted one stays, incomplete)."""
     _session(subject, section, board, db, operator, realtime, resume=True,
              calibrate_only=False, show=True, teleop=teleop)
 
 
-def calibrate(
-    subject: str = typer.Option(..., help="Subject code."),
-    section: str = typer.Option(..., help=SECTION_HELP),
-    board: str = typer.Option("virtual", help=BOARD_HELP),
-    realtime: bool = typer.Option(False, "--realtime", help="Rehearsal on the virtual board."),
-    operator: str = typer.Option(None, help="Operator name (default: the login name)."),
-    teleop: str = typer.Option("none", help=TELEOP_HELP),
-    db: str = db_option(),
-) -> None:
+def calibrate(subject: Subject, section: Section, board: Board = "virtual",
+              realtime: Realtime = False, operator: Operator = None, teleop: Teleop = "none",
+              db: Db = None) -> None:
     """Open a session and run its instructions and calibration touches only; 'run' goes on."""
     _session(subject, section, board, db, operator, realtime, resume=False,
              calibrate_only=True, show=True, teleop=teleop)
