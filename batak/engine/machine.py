@@ -18,7 +18,7 @@ import numpy as np
 
 from batak.board import messages as m
 from batak.engine import events as ev
-from batak.engine.protocol import Protocol, SectionSpec, StopRule, TestSpec
+from batak.engine.protocol import Protocol, SectionSpec, TestSpec
 from batak.engine.stopping import should_stop
 from batak.errors import EngineError
 
@@ -490,9 +490,3 @@ class SessionEngine:
             return out + self._calibration_step()
         self._calibrated = True
         return [*out, ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)), *self._start_part()]
-
-
-def stop_rule_summary(rule: StopRule) -> str:
-    if rule.rule == "fixed":
-        return f"{rule.trials} trials"
-    return f"until stable ({rule.min_trials}-{rule.max_trials} trials)"

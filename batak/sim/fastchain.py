@@ -32,7 +32,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from batak.teleop import arm
-from batak.teleop.safety import _WALL_BISECT, SafetyFlag, SafetyLayer
+from batak.teleop.safety import SafetyFlag, SafetyLayer
 
 PASS_FLAGS = int(SafetyFlag.JOINT_LIMIT)
 """Flags the batch safety check can raise itself (a clamp); anything else runs the real layer."""
@@ -348,68 +348,18 @@ def filter_fresh(layer: SafetyLayer, t: float, theta_cmd, theta_dot_cmd):
 
     The fast path's safety layer is private to the chain (its events and counts are never
     read), and in simulation every command is fresh and nothing e-stops, so only the
-    limiter's arithmetic matters: copied here from ``SafetyLayer.filter`` operation for
-    operation (the same values), with plain ints for the flags instead of ``IntFlag``
-    objects, a fifth of the cost. Anything off that path (a non-finite command, an e-stop, a
-    stale command) goes to the real ``filter``.
+    limiter matters: ``SafetyLayer.limit``, the same code ``filter`` runs. Anything off
+    that path (a non-finite command, an e-stop) goes to the real ``filter``.
     """
-    lim = layer.limits
     isfinite = math.isfinite
     # fresh and finite: last_fresh_t = t, so the watchdog cannot trip
     if layer.estopped or not all(
             isfinite(theta_cmd[i]) and isfinite(theta_dot_cmd[i]) for i in range(4)):
         return layer.filter(t, theta_cmd, theta_dot_cmd, True)
     layer.last_fresh_t = t
-    flags = 0
-    T = layer.T
-    prev, vp = layer.prev, layer.v_prev
-    cand = [0.0] * 4
-    tdot = [0.0] * 4
-    jmin, jmax, vel, acc = lim.joint_min, lim.joint_max, lim.velocity, lim.acceleration
-    for i in range(4):
-        x = theta_cmd[i]
-        if x < jmin[i] or x > jmax[i]:
-            flags |= _JOINT
-            x = jmin[i] if x < jmin[i] else jmax[i]
-        e = x - prev[i]
-        v = e / T
-        vmax, dv = vel[i], acc[i] * T
-        if abs(v) > vmax or abs(v - vp[i]) > dv:
-            if abs(v) > vmax:
-                flags |= _VEL
-            brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
-            mag = min(vmax, brake, abs(v))
-            v_lim = math.copysign(mag, e)
-            slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
-            if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
-                flags |= _ACC
-                v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
-            v = v_lim
-            x = prev[i] + v * T
-        cand[i] = x
-        td = theta_dot_cmd[i]
-        tdot[i] = vmax if td > vmax else (max(td, -vmax))
-    if layer.wall_x(cand) > layer.wall:
-        flags |= _WALL
-        lo, hi = 0.0, 1.0
-        if layer.wall_x(prev) > layer.wall:
-            hi = 0.0
-        for _ in range(_WALL_BISECT if hi > 0 else 0):
-            mid = 0.5 * (lo + hi)
-            if layer.wall_x([prev[i] + mid * (cand[i] - prev[i]) for i in range(4)]) > layer.wall:
-                hi = mid
-            else:
-                lo = mid
-        cand = [prev[i] + lo * (cand[i] - prev[i]) for i in range(4)]
-        tdot = [0.0] * 4
-    layer.v_prev = [(cand[i] - prev[i]) / T for i in range(4)]
-    layer.prev = cand
+    theta, theta_dot, flags = layer.limit(theta_cmd, theta_dot_cmd)
     layer._active = flags
-    return tuple(cand), tuple(tdot), flags
-
-
-_JOINT, _VEL = int(SafetyFlag.JOINT_LIMIT), int(SafetyFlag.VELOCITY_LIMIT)
-_ACC, _WALL = int(SafetyFlag.ACCEL_LIMIT), int(SafetyFlag.WORKSPACE_WALL)
+    return theta, theta_dot, flags
 
 
 class Blend:

@@ -137,23 +137,34 @@ class SafetyLayer:
             self.v_prev = [0.0] * 4
             return self._finish(t, tuple(self.prev), (0.0, 0.0, 0.0, 0.0), flags, joints, theta_cmd)
 
+        cand, tdot, limited = self.limit(theta_cmd, theta_dot_cmd, joints)
+        return self._finish(t, cand, tdot, flags | limited, joints, theta_cmd)
+
+    def limit(self, theta_cmd, theta_dot_cmd, joints: dict | None = None):
+        """The limiter alone, for a fresh finite command: joint, velocity and acceleration
+        limits and the workspace wall. Updates the limiter's state; returns (theta,
+        theta_dot, flags as an int). ``joints`` (if given) collects the joints per flag."""
         T = self.T
+        lim = self.limits
+        flags = 0
         prev, vp = self.prev, self.v_prev
         cand = [0.0] * 4
         tdot = [0.0] * 4
         for i in range(4):
             x = theta_cmd[i]
             if x < lim.joint_min[i] or x > lim.joint_max[i]:
-                flags |= SafetyFlag.JOINT_LIMIT
-                joints.setdefault(SafetyFlag.JOINT_LIMIT, []).append(i)
+                flags |= _JOINT
+                if joints is not None:
+                    joints.setdefault(_JOINT_F, []).append(i)
                 x = lim.joint_min[i] if x < lim.joint_min[i] else lim.joint_max[i]
             e = x - prev[i]
             v = e / T
             vmax, dv = lim.velocity[i], lim.acceleration[i] * T
             if abs(v) > vmax or abs(v - vp[i]) > dv:
                 if abs(v) > vmax:
-                    flags |= SafetyFlag.VELOCITY_LIMIT
-                    joints.setdefault(SafetyFlag.VELOCITY_LIMIT, []).append(i)
+                    flags |= _VEL
+                    if joints is not None:
+                        joints.setdefault(_VEL_F, []).append(i)
                 # fastest speed from which the discrete deceleration a T per step still stops
                 # within |e|: a T^2 n (n + 1) / 2 <= |e|, v = a T n
                 brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
@@ -161,8 +172,9 @@ class SafetyLayer:
                 v_lim = math.copysign(mag, e)
                 slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
                 if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
-                    flags |= SafetyFlag.ACCEL_LIMIT
-                    joints.setdefault(SafetyFlag.ACCEL_LIMIT, []).append(i)
+                    flags |= _ACC
+                    if joints is not None:
+                        joints.setdefault(_ACC_F, []).append(i)
                     v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
                 v = v_lim
                 x = prev[i] + v * T
@@ -170,7 +182,7 @@ class SafetyLayer:
             td = theta_dot_cmd[i]
             tdot[i] = vmax if td > vmax else (max(td, -vmax))
         if self.wall_x(cand) > self.wall:
-            flags |= SafetyFlag.WORKSPACE_WALL
+            flags |= _WALL
             lo, hi = 0.0, 1.0
             if self.wall_x(prev) > self.wall:
                 hi = 0.0
@@ -184,7 +196,7 @@ class SafetyLayer:
             tdot = [0.0] * 4
         self.v_prev = [(cand[i] - prev[i]) / T for i in range(4)]
         self.prev = cand
-        return self._finish(t, tuple(cand), tuple(tdot), flags, joints, theta_cmd)
+        return tuple(cand), tuple(tdot), flags
 
     def _finish(self, t, theta, theta_dot, flags, joints, raw):
         if flags:
@@ -222,3 +234,8 @@ class SafetyLayer:
         if f is SafetyFlag.NON_FINITE:
             return f"non-finite command {tuple(raw)} rejected; holding last good command"
         return f.name.lower()
+
+
+_JOINT_F, _VEL_F, _ACC_F = SafetyFlag.JOINT_LIMIT, SafetyFlag.VELOCITY_LIMIT, SafetyFlag.ACCEL_LIMIT
+_JOINT, _VEL, _ACC = int(_JOINT_F), int(_VEL_F), int(_ACC_F)
+_WALL = int(SafetyFlag.WORKSPACE_WALL)

@@ -5,7 +5,7 @@ import numpy as np
 from batak.sim import fastchain as fc
 from batak.teleop.chain import build_robot
 from batak.teleop.rig import load_rig
-from batak.teleop.safety import SafetyLayer
+from batak.teleop.safety import SafetyFlag, SafetyLayer
 
 
 def _commands(rng, n=6000):
@@ -76,4 +76,5 @@ def test_lean_safety_filter_is_the_safety_layer():
         assert (a.prev, a.v_prev, int(a._active), a.last_fresh_t) == \
             (b.prev, b.v_prev, b._active, b.last_fresh_t)
         flags |= ra[2]
-    assert flags & fc._ACC and flags & fc._VEL and flags & fc._JOINT
+    assert flags & SafetyFlag.ACCEL_LIMIT and flags & SafetyFlag.VELOCITY_LIMIT \
+        and flags & SafetyFlag.JOINT_LIMIT
