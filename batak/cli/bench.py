@@ -80,8 +80,11 @@ def export(
 @app.command("sim")
 def sim(
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+    workers: int = typer.Option(None, min=1,
+                                help="Subjects simulated at once (default: one per core)."),
+    subjects: int = typer.Option(6, min=1, max=6, help="How many simulated subjects."),
 ) -> None:
     """Simulated trial time per wall-clock second for wang2021, and the demo's wall time."""
     from batak.sim.bench import run_bench
 
-    _show("batak bench sim", run_bench(), as_json)
+    _show("batak bench sim", run_bench(n_subjects=subjects, workers=workers), as_json)

@@ -22,6 +22,9 @@ def demo(
     subjects: int = typer.Option(6, min=1, max=6,
                                  help="How many of the simulated subjects S01-S06."),
     seed: int = typer.Option(0, help="Seed: the same seed gives the same study."),
+    workers: int = typer.Option(None, min=1,
+                                help="Subjects simulated at once, one process each "
+                                     "(default: one per core). The hits do not depend on it."),
 ) -> None:
     """Run a simulated study: six subjects, both sections, on virtual time; then a summary."""
     from batak.sim.demo import run_demo
@@ -42,7 +45,7 @@ def demo(
         def progress(done: int, total: int, label: str) -> None:
             bar.update(task, completed=done, total=total, description=f"simulating {label:12}")
 
-        result = run_demo(db, protocol, subjects, seed, progress)
+        result = run_demo(db, protocol, subjects, seed, progress, workers=workers)
     combos = sorted({(r["section"], r["mapping_code"], r["test"]) for r in result.summary},
                     key=lambda c: (c[0] != "human", c[1], ("Seq", "RxnS", "RxnM").index(c[2])))
     table = Table(title=f"stable mean reaction times, ms (last ten trials) - seed {seed}")

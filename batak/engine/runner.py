@@ -28,6 +28,10 @@ POLL_S = 0.02
 POSITION_S = 0.005
 """How often the end-effector is read while the engine waits for it (home, calibration)."""
 MIN_WAIT_S = 0.0005
+SAMPLES_S = 0.0
+"""How often samples are collected from the source (0: at every wake-up). The writer
+commits in blocks of about a second, so collecting less often loses nothing a crash
+would not lose anyway; a simulation collects once per second to spare the calls."""
 
 
 class OperatorIO(Protocol):
@@ -97,7 +101,7 @@ class SessionRunner:
                  switch_mapping: Callable[[object], None] | None = None,
                  sample_writer=None, on_action: Callable[[ev.Action], None] | None = None,
                  robot_stop: Callable[[bool], None] | None = None,
-                 poll_s: float = POLL_S) -> None:
+                 poll_s: float = POLL_S, samples_s: float = SAMPLES_S) -> None:
         self.engine = engine
         self.client = client
         self.clock = client.clock
@@ -110,6 +114,8 @@ class SessionRunner:
         self.on_action = on_action
         self.robot_stop = robot_stop
         self.poll_s = poll_s
+        self.samples_s = samples_s
+        self._next_samples = -float("inf")
         self.part_id: str | None = None
         self.test_id: str | None = None
         self.trial_id: str | None = None
@@ -140,7 +146,9 @@ class SessionRunner:
                 self._feed(decision)
             now = self.clock.now()
             if self.effector is not None:
-                self._log_samples(now)
+                if now >= self._next_samples:
+                    self._log_samples(now)
+                    self._next_samples = now + self.samples_s
                 for detail in getattr(self.effector, "events", lambda _: [])(now):
                     self.store.add_event(self.session_id, "safety", detail, part_id=self.part_id)
                 pos = self.effector.position(now)

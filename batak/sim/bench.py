@@ -16,14 +16,15 @@ from batak.sim.demo import run_demo
 
 
 def run_bench(n_subjects: int = 6, protocol: str = "wang2021", seed: int = 0,
-              directory: str | None = None) -> dict:
+              directory: str | None = None, workers: int | None = None) -> dict:
     """``realtime_factor``: simulated session time per wall second over the demo;
     ``demo_wall_s``: wall time of the demo. ``directory``: where the database goes
     (default a temporary folder; SQLite's per-commit sync makes the disk matter)."""
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
         db = str(Path(tmp) / "bench.sqlite")
         t0 = time.perf_counter()
-        result = run_demo(db, protocol=protocol, n_subjects=n_subjects, seed=seed)
+        result = run_demo(db, protocol=protocol, n_subjects=n_subjects, seed=seed,
+                          workers=workers)
         wall = time.perf_counter() - t0
     sim = result.sim_s
     by_section: dict[str, float] = {}
@@ -34,6 +35,7 @@ def run_bench(n_subjects: int = 6, protocol: str = "wang2021", seed: int = 0,
         "demo_wall_s": round(wall, 2),
         "sim_s": round(sim, 1),
         "subjects": n_subjects,
+        "workers": result.workers,
         "protocol": protocol,
         "trials": sum(s.trials for s in result.sessions),
         "sim_s_human": round(by_section.get("human", 0.0), 1),

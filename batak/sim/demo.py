@@ -10,8 +10,12 @@ blinded mapping switch, samples through ``SampleWriter``; the subject is a
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
+import os
 from collections.abc import Callable
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +40,11 @@ STABLE_WINDOW = 10
 Progress = Callable[[int, int, str], None]
 SIM_POLL_S = 0.25
 """The scripted operator answers at once, so the runner need not wake often for it."""
+SIM_SAMPLES_S = 1.0
+"""Samples are collected once per simulated second ..."""
+SIM_FLUSH_S = 5.0
+"""... and committed in blocks of five (1,000 rows at 200 Hz): a simulation is re-run, not
+recovered, so it spares itself a commit per second (a real session keeps one)."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,7 @@ class DemoResult:
     summary: list[dict] = field(default_factory=list)
     """One row per subject x section x mapping code x test: trials, stable_mean_ms."""
     sessions: list[SessionStats] = field(default_factory=list)
+    workers: int = 1
 
     @property
     def sim_s(self) -> float:
@@ -98,7 +108,7 @@ def run_session(store, subject: SimulatedSubject, section: str, *, seed: int, ri
         board_id=f"{hello.board_id:08x}", boot_count=hello.boot_count, track_home=True)
     sim = SimulatedRig(subject, board, clock, protocol, section, rig=rig, mode=mode,
                        engine=engine)
-    writer = SampleWriter(store, sid, threaded=False, clock=clock)
+    writer = SampleWriter(store, sid, threaded=False, clock=clock, flush_interval_s=SIM_FLUSH_S)
     count = [0]
 
     def on_action(action) -> None:
@@ -109,7 +119,8 @@ def run_session(store, subject: SimulatedSubject, section: str, *, seed: int, ri
 
     runner = SessionRunner(engine, client, store, sid, ScriptedOperator(), effector=sim,
                            switch_mapping=sim.switch_mapping, sample_writer=writer,
-                           on_action=on_action, poll_s=SIM_POLL_S)
+                           on_action=on_action, poll_s=SIM_POLL_S,
+                           samples_s=SIM_SAMPLES_S)
     status = runner.run()
     writer.close()
     client.close()
@@ -140,13 +151,23 @@ def stable_means(store) -> list[dict]:
 
 def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int = 0,
              progress: Progress | None = None, *, mode: str = "fast",
-             subjects_dir: str | Path = SUBJECTS_DIR) -> DemoResult:
-    """Create the study in ``db``, run every subject's two sections, summarise."""
+             subjects_dir: str | Path = SUBJECTS_DIR, workers: int | None = None) -> DemoResult:
+    """Create the study in ``db``, run every subject's two sections, summarise.
+
+    Subjects are independent (each has its own seeded generator and its own sessions), so
+    they run in ``workers`` processes at once (default: one per core, at most one per
+    subject), each writing to the same database; the hits do not depend on ``workers``
+    (allocation slots are claimed in subject order first). Workers are spawned, so a
+    script that calls this with ``workers > 1`` needs the ``if __name__ == "__main__":``
+    guard, as for any ``multiprocessing`` program."""
     params = load_subjects(subjects_dir)
     if not 1 <= n_subjects <= len(params):
         raise ValueError(f"n_subjects must be 1..{len(params)}, got {n_subjects}")
     params = params[:n_subjects]
     proto = load_protocol(protocol)
+    if workers is None:
+        workers = os.cpu_count() or 1
+    workers = max(1, min(workers, n_subjects))
     store = open_store(db, create=True)
     try:
         create_study(store, proto, seed=seed, n_slots=n_subjects)
@@ -154,27 +175,83 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
             a = p.anthropometrics
             sha = hashlib.sha256(Path(p.source).read_bytes()).hexdigest() if p.source else None
             store.add_subject(p.code, a.l1_m, a.upper_arm_m, a.forearm_m, sha)
-        rig = load_rig()
-        total = estimate_trials(proto, len(proto.mappings)) * n_subjects
-        result = DemoResult(db=db, seed=seed, protocol=proto.name)
-        done = [0]
-        for i, p in enumerate(params):
-            subject = SimulatedSubject(p, np.random.default_rng([seed, i]))
-            for section in ("human", "robot"):
-                label = f"{p.code} {section}"
-
-                def tick(label=label) -> None:
-                    done[0] += 1
-                    if progress is not None:
-                        progress(done[0], max(total, done[0]), label)
-
-                _, stats = run_session(store, subject, section, seed=seed * 1000 + i, rig=rig,
-                                       mode=mode, on_trial=tick)
-                result.sessions.append(stats)
-        result.summary = stable_means(store)
-        return result
+        for p in params:  # slots in subject order, before any session races for one
+            store.claim_allocation(p.code)
     finally:
         store.close()
+    total = estimate_trials(proto, len(proto.mappings)) * n_subjects
+    result = DemoResult(db=db, seed=seed, protocol=proto.name, workers=workers)
+    done = [0]
+
+    def tick(label: str) -> None:
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], max(total, done[0]), label)
+
+    jobs = [(db, i, seed, mode, str(subjects_dir)) for i in range(n_subjects)]
+    if workers == 1:
+        for job in jobs:
+            result.sessions.extend(_run_subject(*job, on_trial=tick))
+    else:
+        result.sessions.extend(_run_parallel(jobs, workers, tick))
+    store = open_store(db)
+    try:
+        result.summary = stable_means(store)
+    finally:
+        store.close()
+    return result
+
+
+def _run_subject(db: str, i: int, seed: int, mode: str, subjects_dir: str,
+                 on_trial: Callable[[str], None] | None = None) -> list[SessionStats]:
+    """Both sections of subject i (human first, as in the paper), in this process."""
+    p = load_subjects(subjects_dir)[i]
+    subject = SimulatedSubject(p, np.random.default_rng([seed, i]))
+    rig = load_rig()
+    out = []
+    store = open_store(db)
+    try:
+        for section in ("human", "robot"):
+            tick = None if on_trial is None else partial(on_trial, f"{p.code} {section}")
+            _, stats = run_session(store, subject, section, seed=seed * 1000 + i, rig=rig,
+                                   mode=mode, on_trial=tick)
+            out.append(stats)
+    finally:
+        store.close()
+    return out
+
+
+def _queue_trials(queue, db: str, i: int, seed: int, mode: str,
+                  subjects_dir: str) -> list[SessionStats]:
+    return _run_subject(db, i, seed, mode, subjects_dir, on_trial=queue.put)
+
+
+def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
+                  ) -> list[SessionStats]:
+    """Subjects in worker processes (spawned: no inherited connections or threads); trial
+    ends come back on a queue for the progress bar. A failing subject stops the demo."""
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        queue = manager.Queue()
+        futures = [pool.submit(_queue_trials, queue, *job) for job in jobs]
+        pending = set(futures)
+        try:
+            while pending:
+                finished, pending = wait(pending, timeout=0.1, return_when=FIRST_EXCEPTION)
+                while not queue.empty():
+                    tick(queue.get())
+                for f in finished:
+                    f.result()  # re-raises a worker's error here
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+        while not queue.empty():
+            tick(queue.get())
+        out: list[SessionStats] = []
+        for f in futures:
+            out.extend(f.result())
+        return out
 
 
 __all__ = ["DemoResult", "SessionStats", "estimate_trials", "run_demo", "run_session",

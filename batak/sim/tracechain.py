@@ -232,7 +232,19 @@ class FastChain:
             end = self.ctx.plan.end_time
             plan_end = int(end * self.rate) + SETTLE_TICKS if end > 0 else 0
             ahead = 1 if self._lockstep() else min(CHUNK_TICKS, max(MIN_TICKS, plan_end - self.H))
-            self._compute(self.H, max(k + 1, self.H + ahead))
+            kb = self.H + ahead
+            onset = self._next_onset_tick()
+            if onset is not None and self.H < onset < kb:
+                kb = onset  # the subject may change the plan there: no further for now
+            self._compute(self.H, max(k + 1, kb))
+
+    def _next_onset_tick(self) -> int | None:
+        """The first tick at or after the board's scheduled onset, if one is pending: the
+        light is where the subject starts a new movement, which cuts the trace after it."""
+        pending = self.ctx.board.core.pending
+        if pending is None:
+            return None
+        return int(np.ceil(self.ctx.board.host_t(pending[1]) * self.rate)) + 1
 
     # ------------------------------------------------------------------ perception
     def _scan(self) -> None:

@@ -29,7 +29,7 @@ def _commands(rng, n=6000):
     return c, cd
 
 
-def test_regime_wise_robot_dynamics_match_the_scalar_recursion():
+def test_compiled_robot_dynamics_are_the_scalar_recursion():
     rig = load_rig()
     rng = np.random.default_rng(3)
     for trial in range(4):
@@ -40,11 +40,11 @@ def test_regime_wise_robot_dynamics_match_the_scalar_recursion():
         v0 = np.zeros(4) if trial < 2 else rng.uniform(-1, 1, 4)
         p_fast, v_fast = it.run(phi0, v0, c, cd)
         p_ref, v_ref = it.run_scalar(phi0, v0, c, cd)
-        np.testing.assert_allclose(p_fast, p_ref, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(v_fast, v_ref, rtol=0, atol=1e-8)
-        # most ticks are batched, and the regime changes ran the scalar recursion
-        st = it.stats
-        assert st["free_ticks"] > 5 * st["scalar_ticks"] > 0
+        # to the bit: the same operations in the same order, no fast-math
+        np.testing.assert_array_equal(p_fast, p_ref)
+        np.testing.assert_array_equal(v_fast, v_ref)
+        # the commands reach the clamps and friction's stick and slip
+        assert np.any(v_ref == 0.0) and np.any(np.abs(v_ref) > 1.0)
     # the scalar reference is SimulatedRobot's own substep
     robot = build_robot(rig, (0.0, 0.0, 0.0, 0.0))
     it = fc.RobotIntegrator(robot)
@@ -57,24 +57,29 @@ def test_regime_wise_robot_dynamics_match_the_scalar_recursion():
             robot._substep(robot.h)
 
 
-def test_lean_safety_filter_is_the_safety_layer():
+def test_compiled_limiter_is_the_safety_layer():
     rig = load_rig()
     a = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
     b = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
     rng = np.random.default_rng(1)
-    th = np.array([0.2, 0.4, 0.6, 0.8])
-    a.reset(th.tolist(), 0.0)
-    b.reset(th.tolist(), 0.0)
+    n = 4000
+    th0 = np.array([0.2, 0.4, 0.6, 0.8])
+    steps = rng.normal(0, 0.004, (n, 4)) + (rng.random((n, 4)) < 0.01) * rng.normal(0, 0.3, (n, 4))
+    cmd = th0 + np.cumsum(steps, axis=0)
+    tdot = rng.normal(0, 5.0, (n, 4))
+    cmd[1500, 2] = np.nan  # off the fast path: the real filter takes that tick
+    t = np.arange(1, n + 1) * 1e-3
+    a.reset(th0.tolist(), 0.0)
+    b.reset(th0.tolist(), 0.0)
+    th_b, td_b, fl_b, vp_b = fc.safety_batch(b, t, cmd, tdot)
     flags = 0
-    for k in range(1, 4000):
-        th = th + rng.normal(0, 0.004, 4) + (rng.random(4) < 0.01) * rng.normal(0, 0.3, 4)
-        td = rng.normal(0, 5.0, 4)
-        t = k * 1e-3
-        ra = a.filter(t, th.tolist(), td.tolist(), True)
-        rb = fc.filter_fresh(b, t, th.tolist(), td.tolist())
-        assert ra == rb
-        assert (a.prev, a.v_prev, int(a._active), a.last_fresh_t) == \
-            (b.prev, b.v_prev, b._active, b.last_fresh_t)
-        flags |= ra[2]
+    for k in range(n):
+        th_a, td_a, fl_a = a.filter(float(t[k]), cmd[k].tolist(), tdot[k].tolist(), True)
+        assert (list(th_a), list(td_a), int(fl_a)) == (th_b[k].tolist(), td_b[k].tolist(),
+                                                       int(fl_b[k])), k
+        assert a.v_prev == vp_b[k].tolist()
+        flags |= fl_a
+    assert (a.prev, a.v_prev, int(a._active), a.last_fresh_t) == \
+        (b.prev, b.v_prev, int(b._active), b.last_fresh_t)
     assert flags & SafetyFlag.ACCEL_LIMIT and flags & SafetyFlag.VELOCITY_LIMIT \
-        and flags & SafetyFlag.JOINT_LIMIT
+        and flags & SafetyFlag.JOINT_LIMIT and flags & SafetyFlag.NON_FINITE

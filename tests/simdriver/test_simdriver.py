@@ -21,7 +21,8 @@ def _demo(tmp_path_factory, name, **kw):
 
 
 def _hits(store) -> pd.DataFrame:
-    return store.hits()[HIT_KEYS].reset_index(drop=True)
+    """Hits in their natural order (subjects may run in parallel: insertion order varies)."""
+    return store.hits()[HIT_KEYS].sort_values(HIT_KEYS[:6], kind="stable").reset_index(drop=True)
 
 
 @pytest.fixture(scope="module")
@@ -125,3 +126,13 @@ def test_same_seed_same_hits(short2, tmp_path_factory):
     h1 = _hits(store)
     h1 = h1[h1["subject"] == "S01"].reset_index(drop=True)
     assert not h1["board_us"].equals(_hits(other)["board_us"])
+
+
+def test_subjects_in_parallel_processes_give_the_same_hits_as_one_process(tmp_path_factory, short2):
+    result_par, par = short2
+    assert result_par.workers == 2
+    result_one, one = _demo(tmp_path_factory, "one_worker", protocol="short", n_subjects=2,
+                            seed=5, workers=1)
+    pd.testing.assert_frame_equal(_hits(par), _hits(one))
+    assert [(s.subject, s.section, s.trials) for s in result_par.sessions] == \
+        [(s.subject, s.section, s.trials) for s in result_one.sessions]
