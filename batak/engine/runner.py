@@ -101,7 +101,8 @@ class SessionRunner:
                  switch_mapping: Callable[[object], None] | None = None,
                  sample_writer=None, on_action: Callable[[ev.Action], None] | None = None,
                  robot_stop: Callable[[bool], None] | None = None,
-                 poll_s: float = POLL_S, samples_s: float = SAMPLES_S) -> None:
+                 poll_s: float = POLL_S, samples_s: float = SAMPLES_S,
+                 position_s: float = POSITION_S) -> None:
         self.engine = engine
         self.client = client
         self.clock = client.clock
@@ -115,6 +116,7 @@ class SessionRunner:
         self.robot_stop = robot_stop
         self.poll_s = poll_s
         self.samples_s = samples_s
+        self.position_s = position_s
         self._next_samples = -float("inf")
         self.part_id: str | None = None
         self.test_id: str | None = None
@@ -134,7 +136,7 @@ class SessionRunner:
             now = self.clock.now()
             # Board events end the wait at once; otherwise wake for the operator, for the
             # end-effector while the engine waits on it, and for the engine's deadline.
-            wake = now + (min(self.poll_s, POSITION_S) if self.engine.wants_position
+            wake = now + (min(self.poll_s, self.position_s) if self.engine.wants_position
                           and self.effector is not None else self.poll_s)
             deadline = self.engine.next_deadline()
             if deadline is not None:

@@ -40,6 +40,9 @@ STABLE_WINDOW = 10
 Progress = Callable[[int, int, str], None]
 SIM_POLL_S = 0.25
 """The scripted operator answers at once, so the runner need not wake often for it."""
+SIM_POSITION_S = 0.05
+"""The home check looks every 50 ms (a real session: 5 ms, for a person watching the
+console); the random delay that follows is 0.5-1 s either way."""
 SIM_SAMPLES_S = 1.0
 """Samples are collected once per simulated second ..."""
 SIM_FLUSH_S = 5.0
@@ -120,7 +123,7 @@ def run_session(store, subject: SimulatedSubject, section: str, *, seed: int, ri
     runner = SessionRunner(engine, client, store, sid, ScriptedOperator(), effector=sim,
                            switch_mapping=sim.switch_mapping, sample_writer=writer,
                            on_action=on_action, poll_s=SIM_POLL_S,
-                           samples_s=SIM_SAMPLES_S)
+                           samples_s=SIM_SAMPLES_S, position_s=SIM_POSITION_S)
     status = runner.run()
     writer.close()
     client.close()

@@ -332,9 +332,23 @@ def approximator_batch(a: float, gain: float, z0, x: np.ndarray):
 
 
 def inside_targets(positions: np.ndarray, radii_mm: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The virtual board's proximity rule over (N, 3) positions: (N, 6) bool."""
-    d = np.linalg.norm(positions[None, :, :] - p[:, None, :], axis=2) * 1000.0
-    return d <= radii_mm[None, :]
+    """The virtual board's proximity rule (``VirtualBoard.effector``: the distance as
+    ``np.linalg.norm`` sums it, in mm, ``<=`` the radius) over (N, 3) positions: (N, 6) bool."""
+    return _inside_rows(np.ascontiguousarray(positions, float),
+                        np.ascontiguousarray(radii_mm, float), np.ascontiguousarray(p, float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _inside_rows(positions, radii_mm, p):  # pragma: no cover (compiled)
+    n, m = p.shape[0], positions.shape[0]
+    out = np.empty((n, m), np.bool_)
+    for k in range(n):
+        for i in range(m):
+            dx = positions[i, 0] - p[k, 0]
+            dy = positions[i, 1] - p[k, 1]
+            dz = positions[i, 2] - p[k, 2]
+            out[k, i] = math.sqrt(dx * dx + dy * dy + dz * dz) * 1000.0 <= radii_mm[i]
+    return out
 
 
 __all__ = ["Blend", "RobotIntegrator", "approximator_batch", "inside_targets",

@@ -161,23 +161,11 @@ class FastChain:
         self._scan()
 
     def _human_ik(self, fist: np.ndarray):
-        """Human IK (natural swivel) and end-effector per tick, computed once per distinct
-        fist position: a resting fist (most of a session) repeats the same row, and a
-        repeated input gives the same output, so it is filled forward."""
+        """Human IK (natural swivel) and end-effector per tick (a resting fist's repeated
+        rows cost a copy: the compiled loops reuse the previous row's result)."""
         human = self.ctx.human
-        n = len(fist)
-        new = np.empty(n, bool)
-        new[0] = True
-        np.any(fist[1:] != fist[:-1], axis=1, out=new[1:])
-        idx = np.flatnonzero(new)
-        if len(idx) > n // 2:
-            th = arm.ik_position_batch(human, fist, np.full(n, NATURAL_SWIVEL), 1.0, 0.0)
-            return th, arm.end_effector_batch(human, th)
-        th_u = arm.ik_position_batch(human, fist[idx], np.full(len(idx), NATURAL_SWIVEL),
-                                     1.0, 0.0)
-        hee_u = arm.end_effector_batch(human, th_u)
-        which = np.cumsum(new) - 1
-        return th_u[which], hee_u[which]
+        th = arm.ik_position_batch(human, fist, NATURAL_SWIVEL, 1.0, 0.0)
+        return th, arm.end_effector_batch(human, th)
 
     def _edges(self, ka: int, inside: np.ndarray) -> None:
         prev = np.vstack([self.inside[None], inside[:-1]])

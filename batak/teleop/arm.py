@@ -31,9 +31,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from batak.errors import ConfigError
+
+_jit = numba.njit(cache=True, nogil=True)
+"""The scalar kinematics are compiled (IEEE arithmetic in source order, no fast-math): the
+1 kHz loop calls them one by one, the batch forms loop over rows in compiled code, and both
+give the same bits."""
 
 _EPS = 1e-9
 _PITCH_LO = -0.5 * math.pi
@@ -91,6 +97,7 @@ class ArmGeometry:
 # ---------------------------------------------------------------- scalar (math) kinematics
 
 
+@_jit
 def frame_vectors(t1: float, t2: float):
     """n (pitch axis, unit OD), x_D, z_D for yaw t1 and roll t2 (tuples)."""
     c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
@@ -100,13 +107,20 @@ def frame_vectors(t1: float, t2: float):
 def forward(geom: ArmGeometry, theta) -> tuple[tuple, tuple, tuple]:
     """Positions of D, E, W (tuples of 3) for joint angles theta (4)."""
     t1, t2, t3, t4 = theta
+    return _forward(geom.L1, geom.upper, geom.forearm, float(t1), float(t2), float(t3),
+                    float(t4))
+
+
+@_jit
+def _forward(L1, Lu, Lf, t1, t2, t3, t4):
     n, xd, zd = frame_vectors(t1, t2)
-    L1, Lu, Lf = geom.L1, geom.upper, geom.forearm
     s3, c3 = math.sin(t3), math.cos(t3)
     s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
     D = (L1 * n[0], L1 * n[1], L1 * n[2])
-    E = tuple(D[i] + Lu * (s3 * xd[i] - c3 * zd[i]) for i in range(3))
-    W = tuple(E[i] + Lf * (s34 * xd[i] - c34 * zd[i]) for i in range(3))
+    E = (D[0] + Lu * (s3 * xd[0] - c3 * zd[0]), D[1] + Lu * (s3 * xd[1] - c3 * zd[1]),
+         D[2] + Lu * (s3 * xd[2] - c3 * zd[2]))
+    W = (E[0] + Lf * (s34 * xd[0] - c34 * zd[0]), E[1] + Lf * (s34 * xd[1] - c34 * zd[1]),
+         E[2] + Lf * (s34 * xd[2] - c34 * zd[2]))
     return D, E, W
 
 
@@ -140,12 +154,19 @@ def planar_ik(geom: ArmGeometry, X: float, Y: float, branch: float) -> tuple[flo
     return _wrap_pitch(t3), t4
 
 
+@_jit
 def _wrap_pitch(t3: float) -> float:
     return (t3 - _PITCH_LO) % (2.0 * math.pi) + _PITCH_LO
 
 
 def swivel_basis(w):
     """Unit w and the reference pair (e1, e2) perpendicular to it used for the swivel angle."""
+    return _swivel_basis(float(w[0]), float(w[1]), float(w[2]))
+
+
+@_jit
+def _swivel_basis(w0, w1, w2):
+    w = (w0, w1, w2)
     wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     if wn < _EPS:
         return (1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), 0.0
@@ -174,10 +195,16 @@ def swivel_angle(geom: ArmGeometry, theta) -> float:
 
 def clamp_reach(geom: ArmGeometry, W):
     """Scale W along its direction into the reachable shell; returns (W, |W|, planar distance r)."""
+    return _clamp_reach(geom.L1, geom.reach_min, geom.reach_max, float(W[0]), float(W[1]),
+                        float(W[2]))
+
+
+@_jit
+def _clamp_reach(L1, reach_min, reach_max, w0, w1, w2):
+    W = (w0, w1, w2)
     wn = math.sqrt(W[0] * W[0] + W[1] * W[1] + W[2] * W[2])
-    L1 = geom.L1
     r = math.sqrt(max(wn * wn - L1 * L1, 0.0))
-    r_c = min(max(r, geom.reach_min), geom.reach_max)
+    r_c = min(max(r, reach_min), reach_max)
     wn_c = math.sqrt(r_c * r_c + L1 * L1)
     if wn < _EPS:
         W, wn = (0.0, 0.0, -1.0), 1.0
@@ -194,9 +221,15 @@ def ik_position(geom: ArmGeometry, W, swivel: float, branch: float = 1.0, yaw_hi
     the requested swivel and t3, t4 from the planar IK in the resulting workplane. ``yaw_hint``
     picks the 2 pi branch of t1 nearest to it.
     """
-    W, wn, r = clamp_reach(geom, W)
-    u, e1, e2, _ = swivel_basis(W)
-    L1, Lu, Lf = geom.L1, geom.upper, geom.forearm
+    return _ik_position(geom.L1, geom.upper, geom.forearm, geom.reach_min, geom.reach_max,
+                        float(W[0]), float(W[1]), float(W[2]), float(swivel), float(branch),
+                        float(yaw_hint))
+
+
+@_jit
+def _ik_position(L1, Lu, Lf, reach_min, reach_max, w0, w1, w2, swivel, branch, yaw_hint):
+    W, wn, r = _clamp_reach(L1, reach_min, reach_max, w0, w1, w2)
+    u, e1, e2, _ = _swivel_basis(W[0], W[1], W[2])
     c4 = (r * r - Lu * Lu - Lf * Lf) / (2.0 * Lu * Lf)
     t4 = math.acos(min(1.0, max(-1.0, c4)))
     if branch < 0:
@@ -207,16 +240,27 @@ def ik_position(geom: ArmGeometry, W, swivel: float, branch: float = 1.0, yaw_hi
     psi0 = math.atan2(Lu * math.sin(g), L1 * sb * (1.0 - Lu * math.cos(g) / r) if r > _EPS else 1.0)
     phi = swivel - psi0
     cp, sp = math.cos(phi), math.sin(phi)
-    n = tuple(cb * u[i] + sb * (cp * e1[i] + sp * e2[i]) for i in range(3))
+    n = (cb * u[0] + sb * (cp * e1[0] + sp * e2[0]), cb * u[1] + sb * (cp * e1[1] + sp * e2[1]),
+         cb * u[2] + sb * (cp * e1[2] + sp * e2[2]))
     t2 = math.asin(min(1.0, max(-1.0, n[2])))
     t1 = math.atan2(n[0], -n[1])
-    t1 += 2.0 * math.pi * round((yaw_hint - t1) / (2.0 * math.pi))
+    t1 += 2.0 * math.pi * _round_half_even((yaw_hint - t1) / (2.0 * math.pi))
     _, xd, zd = frame_vectors(t1, t2)
     p = (W[0] - L1 * n[0], W[1] - L1 * n[1], W[2] - L1 * n[2])
     X = -(p[0] * zd[0] + p[1] * zd[1] + p[2] * zd[2])
     Y = p[0] * xd[0] + p[1] * xd[1] + p[2] * xd[2]
     t3 = _wrap_pitch(math.atan2(Y, X) - g)
     return (t1, t2, t3, t4)
+
+
+@_jit
+def _round_half_even(x: float) -> float:
+    """Python's ``round(x)`` (ties to even), as a float."""
+    f = math.floor(x)
+    d = x - f
+    if d > 0.5 or (d == 0.5 and f % 2.0 != 0.0):
+        f += 1.0
+    return f
 
 
 def ik_fixed_roll(geom: ArmGeometry, W, roll: float, branch: float = 1.0, yaw_hint: float = 0.0):
@@ -273,7 +317,24 @@ def forward_batch(geom: ArmGeometry, theta):
 
 
 def end_effector_batch(geom: ArmGeometry, theta):
-    return forward_batch(geom, theta)[2]
+    """``end_effector`` over theta (N, 4) -> (N, 3): the scalar code, compiled, per row."""
+    th = np.ascontiguousarray(theta, dtype=float)
+    if th.ndim != 2:
+        return forward_batch(geom, th)[2]
+    return _end_effector_rows(geom.L1, geom.upper, geom.forearm, th)
+
+
+@_jit
+def _end_effector_rows(L1, Lu, Lf, th):  # pragma: no cover (compiled)
+    out = np.empty((th.shape[0], 3))
+    for k in range(th.shape[0]):
+        if k and th[k, 0] == th[k - 1, 0] and th[k, 1] == th[k - 1, 1] \
+                and th[k, 2] == th[k - 1, 2] and th[k, 3] == th[k - 1, 3]:
+            out[k] = out[k - 1]  # a resting arm repeats its row: same input, same output
+            continue
+        W = _forward(L1, Lu, Lf, th[k, 0], th[k, 1], th[k, 2], th[k, 3])[2]
+        out[k, 0], out[k, 1], out[k, 2] = W[0], W[1], W[2]
+    return out
 
 
 def jacobian(geom: ArmGeometry, theta):
@@ -319,29 +380,27 @@ def swivel_angle_batch(geom: ArmGeometry, theta):
 
 
 def ik_position_batch(geom: ArmGeometry, W, swivel, branch=1.0, yaw_hint=0.0):
-    """Vectorised ``ik_position``: W (N, 3), swivel (N,) -> theta (N, 4)."""
-    W = np.asarray(W, dtype=float)
-    L1, Lu, Lf = geom.L1, geom.upper, geom.forearm
-    wn = np.linalg.norm(W, axis=-1)
-    r = np.clip(np.sqrt(np.maximum(wn * wn - L1 * L1, 0.0)), geom.reach_min, geom.reach_max)
-    wn_c = np.sqrt(r * r + L1 * L1)
-    W = np.where((wn < _EPS)[..., None], np.array([0.0, 0.0, -1.0]) * wn_c[..., None],
-                 W * (wn_c / np.where(wn < _EPS, 1.0, wn))[..., None])
-    u, e1, e2, _ = swivel_basis_batch(W)
-    c4 = np.clip((r * r - Lu * Lu - Lf * Lf) / (2.0 * Lu * Lf), -1.0, 1.0)
-    t4 = np.where(np.asarray(branch) < 0, -1.0, 1.0) * np.arccos(c4)
-    g = np.arctan2(Lf * np.sin(t4), Lu + Lf * np.cos(t4))
-    cb, sb = L1 / wn_c, r / wn_c
-    psi0 = np.arctan2(Lu * np.sin(g), L1 * sb * (1.0 - Lu * np.cos(g) / np.maximum(r, _EPS)))
-    phi = np.asarray(swivel, dtype=float) - psi0
-    n = cb[..., None] * u + sb[..., None] * (np.cos(phi)[..., None] * e1
-                                             + np.sin(phi)[..., None] * e2)
-    t2 = np.arcsin(np.clip(n[..., 2], -1.0, 1.0))
-    t1 = np.arctan2(n[..., 0], -n[..., 1])
-    t1 = t1 + 2.0 * np.pi * np.round((np.asarray(yaw_hint) - t1) / (2.0 * np.pi))
-    _, xd, zd = frame_vectors_batch(t1, t2)
-    p = W - L1 * n
-    X = -np.sum(p * zd, axis=-1)
-    Y = np.sum(p * xd, axis=-1)
-    t3 = np.mod(np.arctan2(Y, X) - g - _PITCH_LO, 2.0 * np.pi) + _PITCH_LO
-    return np.stack([t1, t2, t3, t4], axis=-1)
+    """``ik_position`` over W (N, 3) with swivel, branch and yaw_hint per row or shared:
+    the scalar code, compiled, per row (so the two agree to the bit)."""
+    W = np.ascontiguousarray(W, dtype=float).reshape(-1, 3)
+    n = len(W)
+    sw, br, yh = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+                  for a in (swivel, branch, yaw_hint))
+    return _ik_position_rows(geom.L1, geom.upper, geom.forearm, geom.reach_min,
+                             geom.reach_max, W, sw, br, yh)
+
+
+@_jit
+def _ik_position_rows(L1, Lu, Lf, reach_min, reach_max, W, swivel, branch, yaw_hint
+                      ):  # pragma: no cover (compiled)
+    out = np.empty((W.shape[0], 4))
+    for k in range(W.shape[0]):
+        if k and W[k, 0] == W[k - 1, 0] and W[k, 1] == W[k - 1, 1] and W[k, 2] == W[k - 1, 2] \
+                and swivel[k] == swivel[k - 1] and branch[k] == branch[k - 1] \
+                and yaw_hint[k] == yaw_hint[k - 1]:
+            out[k] = out[k - 1]  # a resting arm repeats its row: same input, same output
+            continue
+        t = _ik_position(L1, Lu, Lf, reach_min, reach_max, W[k, 0], W[k, 1], W[k, 2],
+                         swivel[k], branch[k], yaw_hint[k])
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = t[0], t[1], t[2], t[3]
+    return out

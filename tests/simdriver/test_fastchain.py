@@ -83,3 +83,21 @@ def test_compiled_limiter_is_the_safety_layer():
         (b.prev, b.v_prev, int(b._active), b.last_fresh_t)
     assert flags & SafetyFlag.ACCEL_LIMIT and flags & SafetyFlag.VELOCITY_LIMIT \
         and flags & SafetyFlag.JOINT_LIMIT and flags & SafetyFlag.NON_FINITE
+
+
+def test_batch_proximity_rule_is_the_virtual_boards():
+    rng = np.random.default_rng(7)
+    targets = rng.normal(0, 0.3, (6, 3))
+    radii = rng.uniform(10, 60, 6)
+    # points on and around each sphere, where a different rounding would flip the answer
+    pts = []
+    for i in range(6):
+        d = rng.normal(size=(3000, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        r = radii[i] / 1000.0 * (1 + rng.normal(0, 1e-15, 3000))
+        pts.append(targets[i] + d * r[:, None])
+    pts = np.concatenate(pts)
+    got = fc.inside_targets(targets, radii, pts)
+    want = np.array([np.linalg.norm(targets - q, axis=1) * 1000.0 <= radii for q in pts])
+    np.testing.assert_array_equal(got, want)
+    assert 0 < got.sum() < got.size
