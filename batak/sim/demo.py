@@ -5,6 +5,10 @@ For each simulated subject S01..S0n: both sections of the protocol, each a real 
 ``BoardClient`` (the wire codec included), a ``ScriptedOperator`` for the prompts and the
 blinded mapping switch, samples through ``SampleWriter``; the subject is a
 ``SimulatedRig`` driving the real teleop chain. Seeded: the same seed gives the same hits.
+
+The database is opened with ``durable=False``: every commit is atomic and survives a crash
+or a kill of the program, but is not flushed to disk one by one (a simulation is re-run,
+not recovered; a real session flushes every commit).
 """
 
 from __future__ import annotations
@@ -171,7 +175,7 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
     if workers is None:
         workers = os.cpu_count() or 1
     workers = max(1, min(workers, n_subjects))
-    store = open_store(db, create=True)
+    store = open_store(db, create=True, durable=False)
     try:
         create_study(store, proto, seed=seed, n_slots=n_subjects)
         for p in params:
@@ -197,7 +201,7 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
             result.sessions.extend(_run_subject(*job, on_trial=tick))
     else:
         result.sessions.extend(_run_parallel(jobs, workers, tick))
-    store = open_store(db)
+    store = open_store(db, durable=False)
     try:
         result.summary = stable_means(store)
     finally:
@@ -212,7 +216,7 @@ def _run_subject(db: str, i: int, seed: int, mode: str, subjects_dir: str,
     subject = SimulatedSubject(p, np.random.default_rng([seed, i]))
     rig = load_rig()
     out = []
-    store = open_store(db)
+    store = open_store(db, durable=False)
     try:
         for section in ("human", "robot"):
             tick = None if on_trial is None else partial(on_trial, f"{p.code} {section}")

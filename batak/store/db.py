@@ -69,16 +69,25 @@ def describe(url: URL) -> str:
     return str(path) if path is not None else url.render_as_string(hide_password=True)
 
 
-def make_engine(url: URL, busy_timeout_ms: int = BUSY_TIMEOUT_MS) -> Engine:
-    """An engine; on SQLite every connection gets the pragmas batak relies on."""
+def make_engine(url: URL, busy_timeout_ms: int = BUSY_TIMEOUT_MS, durable: bool = True
+                ) -> Engine:
+    """An engine; on SQLite every connection gets the pragmas batak relies on.
+
+    ``durable`` (the default, and always for real sessions): a commit is on disk before it
+    returns (SQLite ``synchronous = FULL``). ``durable=False`` is for simulations, which
+    are re-run rather than recovered: commits are atomic and survive a crash or a kill of
+    the program, but not a power cut (SQLite WAL ``synchronous = NORMAL``; PostgreSQL
+    ``synchronous_commit = off``), and cost no disk flush each."""
     if url.get_backend_name() != "sqlite":
-        return sa.create_engine(url, pool_pre_ping=True)
+        args = {} if durable else {"options": "-c synchronous_commit=off"}
+        return sa.create_engine(url, pool_pre_ping=True, connect_args=args)
     engine = sa.create_engine(url, connect_args={"timeout": busy_timeout_ms / 1000})
-    _install_sqlite_hooks(engine, busy_timeout_ms)
+    _install_sqlite_hooks(engine, busy_timeout_ms, "FULL" if durable else "NORMAL")
     return engine
 
 
-def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
+def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int, synchronous: str = "FULL"
+                          ) -> None:
     """Pragmas on every connection, and SQLAlchemy's documented pysqlite transaction fix.
 
     pysqlite's legacy transaction control emits no BEGIN before DDL or SAVEPOINT, so
@@ -94,7 +103,7 @@ def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
             cursor.execute(f"PRAGMA busy_timeout = {int(busy_timeout_ms)}")
             cursor.execute("PRAGMA foreign_keys = ON")
             cursor.execute("PRAGMA journal_mode = WAL")
-            cursor.execute("PRAGMA synchronous = FULL")
+            cursor.execute(f"PRAGMA synchronous = {synchronous}")
         finally:
             cursor.close()
 

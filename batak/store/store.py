@@ -36,11 +36,13 @@ from batak.store.samples import DEFAULT_LAYOUT, as_matrix, encode_block, split_r
 from batak.store.seal import key_digest
 
 
-def open_store(url_or_path: str | None = None, create: bool = False) -> Store:
+def open_store(url_or_path: str | None = None, create: bool = False, *,
+               durable: bool = True) -> Store:
     """Open the study database; with ``create=True`` a new or empty one is migrated to head.
 
     ``None`` means ``$BATAK_DB`` or ``data/study.sqlite``; a plain path means SQLite;
-    any SQLAlchemy URL is accepted.
+    any SQLAlchemy URL is accepted. ``durable=False``: simulations only (see
+    ``db.make_engine``).
     """
     url = db.resolve_url(url_or_path)
     where = db.describe(url)
@@ -52,7 +54,7 @@ def open_store(url_or_path: str | None = None, create: bool = False) -> Store:
             if not create:
                 raise StoreError(f"database file not found: {where} (create it first)")
             path.parent.mkdir(parents=True, exist_ok=True)
-    engine = db.make_engine(url)
+    engine = db.make_engine(url, durable=durable)
     try:
         with db.converted("open the database", where):
             migrate.check_schema(engine, where, create)

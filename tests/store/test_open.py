@@ -57,6 +57,24 @@ def test_pragmas_on_every_connection(store, sqlite_path: Path) -> None:
     assert all(s[:3] == (1, "wal", 2) and s[3] > 0 for s in seen)
 
 
+def test_a_simulation_store_commits_without_a_flush_each(store_url: str) -> None:
+    """durable=False (simulations): SQLite WAL with synchronous=NORMAL, PostgreSQL with
+    synchronous_commit=off; a commit is still atomic and visible to the next connection,
+    it is only not flushed to disk one by one. The default stays durable."""
+    sqlite = store_url.startswith("sqlite")
+    ask = "PRAGMA synchronous" if sqlite else "SHOW synchronous_commit"
+    with open_store(store_url, create=True, durable=False) as store:
+        store.create_study("s", "p", seed=3)
+        with store.engine.connect() as conn:
+            assert conn.exec_driver_sql(ask).scalar() == (1 if sqlite else "off")
+            if sqlite:
+                assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+    with open_store(store_url) as store:
+        assert store.study().seed == 3
+        with store.engine.connect() as conn:
+            assert conn.exec_driver_sql(ask).scalar() == (2 if sqlite else "on")
+
+
 def test_savepoint_rollback_is_real(store) -> None:
     """The pysqlite BEGIN fix: a nested transaction rolls back alone."""
     from batak.store import schema as t
