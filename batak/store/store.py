@@ -133,7 +133,7 @@ class Store:
         row_id = db.new_id()
         try:
             with self._write(action) as conn:
-                conn.execute(table.insert().values(id=row_id, **values))
+                conn.execute(table.insert(), {"id": row_id, **values})
         except StoreError as err:
             cause = err.__cause__
             if duplicate and isinstance(cause, exc.IntegrityError) and _is_unique(cause):
