@@ -47,6 +47,12 @@ SIM_POLL_S = 0.25
 SIM_POSITION_S = 0.05
 """The home check looks every 50 ms (a real session: 5 ms, for a person watching the
 console); the random delay that follows is 0.5-1 s either way."""
+SIM_HEARTBEAT_MS = 1000
+SIM_WATCHDOG_MS = 3000
+"""Link keep-alives on the virtual board: a heartbeat a second and a 3 s host watchdog (a
+real rig: 100 ms and 1 s, the protocol's defaults). The virtual link in the demo is not
+lossy, the wrap of the 32-bit clock is still seen, and 13 frames a simulated second less
+is a third of the board traffic."""
 SIM_SAMPLES_S = 1.0
 """Samples are collected once per simulated second ..."""
 SIM_FLUSH_S = 5.0
@@ -106,7 +112,8 @@ def run_session(store, subject: SimulatedSubject, section: str, *, seed: int, ri
                        start_us=world.start_us, drift_ppm=world.drift_ppm, down=world.down,
                        up=world.up, seed=world.seed, positions=targets)
     board = VirtualBoard(clock, world)
-    client = BoardClient(lambda: VirtualPort(board, clock), clock)
+    client = BoardClient(lambda: VirtualPort(board, clock), clock, watchdog_ms=SIM_WATCHDOG_MS,
+                         heartbeat_ms=SIM_HEARTBEAT_MS)
     hello = client.connect()
     rig_config = hashlib.sha256(Path(rig.source).read_bytes()).hexdigest()[:16]
     sid, engine = open_or_resume(
