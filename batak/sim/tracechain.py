@@ -24,6 +24,8 @@ SETTLE_TICKS = 300
 """... unless the fist's plan ends sooner: then to its end plus this, since a new stroke
 (planned after the last one) cuts the trace there and the rest would be thrown away."""
 MIN_TICKS = 1000
+WATCH_TICKS = 500
+"""Look-ahead while a stroke's hit is being looked for (see ``FastChain._plan_may_change``)."""
 FIELDS = {"fist": 3, "theta_h": 4, "human_ee": 3, "cmd": 4, "tdot": 4, "phi": 4, "v": 4,
           "z": 4, "vprev": 4, "robot_ee": 3, "striker": 3, "flags": 0, "inside": 6, "alpha": 0,
           "row": 23}
@@ -199,7 +201,7 @@ class FastChain:
         def wake() -> None:
             if self.H == h:
                 self._wake_at = None
-                self.ensure(h if self._lockstep() else h + CHUNK_TICKS - 1)
+                self.ensure(h)
 
         self.ctx.board.at(h / self.rate, wake)
 
@@ -215,25 +217,31 @@ class FastChain:
             self.invalidate_from(k)
 
     def ensure(self, k: int) -> None:
-        """Compute at least up to tick k."""
+        """Compute at least up to tick k, and ahead of it as far as the plan is likely to
+        hold: ticks past a point where the subject may change the plan are recomputed when
+        it does, so the horizon stops there (the wake-up at the horizon goes on if not)."""
         while self.H <= k:
             end = self.ctx.plan.end_time
             plan_end = int(end * self.rate) + SETTLE_TICKS if end > 0 else 0
             ahead = 1 if self._lockstep() else min(CHUNK_TICKS, max(MIN_TICKS, plan_end - self.H))
             kb = self.H + ahead
-            onset = self._next_onset_tick()
-            if onset is not None and self.H < onset < kb:
-                kb = onset  # the subject may change the plan there: no further for now
+            for cap in self._plan_may_change():
+                if self.H < cap < kb:
+                    kb = cap
             self._compute(self.H, max(k + 1, kb))
 
-    def _next_onset_tick(self) -> int | None:
-        """The first tick at or after the board's scheduled onset, if one is pending: the
-        light is where the subject starts a new movement, which cuts the trace after it."""
+    def _plan_may_change(self):
+        """Ticks after which the subject may change the plan: the board's pending onset (a
+        light: a new movement), the decision on the watched stroke (a hit or a miss: the next
+        stroke or the way home), and, while a stroke is watched and undecided, a short
+        look-ahead so the hit is found soon after it happens."""
         pending = self.ctx.board.core.pending
-        if pending is None:
-            return None
-        return int(np.ceil(self.ctx.board.host_t(pending[1]) * self.rate)) + 1
-
+        if pending is not None:
+            yield int(np.ceil(self.ctx.board.host_t(pending[1]) * self.rate)) + 1
+        if self._decision is not None and self._decision[1] in self.live:
+            yield self.live[self._decision[1]] + 1
+        elif self.ctx.watch is not None:
+            yield self.H + WATCH_TICKS
     # ------------------------------------------------------------------ perception
     def _scan(self) -> None:
         w = self.ctx.watch
@@ -256,10 +264,8 @@ class FastChain:
         (w.on_hit if hit else w.on_miss)(k)
 
     def watch_changed(self) -> None:
-        w = self.ctx.watch
-        if w is not None:
-            self.ensure(w.k_check)
-            self._scan()
+        if self.ctx.watch is not None:
+            self._scan()  # in what is computed; the wake-up at the horizon scans the rest
 
     # ------------------------------------------------------------------ cutting
     def invalidate_from(self, k: int) -> None:
