@@ -32,7 +32,7 @@ def as_point(p, name: str = "point") -> np.ndarray:
 def min_jerk_shape(s):
     """Path fraction u(s) = 10 s^3 - 15 s^4 + 6 s^5 for s in [0, 1] (clamped outside)."""
     s = np.minimum(np.maximum(s, 0.0), 1.0)  # np.clip's values at a fraction of its cost
-    return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))  # s * s * s: ** 3 is a pow() call
 
 
 def min_jerk_shape_rate(s):
