@@ -480,5 +480,7 @@ if __name__ == "__main__":  # pragma: no cover
     import json
     import sys
 
-    print(json.dumps(firmware_timing_bench(int(sys.argv[1]) if len(sys.argv) > 1 else 1000),
+    # python -m batak.board.emulated [n [seed]]
+    print(json.dumps(firmware_timing_bench(int(sys.argv[1]) if len(sys.argv) > 1 else 1000,
+                                           int(sys.argv[2]) if len(sys.argv) > 2 else 0),
                      indent=2))

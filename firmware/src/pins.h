@@ -39,25 +39,38 @@
 
 #define INPUT_MASK 0x3F     /* six targets from bit SHIFT */
 
-/* LED i: its port, bit, and the timer channel that drives it. */
-#define LED_TABLE                                                            \
-    {                                                                        \
-        {&PORTL, PL3, &TCCR5A, &TCCR5C, &OCR5A, &TIMSK5, &TIFR5, 6, 1},      \
-        {&PORTL, PL4, &TCCR5A, &TCCR5C, &OCR5B, &TIMSK5, &TIFR5, 4, 2},      \
-        {&PORTL, PL5, &TCCR5A, &TCCR5C, &OCR5C, &TIMSK5, &TIFR5, 2, 3},      \
-        {&PORTH, PH3, &TCCR4A, &TCCR4C, &OCR4A, &TIMSK4, &TIFR4, 6, 1},      \
-        {&PORTH, PH4, &TCCR4A, &TCCR4C, &OCR4B, &TIMSK4, &TIFR4, 4, 2},      \
-        {&PORTH, PH5, &TCCR4A, &TCCR4C, &OCR4C, &TIMSK4, &TIFR4, 2, 3},      \
+/* LED i: its port and pin registers, bit, and the timer channel that drives it. */
+#define LED_TABLE                                                                   \
+    {                                                                               \
+        {&PORTL, &PINL, PL3, &TCCR5A, &TCCR5C, &OCR5A, &TIFR5, 6, 1, 0},            \
+        {&PORTL, &PINL, PL4, &TCCR5A, &TCCR5C, &OCR5B, &TIFR5, 4, 2, 0},            \
+        {&PORTL, &PINL, PL5, &TCCR5A, &TCCR5C, &OCR5C, &TIFR5, 2, 3, 0},            \
+        {&PORTH, &PINH, PH3, &TCCR4A, &TCCR4C, &OCR4A, &TIFR4, 6, 1, 1},            \
+        {&PORTH, &PINH, PH4, &TCCR4A, &TCCR4C, &OCR4B, &TIFR4, 4, 2, 1},            \
+        {&PORTH, &PINH, PH5, &TCCR4A, &TCCR4C, &OCR4C, &TIFR4, 2, 3, 1},            \
     }
 #define LED_DDR_L (_BV(PL3) | _BV(PL4) | _BV(PL5))
 #define LED_DDR_H (_BV(PH3) | _BV(PH4) | _BV(PH5))
 
-/* Cycles from a pin edge to the TCNT5 read in the pin-change ISR: 5 to push the
- * 3-byte PC and enter, 3 for the vector's jmp, the prologue, and the lds itself.
- * Measured in simavr against the injected cycle (tests/firmware); the silicon's
- * input synchroniser adds about 2 cycles more (0.13 us). */
+/* Cycles from a pin edge to the Timer0 read in the pin-change ISR: the vector's
+ * jmp (3), push (2) and sei (1), then the read, as simavr runs it (it takes no
+ * cycles to enter an interrupt, and applies an input change at an instruction
+ * boundary). Measured against the injected cycles (tests/firmware). The silicon
+ * adds 5 cycles to enter, 2-3 of input synchroniser and up to 4 to finish the
+ * current instruction (0.45-0.7 us in all): calibrate on the board with a scope or a
+ * pulse from a second board before trusting absolute times below 1 us. */
 #ifndef PCINT_LATENCY_CYCLES
-#define PCINT_LATENCY_CYCLES 13
+#define PCINT_LATENCY_CYCLES 6
+#endif
+/* The longest an edge waits behind a section with interrupts off (an ISR's entry
+ * or capture numbering, the UART receive ISR's entry): the estimate sits in the
+ * middle. */
+#define PCINT_WAIT_CYCLES 8
+
+/* A compare unit switches its output as the count steps from OCRnx to OCRnx + 1 (the
+ * datasheet's OCFnx timing); the onset's tick is OCRnx + this. */
+#ifndef OC_MATCH_DELAY_TICKS
+#define OC_MATCH_DELAY_TICKS 1
 #endif
 
 #define EEPROM_BOOT_COUNT 0   /* u16 */

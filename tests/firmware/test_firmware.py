@@ -224,16 +224,71 @@ def timing():
 
 
 def test_timing_regression_bound_1000_onsets_and_hits(timing):
-    """What the firmware achieves today: every onset-to-hit time within 2 us of the
-    injected cycles (tick and rounding +-0.75 us, software-switched short onsets and
-    interrupt latency the rest), no LED glitch, no frame lost."""
-    assert timing["firmware_rt_error_us_max"] <= 2.0, timing
+    """What the firmware achieves today (seed 0: max 0.63 us, p99 0.56 us): onsets exact
+    (switched by the compare units on whole-us ticks), hits within rounding, the 0.5 us
+    tick and the stamp wait behind another ISR; no LED glitch, no frame lost."""
+    assert timing["firmware_rt_error_us_max"] <= 0.875, timing
+    assert timing["firmware_rt_error_us_p99"] <= 0.625, timing
+    assert timing["firmware_rt_error_us_p50"] <= 0.375, timing
+    assert timing["firmware_onset_vs_led_us_max"] <= 0.5, timing
+    assert timing["firmware_hit_vs_press_us_max"] <= 0.875, timing
     assert timing["firmware_led_glitches"] == 0 and timing["frames_lost"] == 0, timing
-    assert timing["firmware_rt_error_us_p99"] <= 1.5, timing
 
 
-@pytest.mark.xfail(strict=True, reason="issue 8 goal (max error <= 1 us) not met yet: "
-                   "1.69 us measured; see firmware/README.md")
 def test_timing_goal_1us_1000_onsets_and_hits(timing):
-    """The issue's goal. Strict: when the firmware meets it, this must be un-marked."""
+    """Issue 8's goal: every onset-to-hit time within 1 us of the injected cycles."""
     assert timing["firmware_rt_error_us_max"] <= 1.0, timing
+
+
+def test_timing_goal_1us_another_seed():
+    """The same bound on another random draw of onsets, reaction times and collisions."""
+    other = firmware_timing_bench(1000, seed=3)
+    assert other["firmware_rt_error_us_max"] <= 1.0, other
+    assert other["firmware_led_glitches"] == 0 and other["frames_lost"] == 0, other
+
+
+def test_hits_within_1us_when_edges_collide():
+    """A hit and another input's edge -40..40 cycles apart, on the other input port (the
+    pin-change ISRs nest) or the same one (two edges sharing a pin read): every
+    onset-to-hit time, the other edge's included, within 1 us of the injected cycles."""
+    from batak.board.client import BoardClient
+    from batak.board.emulated import EmulatedClock, EmulatedPort
+    from batak.board.host import Received
+
+    errors = []
+    with EmulatedBoard(step=True) as b:
+        clock = EmulatedClock(b)
+        client = BoardClient(lambda: EmulatedPort(b, clock), clock)
+        client.connect()
+        client.command(m.Arm(0x3F))
+
+        def collect(cls, k):
+            got, end = [], clock.now() + 5.0
+            while len(got) < k and clock.now() < end:
+                got += [e.msg for e in client.poll(end)
+                        if isinstance(e, Received) and isinstance(e.msg, cls)]
+            assert len(got) >= k, got
+            return got
+
+        for i, d in enumerate(range(-40, 41)):
+            t = i % 6
+            other = (t + 1 + i // 6 % 5) % 6
+            src = ("button", "prox")[i % 2]
+            other_src = ("button", "prox")[i // 2 % 2]  # same port or the other one
+            n = len(b.led_on_edges(t))
+            client.command(m.ScheduleOnset(t, m.OnsetMode.AFTER_NOW, 1000 + 37 * i))
+            onset = collect(m.Onset, 1)[0]
+            led = b.wait_for(lambda: b.led_on_edges(t)[n:])[0]  # noqa: B023
+            at = b.at_cycle + 20_000 + 7 * i
+            b.press(t, src, at_cycle=at)
+            b.press(other, other_src, at_cycle=at + d)
+            b.release(t, src, at_cycle=at + 5000 * CYCLES_PER_US)
+            b.release(other, other_src, at_cycle=at + d + 5000 * CYCLES_PER_US + 3 * i)
+            hits = {h.target: h.time_us for h in collect(m.Hit, 2)}
+            for target, cycle in ((t, at), (other, at + d)):
+                errors.append(((hits[target] - onset.time_us) - (cycle - led) / CYCLES_PER_US,
+                               d, src, other_src))
+            clock.sleep_until(clock.now() + 0.03)
+            client.command(m.SetLeds(0))
+        client.close()
+    assert max(abs(e[0]) for e in errors) <= 1.0, sorted(errors, key=lambda e: -abs(e[0]))[:5]
