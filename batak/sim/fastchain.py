@@ -4,12 +4,12 @@ The same stages as the 1 kHz ``TeleopLoop`` (mapping with bumpless blend -> velo
 approximator -> safety -> IK_phi_theta -> simulated robot), evaluated over arrays of ticks:
 
 * stateless stages (IK, mappings, transmission, forward kinematics) are numpy batches;
-* the velocity approximator is its exact linear recursion run by ``scipy.signal.lfilter``;
-* the safety layer's limiter (``SafetyLayer.limit``) runs tick by tick, compiled by numba
-  (``_limit_run``, the same operations in the same order), the real ``filter`` for
-  anything unusual (a non-finite command, an e-stop);
-* the robot's PD + friction dynamics run the loop's own scalar recursion, compiled by
-  numba (``RobotIntegrator``): clamps and friction are branches, which batches cannot be.
+* the robot side (velocity approximator -> safety limiter -> transmission -> PD + friction
+  dynamics -> forward kinematics -> proximity switches) runs tick by tick in one compiled
+  loop, ``kernels.robot_ticks``, with the stepwise code's arithmetic: its recursions and
+  branches (clamps, friction) do not batch. A chunk with a non-finite command runs the same
+  stages one after the other, with the real ``SafetyLayer.filter`` where it must
+  (``RobotSide.staged``).
 
 Shared with the stepwise reference (``stepchain``: the real ``TeleopLoop``, ``SafetyLayer``
 and ``SimulatedRobot``): the mappings, IK and forward kinematics, the transmission's
@@ -23,16 +23,11 @@ and recomputed from there when the subject changes its plan (a new stroke).
 
 from __future__ import annotations
 
-import math
-
-import numba
 import numpy as np
-from scipy.signal import lfilter
 
-from batak.teleop import safety as safety_module
+from batak.sim import kernels
+from batak.teleop import arm
 from batak.teleop.safety import SafetyLayer
-
-_WALL_BISECT = safety_module._WALL_BISECT
 
 
 def phi_from_theta(tr, th: np.ndarray) -> np.ndarray:
@@ -70,7 +65,7 @@ class RobotIntegrator:
 
     The loop's own scalar recursion (the arithmetic of ``PDController.torque`` +
     ``SimulatedRobot._substep``, substep by substep, clamps and Coulomb friction as the loop
-    evaluates them), compiled by numba (``_integrate``): IEEE double arithmetic in the same
+    evaluates them), compiled by numba (``kernels.integrate``): IEEE double arithmetic in the same
     order as the Python code, no fast-math, so it is the stepwise robot to the last bit
     (``tests/simdriver/test_fastchain.py`` compares it with ``SimulatedRobot`` itself), at
     a few nanoseconds a substep. An earlier version solved free stretches in batch with
@@ -95,7 +90,7 @@ class RobotIntegrator:
 
     def run(self, phi0, v0, pc: np.ndarray, pdc: np.ndarray):
         """States at the start of each of N periods and after the last: (N + 1, 4) twice."""
-        return _integrate(np.asarray(phi0, float), np.asarray(v0, float),
+        return kernels.integrate(np.asarray(phi0, float), np.asarray(v0, float),
                           np.ascontiguousarray(pc, float), np.ascontiguousarray(pdc, float),
                           self._params, self.h, self.substeps)
 
@@ -141,40 +136,6 @@ class RobotIntegrator:
         return phi, v
 
 
-@numba.njit(cache=True, nogil=True)
-def _integrate(phi0, v0, pc, pdc, params, h, substeps):  # pragma: no cover (compiled)
-    """``RobotIntegrator._scalar_tick`` over every tick and actuator (see there)."""
-    n = pc.shape[0]
-    phis = np.empty((n + 1, 4))
-    vs = np.empty((n + 1, 4))
-    for i in range(4):
-        kp, kd, lim, st = params[0, i], params[1, i], params[2, i], params[3, i]
-        w0, J, b, df = params[4, i], params[5, i], params[6, i], params[7, i]
-        nlim = -lim
-        phi, v = phi0[i], v0[i]
-        for m in range(n):
-            phis[m, i] = phi
-            vs[m, i] = v
-            c, cd = pc[m, i], pdc[m, i]
-            for _ in range(substeps):
-                tau = kp * (c - phi) + kd * (cd - v)
-                w = v / w0
-                lo = max(st * (-1.0 - w), nlim)
-                hi = min(st * (1.0 - w), lim)
-                tau = min(max(tau, lo), hi)
-                vf = v + h * (tau - b * v) / J
-                if vf > df:
-                    v = vf - df
-                elif vf < -df:
-                    v = vf + df
-                else:
-                    v = 0.0
-                phi += h * v
-        phis[n, i] = phi
-        vs[n, i] = v
-    return phis, vs
-
-
 def safety_batch(layer: SafetyLayer, t: np.ndarray, cmd: np.ndarray, tdot: np.ndarray):
     """What ``layer.filter`` gives tick by tick, with ``SafetyLayer.limit`` compiled.
 
@@ -197,7 +158,7 @@ def safety_batch(layer: SafetyLayer, t: np.ndarray, cmd: np.ndarray, tdot: np.nd
         j = p
         if not layer.estopped:
             prev, vp = np.array(layer.prev, float), np.array(layer.v_prev, float)
-            j = _limit_run(cmd, tdot, p, prev, vp, consts, out_th, out_td, flags, vprev)
+            j = kernels.limit_run(cmd, tdot, p, prev, vp, consts, out_th, out_td, flags, vprev)
             if j > p:
                 layer.prev, layer.v_prev = prev.tolist(), vp.tolist()
                 layer._active = int(flags[j - 1])
@@ -211,80 +172,75 @@ def safety_batch(layer: SafetyLayer, t: np.ndarray, cmd: np.ndarray, tdot: np.nd
     return out_th, out_td, flags, vprev
 
 
-@numba.njit(cache=True, nogil=True)
-def _wall_x(c, L1, upper, forearm):  # pragma: no cover (compiled)
-    """``SafetyLayer.wall_x``."""
-    s1, c1 = math.sin(c[0]), math.cos(c[0])
-    s2, c2 = math.sin(c[1]), math.cos(c[1])
-    s3, c3 = math.sin(c[2]), math.cos(c[2])
-    s34, c34 = math.sin(c[2] + c[3]), math.cos(c[2] + c[3])
-    return (L1 * c2 * s1 + upper * (s3 * c1 + c3 * s1 * s2)
-            + forearm * (s34 * c1 + c34 * s1 * s2))
+class RobotSide:
+    """The robot half of the chain over a chunk of mapped commands, with its state.
 
+    State: the approximator's z, the limiter (a private ``SafetyLayer``), the actuators'
+    phi and v. ``run`` is the fused compiled loop; ``staged`` the same stages one by one
+    (for chunks with a non-finite command, which the real ``filter`` must see).
+    """
 
-@numba.njit(cache=True, nogil=True)
-def _limit_run(cmd, tdot, p, prev, vp, k, out_th, out_td, flags, vprev):  # pragma: no cover
-    """``SafetyLayer.limit`` (same operations, same order) from tick p on, until the end or
-    a non-finite command (returned: the first tick not done). ``prev``/``vp`` are the
-    limiter's state, updated in place; ``k`` its constants (see ``safety_batch``)."""
-    n = cmd.shape[0]
-    T, wall, L1, upper, forearm = k[16], k[17], k[18], k[19], k[20]
-    cand = np.empty(4)
-    td_out = np.empty(4)
-    mixed = np.empty(4)
-    for m in range(p, n):
-        for i in range(4):
-            if not (math.isfinite(cmd[m, i]) and math.isfinite(tdot[m, i])):
-                return m
-        f = 0
-        for i in range(4):
-            jmin, jmax, vmax, acc = k[i], k[4 + i], k[8 + i], k[12 + i]
-            x = cmd[m, i]
-            if x < jmin or x > jmax:
-                f |= 2
-                x = jmin if x < jmin else jmax
-            e = x - prev[i]
-            v = e / T
-            dv = acc * T
-            if abs(v) > vmax or abs(v - vp[i]) > dv:
-                if abs(v) > vmax:
-                    f |= 4
-                brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
-                mag = min(vmax, brake, abs(v))
-                v_lim = math.copysign(mag, e)
-                slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
-                if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
-                    f |= 8
-                    v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
-                v = v_lim
-                x = prev[i] + v * T
-            cand[i] = x
-            td = tdot[m, i]
-            td_out[i] = vmax if td > vmax else max(td, -vmax)
-        if _wall_x(cand, L1, upper, forearm) > wall:
-            f |= 16
-            lo, hi = 0.0, 1.0
-            if _wall_x(prev, L1, upper, forearm) > wall:
-                hi = 0.0
-            for _ in range(_WALL_BISECT if hi > 0 else 0):
-                mid = 0.5 * (lo + hi)
-                for i in range(4):
-                    mixed[i] = prev[i] + mid * (cand[i] - prev[i])
-                if _wall_x(mixed, L1, upper, forearm) > wall:
-                    hi = mid
-                else:
-                    lo = mid
-            for i in range(4):
-                cand[i] = prev[i] + lo * (cand[i] - prev[i])
-                td_out[i] = 0.0
-        for i in range(4):
-            vp[i] = (cand[i] - prev[i]) / T
-            prev[i] = cand[i]
-            out_th[m, i] = cand[i]
-            out_td[m, i] = td_out[i]
-            vprev[m, i] = vp[i]
-        flags[m] = f
-    return n
+    def __init__(self, rig, layer: SafetyLayer, integrator: RobotIntegrator, a: float,
+                 gain: float, z, phi, v) -> None:
+        self.rig, self.layer, self.integrator = rig, layer, integrator
+        self.tr = rig.transmission
+        self.a, self.gain = a, gain
+        self.z, self.phi, self.v = (np.array(x, dtype=float) for x in (z, phi, v))
+        tr, lim, g = self.tr, layer.limits, rig.robot
+        self._tr = np.array([tr.differential_ratio, *tr.signs, *tr.offsets, tr.pitch_ratio,
+                             tr.elbow_ratio, tr.elbow_coupling], float)
+        self._lim = np.array([*lim.joint_min, *lim.joint_max, *lim.velocity,
+                              *lim.acceleration, layer.T, layer.wall, g.L1, g.upper,
+                              g.forearm], float)
+        self._geom = np.array([g.L1, g.upper, g.forearm], float)
+
+    def run(self, t: np.ndarray, cmd: np.ndarray, targets: np.ndarray, radii: np.ndarray):
+        """Outputs per tick (dict of arrays) for commands cmd (N, 4) at times t."""
+        n = len(cmd)
+        cmd = np.ascontiguousarray(cmd, dtype=float)
+        o = {k: np.empty((n, w)) for k, w in (("tdot", 4), ("z", 4), ("cmd", 4),
+                                               ("theta_dot", 4), ("vprev", 4),
+                                               ("robot_ee", 3))}
+        flags = np.zeros(n, np.uint32)
+        phis, vs = np.empty((n + 1, 4)), np.empty((n + 1, 4))
+        inside = np.empty((n, len(targets)), bool)
+        layer = self.layer
+        done = 0
+        if not layer.estopped:
+            prev, vp = np.array(layer.prev, float), np.array(layer.v_prev, float)
+            it = self.integrator
+            done = kernels.robot_ticks(
+                cmd, self.z, self.a, self.gain, prev, vp, self._lim, self._tr, self.phi,
+                self.v, it._params, it.h, it.substeps, self._geom,
+                np.ascontiguousarray(targets, float), np.ascontiguousarray(radii, float),
+                o["tdot"], o["z"], o["cmd"], o["theta_dot"], flags, o["vprev"], phis, vs,
+                o["robot_ee"], inside)
+            if done:
+                layer.prev, layer.v_prev = prev.tolist(), vp.tolist()
+                layer._active = int(flags[done - 1])
+                layer.last_fresh_t = float(t[done - 1])
+        if done < n:
+            rest = self.staged(t[done:], cmd[done:], targets, radii)
+            for key, arr in o.items():
+                arr[done:] = rest[key]
+            flags[done:], inside[done:] = rest["flags"], rest["inside"]
+            phis[done:], vs[done:] = rest["phi"], rest["v"]
+        o.update(flags=flags, inside=inside, phi=phis[:n], v=vs[:n])
+        return o
+
+    def staged(self, t: np.ndarray, cmd: np.ndarray, targets: np.ndarray, radii: np.ndarray):
+        """The same as ``run``, stage by stage (``phi``/``v`` with the state after the last)."""
+        tdot, z_before, self.z = approximator_batch(self.a, self.gain, self.z, cmd)
+        theta, theta_dot, flags, vprev = safety_batch(self.layer, t, cmd, tdot)
+        pc = phi_from_theta(self.tr, theta)
+        pdc = phi_dot_from_theta_dot(self.tr, theta_dot)
+        phis, vs = self.integrator.run(self.phi, self.v, pc, pdc)
+        n = len(cmd)
+        self.phi, self.v = phis[n].copy(), vs[n].copy()
+        ree = arm.end_effector_batch(self.rig.robot, theta_from_phi(self.tr, phis[:n]))
+        return {"tdot": tdot, "z": z_before, "cmd": theta, "theta_dot": theta_dot,
+                "vprev": vprev, "robot_ee": ree, "flags": flags, "phi": phis, "v": vs,
+                "inside": inside_targets(targets, radii, ree)}
 
 
 class Blend:
@@ -322,34 +278,22 @@ class Blend:
 
 
 def approximator_batch(a: float, gain: float, z0, x: np.ndarray):
-    """Velocity approximator z[k+1] = a z[k] + (1 - a) x[k], v = gain (x - z).
+    """``VelocityApproximator.update`` over the rows of x (its arithmetic, compiled).
 
     Returns (v, z before each tick, z after the last)."""
-    z0 = np.asarray(z0, dtype=float)
-    y, _ = lfilter([1.0 - a], [1.0, -a], x, axis=0, zi=(a * z0)[None, :])
-    z_before = np.vstack([z0[None], y[:-1]])
-    return gain * (x - z_before), z_before, y[-1].copy()
+    z = np.array(z0, dtype=float)
+    x = np.ascontiguousarray(x, dtype=float)
+    v, zb = np.empty_like(x), np.empty_like(x)
+    kernels.approximate(x, z, a, gain, v, zb)
+    return v, zb, z
 
 
 def inside_targets(positions: np.ndarray, radii_mm: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The virtual board's proximity rule (``VirtualBoard.effector``: the distance as
     ``np.linalg.norm`` sums it, in mm, ``<=`` the radius) over (N, 3) positions: (N, 6) bool."""
-    return _inside_rows(np.ascontiguousarray(positions, float),
+    return kernels.inside_rows(np.ascontiguousarray(positions, float),
                         np.ascontiguousarray(radii_mm, float), np.ascontiguousarray(p, float))
 
 
-@numba.njit(cache=True, nogil=True)
-def _inside_rows(positions, radii_mm, p):  # pragma: no cover (compiled)
-    n, m = p.shape[0], positions.shape[0]
-    out = np.empty((n, m), np.bool_)
-    for k in range(n):
-        for i in range(m):
-            dx = positions[i, 0] - p[k, 0]
-            dy = positions[i, 1] - p[k, 1]
-            dz = positions[i, 2] - p[k, 2]
-            out[k, i] = math.sqrt(dx * dx + dy * dy + dz * dz) * 1000.0 <= radii_mm[i]
-    return out
-
-
-__all__ = ["Blend", "RobotIntegrator", "approximator_batch", "inside_targets",
+__all__ = ["Blend", "RobotIntegrator", "RobotSide", "approximator_batch", "inside_targets",
            "phi_dot_from_theta_dot", "phi_from_theta", "safety_batch", "theta_from_phi"]

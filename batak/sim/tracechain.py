@@ -15,6 +15,7 @@ from batak.board import messages as m
 from batak.sim import fastchain as fc
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
+from batak.teleop.filters import VelocityApproximator
 from batak.teleop.safety import SafetyLayer
 from batak.teleop.sources import NATURAL_SWIVEL
 
@@ -96,18 +97,12 @@ class FastChain:
             th0 = ctx.mapping.command(arm.ik_position(ctx.human, tuple(ctx.plan.start),
                                                      NATURAL_SWIVEL, 1.0, 0.0))
             sim = build_robot(rig, th0)
-            self.integrator = fc.RobotIntegrator(sim)
-            self.tr = rig.transmission
             self.layer = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
-            theta_r = self.tr.theta_from_phi(sim.phi)
+            theta_r = rig.transmission.theta_from_phi(sim.phi)
             self.layer.reset(theta_r, ctx.k0 / self.rate)
-            self.z = np.array(theta_r, float)
-            self.phi = np.array(sim.phi, float)
-            self.v = np.zeros(4)
-            from batak.teleop.filters import VelocityApproximator
-
             va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
-            self.a, self.gain = va.a, va.gain
+            self.side = fc.RobotSide(rig, self.layer, fc.RobotIntegrator(sim), va.a, va.gain,
+                                     theta_r, sim.phi, np.zeros(4))
             lp = rig.loop
             self.blend_step = 1.0 / max(1, round(lp.blend_time_s / lp.period_s))
             self.blend_max = lp.blend_rate_rad_s * lp.period_s
@@ -125,10 +120,12 @@ class FastChain:
         fist = ctx.plan.positions(t)
         th, hee = self._human_ik(fist)
         out = {"fist": fist, "theta_h": th, "human_ee": hee}
+        radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
         if not self.robot:
             nan4, nan3 = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
             out.update(cmd=nan4, tdot=nan4, phi=nan4, v=nan4, z=nan4, vprev=nan4, robot_ee=nan3,
-                       striker=fist, flags=np.zeros(n, np.uint32), alpha=np.ones(n))
+                       striker=fist, flags=np.zeros(n, np.uint32), alpha=np.ones(n),
+                       inside=fc.inside_targets(ctx.board.positions, radii, fist))
         else:
             if self.blend is not None:
                 cmd, alpha, end = self.blend.commands(th)
@@ -136,18 +133,11 @@ class FastChain:
                     self.blend = None
             else:
                 cmd, alpha = self.mapping.command_batch(th), np.ones(n)
-            tdot, z_before, self.z = fc.approximator_batch(self.a, self.gain, self.z, cmd)
-            theta, theta_dot, flags, vprev = fc.safety_batch(self.layer, t, cmd, tdot)
-            pc = fc.phi_from_theta(self.tr, theta)
-            pdc = fc.phi_dot_from_theta_dot(self.tr, theta_dot)
-            phis, vs = self.integrator.run(self.phi, self.v, pc, pdc)
-            self.phi, self.v = phis[n].copy(), vs[n].copy()
-            ree = arm.end_effector_batch(ctx.rig.robot, fc.theta_from_phi(self.tr, phis[:n]))
-            out.update(cmd=theta, tdot=theta_dot, phi=phis[:n], v=vs[:n], z=z_before,
-                       vprev=vprev, robot_ee=ree, striker=ree, flags=flags, alpha=alpha)
-        radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
-        inside = fc.inside_targets(ctx.board.positions, radii, out["striker"])
-        out["inside"] = inside
+            r = self.side.run(t, cmd, ctx.board.positions, radii)
+            out.update(cmd=r["cmd"], tdot=r["theta_dot"], phi=r["phi"], v=r["v"], z=r["z"],
+                       vprev=r["vprev"], robot_ee=r["robot_ee"], striker=r["robot_ee"],
+                       flags=r["flags"], alpha=alpha, inside=r["inside"])
+        inside = out["inside"]
         row = np.empty((n, 23))
         row[:, 0] = t
         col = 1
@@ -276,8 +266,8 @@ class FastChain:
         i = k - self.kw
         w = self.win
         if self.robot:
-            self.z = w["z"][i].copy()
-            self.phi, self.v = w["phi"][i].copy(), w["v"][i].copy()
+            self.side.z = w["z"][i].copy()
+            self.side.phi, self.side.v = w["phi"][i].copy(), w["v"][i].copy()
             self.layer.prev = w["cmd"][i - 1].tolist()
             self.layer.v_prev = w["vprev"][i - 1].tolist()
             self.layer._active = int(w["flags"][i - 1])

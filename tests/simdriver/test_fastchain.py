@@ -101,3 +101,47 @@ def test_batch_proximity_rule_is_the_virtual_boards():
     want = np.array([np.linalg.norm(targets - q, axis=1) * 1000.0 <= radii for q in pts])
     np.testing.assert_array_equal(got, want)
     assert 0 < got.sum() < got.size
+
+
+def _robot_side(rig):
+    from batak.teleop.filters import VelocityApproximator
+
+    robot = build_robot(rig, (0.1, 0.2, 0.3, 0.4))
+    layer = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
+    theta_r = rig.transmission.theta_from_phi(robot.phi)
+    layer.reset(theta_r, 0.0)
+    va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
+    return fc.RobotSide(rig, layer, fc.RobotIntegrator(robot), va.a, va.gain, theta_r,
+                        robot.phi, np.zeros(4))
+
+
+def test_fused_robot_loop_is_the_stages_one_by_one():
+    """kernels.robot_ticks (one compiled pass) == approximator -> limiter -> transmission ->
+    dynamics -> FK -> proximity run stage by stage, to the bit, and so is its state; a
+    chunk with a non-finite command goes through the real filter from that tick on."""
+    rig = load_rig()
+    rng = np.random.default_rng(11)
+    c, _ = _commands(rng, 3000)
+    cmd = c * 0.5 + np.array([0.1, 0.2, 0.3, 0.4])
+    t = np.arange(1, len(cmd) + 1) * 1e-3
+    targets = rng.normal(0, 0.25, (6, 3))
+    radii = np.full(6, 80.0)
+    fused, staged = _robot_side(rig), _robot_side(rig)
+    got = {}
+    for lo, hi in ((0, 1200), (1200, 3000)):  # chunks carry the state on
+        a = fused.run(t[lo:hi], cmd[lo:hi], targets, radii)
+        b = staged.staged(t[lo:hi], cmd[lo:hi], targets, radii)
+        for key, arr in a.items():
+            want = b[key][:hi - lo] if key in ("phi", "v") else b[key]
+            np.testing.assert_array_equal(arr, want, err_msg=key)
+            got.setdefault(key, []).append(arr)
+    for x in ("z", "phi", "v"):
+        np.testing.assert_array_equal(getattr(fused, x), getattr(staged, x))
+    assert fused.layer.prev == staged.layer.prev and fused.layer.v_prev == staged.layer.v_prev
+    flags = np.concatenate(got["flags"])
+    assert np.any(flags)  # the limiter intervened somewhere
+    bad = cmd[:400].copy()
+    bad[250, 1] = np.nan
+    a = _robot_side(rig).run(t[:400], bad, targets, radii)
+    assert a["flags"][250] & SafetyFlag.NON_FINITE and not a["flags"][249] & SafetyFlag.NON_FINITE
+    assert np.all(np.isfinite(a["cmd"]))
