@@ -171,9 +171,9 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
     Subjects are independent (each has its own seeded generator and its own sessions), so
     they run in ``workers`` processes at once (default: one per core, at most one per
     subject), each writing to the same database; the hits do not depend on ``workers``
-    (allocation slots are claimed in subject order first). Workers are spawned, so a
-    script that calls this with ``workers > 1`` needs the ``if __name__ == "__main__":``
-    guard, as for any ``multiprocessing`` program."""
+    (allocation slots are claimed in subject order first). Workers start as with
+    ``spawn``, so a script that calls this with ``workers > 1`` needs the
+    ``if __name__ == "__main__":`` guard, as for any ``multiprocessing`` program."""
     params = load_subjects(subjects_dir)
     if not 1 <= n_subjects <= len(params):
         raise ValueError(f"n_subjects must be 1..{len(params)}, got {n_subjects}")
@@ -242,9 +242,11 @@ def _queue_trials(queue, db: str, i: int, seed: int, mode: str,
 
 def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
                   ) -> list[SessionStats]:
-    """Subjects in worker processes (spawned: no inherited connections or threads); trial
-    ends come back on a queue for the progress bar. A failing subject stops the demo."""
-    ctx = multiprocessing.get_context("spawn")
+    """Subjects in worker processes, forked from a fresh single-threaded server that has
+    imported batak (no inherited connections or threads, no import per worker); trial ends
+    come back on a queue for the progress bar. A failing subject stops the demo."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["batak.sim.demo"])
     with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         queue = manager.Queue()
         futures = [pool.submit(_queue_trials, queue, *job) for job in jobs]
