@@ -6,18 +6,24 @@ import tempfile
 import time
 from pathlib import Path
 
-from batak.analysis.export import export_all
+from batak.analysis.export import StudyTables, export_all
 from batak.analysis.report import write_report
 from batak.store.store import open_store
 
 
 def run_bench(db: str, fmt: str = "csv") -> dict:
-    """Seconds for every tidy table + the BIDS tree (``export_tables_s``) and the report."""
+    """Seconds for every tidy table + the BIDS tree (``export_tables_s``) and the report.
+
+    One run as a lab would do it: export everything, then the report, sharing the tables
+    built from the one database read (``StudyTables``), so ``report_s`` is the report's own
+    work: reading the samples it plots, statistics, figures and the page.
+    """
     with open_store(db) as store, tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        files = export_all(store, Path(tmp) / "export", fmt)
+        tables = StudyTables(store)
+        files = export_all(store, Path(tmp) / "export", fmt, tables=tables)
         t1 = time.perf_counter()
-        report = write_report(store, Path(tmp) / "report")
+        report = write_report(store, Path(tmp) / "report", tables=tables)
         t2 = time.perf_counter()
     return {"export_tables_s": round(t1 - t0, 4), "report_s": round(t2 - t1, 4),
             "format": fmt, "files": len(files), "figures": len(report.figures), "db": db}

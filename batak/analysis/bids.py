@@ -50,8 +50,9 @@ def events_frame(hits: pd.DataFrame) -> pd.DataFrame:
     t0 = float(np.nanmin(pd.concat([board, onset_b]).astype(float).to_numpy()))
     # When the target became due in Seq: the previous valid strike of the same trial.
     valid_b = board.where(hits["valid"].fillna(False).astype(bool))
-    prev = valid_b.groupby([hits["part"], hits["test"], hits["trial"]]).transform(
-        lambda s: s.ffill().shift(1))
+    # (per trial: the last valid strike before each row = shift by one, then carry forward)
+    keys = [hits["part"], hits["test"], hits["trial"]]
+    prev = valid_b.groupby(keys).shift(1).groupby(keys).ffill()
     due = onset_b.fillna(prev.where(hits["test"] == "Seq")).fillna(board)
     rt = hits["rt_ms"].astype(float) / 1000
     miss = (hits["flag"] == "miss").fillna(False).to_numpy(bool)
@@ -112,7 +113,7 @@ def _participants(data: StudyData) -> pd.DataFrame:
                          "arm_length_m": s["arm_length_m"]})
 
 
-def _write_tree(data: StudyData, root: Path) -> None:
+def _write_tree(data: StudyData, root: Path, hits: pd.DataFrame | None = None) -> None:
     meta = {"Name": f"batak study {data.study_name or ''}".strip(), "BIDSVersion": BIDS_VERSION,
             "DatasetType": "raw",
             "GeneratedBy": [{"Name": "batak", "Version": batak.__version__}],
@@ -123,7 +124,7 @@ def _write_tree(data: StudyData, root: Path) -> None:
         c: {"Description": d, "Units": "m"} for c, d in
         (("upper_arm_m", "upper-arm length"), ("forearm_m", "forearm length to the fist"),
          ("arm_length_m", "arm length L = upper arm + forearm"))}, indent=2) + "\n")
-    hits = hits_table(data)
+    hits = hits_table(data) if hits is None else hits
     sessions = data.sessions.sort_values("started_at")
     for (subject, section), ses in sessions.groupby(["subject", "section"], sort=True):
         for run, sid in enumerate(ses["session_id"], start=1):
@@ -142,13 +143,15 @@ def _write_tree(data: StudyData, root: Path) -> None:
                 (beh / f"{stem}_events.json").write_text(json.dumps(side, indent=2) + "\n")
 
 
-def write_bids(data: StudyData, out_dir: Path) -> Path:
-    """Build the tree in a temporary sibling directory, then swap it onto ``out_dir``."""
+def write_bids(data: StudyData, out_dir: Path, hits: pd.DataFrame | None = None) -> Path:
+    """Build the tree in a temporary sibling directory, then swap it onto ``out_dir``.
+
+    ``hits``: the hits table of ``data`` when the caller has built it already."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
-        _write_tree(data, tmp)
+        _write_tree(data, tmp, hits)
         old = None
         if out_dir.exists():
             old = out_dir.with_name(f".{out_dir.name}.old")

@@ -5,6 +5,11 @@ leaves no half-written export. Provenance (batak version, source database, blind
 column descriptions) goes into a ``*.meta.json`` sidecar for CSV, the schema metadata for
 parquet and the top-level ``meta`` object for JSON. ``read_table`` reads any of the three
 back with the table's column types, so the formats compare equal.
+
+``StudyTables`` builds each table once per run (export_all, the bench, a report). CSV text
+comes from Arrow's CSV writer, in row pieces formatted on worker threads; the millions of
+sample rows make float formatting the cost of a CSV export, so runs of repeated values are
+formatted once (``float_text``).
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ import json
 import math
 import os
 import tempfile
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
@@ -20,13 +27,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pcsv
 import pyarrow.parquet as pq
 
 import batak
 from batak.analysis import tables as T
 from batak.analysis.bids import write_bids
 from batak.analysis.load import StudyData, load_samples, load_study
-from batak.analysis.schema import COLUMNS, DTYPES, TABLE_NAMES, conform, descriptions
+from batak.analysis.schema import (
+    COLUMNS,
+    DTYPES,
+    TABLE_NAMES,
+    conform,
+    descriptions,
+    float32_columns,
+)
 from batak.analysis.trajectories import default_robot_length
 from batak.errors import BatakError
 from batak.store.store import Store
@@ -39,20 +55,48 @@ class ExportError(BatakError):
     """An export was asked for something unknown or could not be written."""
 
 
+class StudyTables:
+    """The tidy tables of one database read, each built at most once.
+
+    One export run (``export_all``, the bench, a report) shares one instance, so the trials
+    table behind trials, stable and adaptation, or the hits behind hits and BIDS, is built
+    once. It is a cache of one read: make a new one to see rows written since.
+    """
+
+    def __init__(self, store: Store, data: StudyData | None = None,
+                 robot_length_m: float | None = None) -> None:
+        self.store = store
+        self.data = data or load_study(store)
+        self.robot_length_m = robot_length_m
+        self._built: dict[str, pd.DataFrame] = {}
+
+    def __getitem__(self, name: str) -> pd.DataFrame:
+        if name not in TABLE_NAMES:
+            raise ExportError(f"unknown table {name!r}; choose one of {', '.join(TABLE_NAMES)}")
+        if name not in self._built:
+            self._built[name] = self._build(name)
+        return self._built[name]
+
+    def _build(self, name: str) -> pd.DataFrame:
+        data = self.data
+        if name == "hits":
+            return T.hits_table(data)
+        if name == "trials":
+            return T.trials_table(data)
+        if name == "stable":
+            return T.stable_table(self["trials"])
+        if name == "adaptation":
+            return T.adaptation_table(self["trials"])
+        length = self.robot_length_m or default_robot_length()
+        return T.samples_table(load_samples(self.store, data), data, length)
+
+
 def build_table(store: Store, name: str, data: StudyData | None = None,
                 robot_length_m: float | None = None) -> pd.DataFrame:
     """The named tidy table from the database (see ``schema.COLUMNS``)."""
     if name not in TABLE_NAMES:
         raise ExportError(f"unknown table {name!r}; choose one of {', '.join(TABLE_NAMES)}")
-    data = data or load_study(store)
-    if name == "hits":
-        return T.hits_table(data)
-    if name == "samples":
-        length = robot_length_m or default_robot_length()
-        return T.samples_table(load_samples(store, data), data, length)
-    trials = T.trials_table(data)
-    return {"trials": lambda: trials, "stable": lambda: T.stable_table(trials),
-            "adaptation": lambda: T.adaptation_table(trials)}[name]()
+    return StudyTables(store, data, robot_length_m)[name]
 
 
 def provenance(data: StudyData, name: str) -> dict:
@@ -71,10 +115,17 @@ def atomic_path(out: Path):
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; an export is a normal file
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def sidecar_path(out: Path) -> Path:
@@ -91,63 +142,113 @@ def _json_value(v):
 
 
 _CSV_SPECIAL = (",", '"', "\n", "\r")
-CSV_CHUNK_ROWS = 100_000
+CSV_CHUNK_ROWS = 50_000  # rows per piece of text one thread formats
+CSV_THREADED_ROWS = 200_000  # below this, one thread
 
 
 def _needs_quote(text: str) -> bool:
     return text == "" or any(ch in text for ch in _CSV_SPECIAL) or text != text.strip()
 
 
-def _csv_cells(col: pd.Series) -> list[str] | None:
-    """A column's CSV text as ``to_csv(na_rep="")`` writes it, or None if it needs quoting."""
-    dtype = col.dtype
-    if dtype == "float64":
-        vals = col.to_numpy()
-        cells = list(map(repr, vals.tolist()))  # numpy's str of a float64 is its repr
-        for i in np.flatnonzero(np.isnan(vals)).tolist():
-            cells[i] = ""
-        return cells
-    if isinstance(dtype, pd.BooleanDtype):
-        return col.map({True: "True", False: "False"}).astype(object).where(
-            col.notna(), "").tolist()
-    if isinstance(dtype, pd.Int64Dtype):
-        mask = col.isna().to_numpy()
-        cells = list(map(str, col.to_numpy(dtype="int64", na_value=0).tolist()))
-        for i in np.flatnonzero(mask).tolist():
-            cells[i] = ""
-        return cells
-    if isinstance(dtype, pd.StringDtype):
-        mask = col.isna().to_numpy()
-        cells = col.astype(object).tolist()
-        for i in np.flatnonzero(mask).tolist():
-            cells[i] = ""
-        uniq = set(cells)
-        uniq.discard("")
-        return None if any(_needs_quote(u) for u in uniq) else cells
-    return None
+def csv_arrow_table(df: pd.DataFrame) -> pa.Table:
+    """The frame as the Arrow table ``write_csv`` writes: booleans as ``True``/``False``."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    for i, field in enumerate(table.schema):
+        if pa.types.is_boolean(field.type):
+            col = table.column(i)
+            text = pc.if_else(col, pa.scalar("True"), pa.scalar("False"))
+            table = table.set_column(i, field.name, text)
+    return table
+
+
+RUN_TEXT_MAX = 0.8  # format run by run only when runs are at most this share of the rows
+
+
+def float_text(col: pa.Array | pa.ChunkedArray) -> pa.Array:
+    """A float column as the text Arrow's CSV writer gives it, each run of identical
+    consecutive values formatted once (sampled signals repeat values a lot).
+
+    Identical means the same bits, so -0.0 and 0.0 stay apart; missing values stay missing.
+    Columns with few repeats are cast as they are.
+    """
+    if isinstance(col, pa.ChunkedArray):
+        col = col.combine_chunks()
+    values = col.to_numpy(zero_copy_only=False)
+    n = len(values)
+    if n < 2:
+        return pc.cast(col, pa.string())
+    bits = values.view(np.uint32 if values.dtype.itemsize == 4 else np.uint64)
+    head = np.empty(n, dtype=bool)
+    head[0] = True
+    np.not_equal(bits[1:], bits[:-1], out=head[1:])
+    nulls = col.null_count > 0
+    if nulls:  # missing cells stay missing, whatever their value slot holds
+        missing = col.is_null().to_numpy(zero_copy_only=False)
+        head[1:] |= missing[1:] != missing[:-1]
+    starts = np.flatnonzero(head)
+    if len(starts) > RUN_TEXT_MAX * n:
+        return pc.cast(col, pa.string())
+    runs = pc.cast(col.take(pa.array(starts)), pa.string())
+    return runs.take(pa.array(np.cumsum(head, dtype=np.int32) - 1))
+
+
+def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer:
+    """Some rows as CSV text by Arrow's writer, float columns formatted run by run."""
+    for i, field in enumerate(table.schema):
+        if pa.types.is_floating(field.type):
+            table = table.set_column(i, field.name, float_text(table.column(i)))
+    sink = pa.BufferOutputStream()
+    pcsv.write_csv(table, sink, pcsv.WriteOptions(include_header=False, quoting_style=quoting,
+                                                  batch_size=16384))
+    return sink.getvalue()
+
+
+def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
+    """Rows of ``table`` as CSV text, in pieces of ``CSV_CHUNK_ROWS`` formatted on worker
+    threads (Arrow's writer releases the GIL), written in order."""
+    n = table.num_rows
+    pieces = (table.slice(lo, CSV_CHUNK_ROWS) for lo in range(0, n, CSV_CHUNK_ROWS))
+    workers = min(os.cpu_count() or 1, 8)
+    if workers < 2 or n < CSV_THREADED_ROWS:
+        for piece in pieces:
+            fh.write(_csv_piece(piece, quoting))
+        return
+    with ThreadPoolExecutor(workers) as pool:
+        pending: deque = deque()
+        for piece in pieces:
+            pending.append(pool.submit(_csv_piece, piece, quoting))
+            if len(pending) >= 2 * workers:
+                fh.write(pending.popleft().result())
+        while pending:
+            fh.write(pending.popleft().result())
 
 
 def write_csv(df: pd.DataFrame, path: Path) -> None:
-    """``df.to_csv(path, index=False, na_rep="", lineterminator="\\n")``, byte for byte, faster.
+    """The frame as CSV: header, then one line per row; empty cells for missing values.
 
-    Columns are turned into text in one pass each (floats by their repr, as pandas does);
-    any frame with a cell that would need quoting goes to pandas' own writer.
+    Cell text is Arrow's CSV writer's (shortest round-trip text for floats, float32 columns
+    as float32, integers as digits), booleans ``True``/``False``; unquoted, unless a cell
+    needs quotes, then the file is written again with Arrow quoting what needs it. Column
+    names that would need quoting, or columns Arrow cannot type, go to pandas' writer.
     """
-    cols = list(df.columns)
-    if len(cols) < 2 or any(_needs_quote(str(c)) for c in cols):
+    cols = [str(c) for c in df.columns]
+    if not cols or any(_needs_quote(c) for c in cols):
         df.to_csv(path, index=False, na_rep="", lineterminator="\n")
         return
-    with open(path, "w", encoding="utf-8", newline="") as fh:
-        fh.write(",".join(map(str, cols)) + "\n")
-        for lo in range(0, len(df), CSV_CHUNK_ROWS):
-            chunk = df.iloc[lo:lo + CSV_CHUNK_ROWS]
-            cells = [_csv_cells(chunk[c]) for c in cols]
-            if any(c is None for c in cells):
-                fh.close()
-                df.to_csv(path, index=False, na_rep="", lineterminator="\n")
-                return
-            fh.write("\n".join(map(",".join, zip(*cells, strict=True))))
-            fh.write("\n")
+    try:
+        table = csv_arrow_table(df)
+    except pa.ArrowException:  # columns Arrow cannot type (e.g. mixed objects)
+        df.to_csv(path, index=False, na_rep="", lineterminator="\n")
+        return
+    header = (",".join(cols) + "\n").encode("utf-8")
+    try:
+        with open(path, "wb") as fh:
+            fh.write(header)
+            _write_csv_body(table, fh, "none")
+    except pa.ArrowInvalid:  # a cell holds a comma, quote or line break: quote those
+        with open(path, "wb") as fh:
+            fh.write(header)
+            _write_csv_body(table, fh, "needed")
 
 
 def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]:
@@ -164,8 +265,11 @@ def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]
         table = pa.Table.from_pandas(df, preserve_index=False)
         table = table.replace_schema_metadata(
             {**(table.schema.metadata or {}), META_KEY: json.dumps(meta).encode("utf-8")})
+        # dictionary pages for text (few distinct values); floats rarely repeat enough
+        text = [f.name for f in table.schema
+                if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
         with atomic_path(out) as tmp:
-            pq.write_table(table, tmp)
+            pq.write_table(table, tmp, use_dictionary=text)
         return [out]
     rows = [{k: _json_value(v) for k, v in row.items()}
             for row in df.astype(object).to_dict(orient="records")]
@@ -176,14 +280,25 @@ def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]
 
 
 def export_table(store: Store, name: str, fmt: str = "csv", out: str | Path | None = None,
-                 data: StudyData | None = None, robot_length_m: float | None = None) -> Path:
-    """Export one tidy table (hits, trials, stable, adaptation, samples); returns the file."""
+                 data: StudyData | None = None, robot_length_m: float | None = None,
+                 tables: StudyTables | None = None) -> Path:
+    """Export one tidy table (hits, trials, stable, adaptation, samples); returns the file.
+
+    ``float32`` value columns (samples stored as v1-f4) are listed in the provenance as
+    ``float32_columns`` so ``read_table`` reads every format back at that width.
+    """
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    data = data or load_study(store)
-    df = build_table(store, name, data, robot_length_m)
+    if name not in TABLE_NAMES:
+        raise ExportError(f"unknown table {name!r}; choose one of {', '.join(TABLE_NAMES)}")
+    tables = tables or StudyTables(store, data, robot_length_m)
+    df = tables[name]
     path = Path(out) if out is not None else Path(f"{name}.{fmt}")
-    write_frame(df, path, fmt, provenance(data, name) | {"n_rows": len(df)})
+    meta = provenance(tables.data, name) | {"n_rows": len(df)}
+    f32 = float32_columns(df, name)
+    if f32:
+        meta["float32_columns"] = f32
+    write_frame(df, path, fmt, meta)
     return path
 
 
@@ -199,25 +314,30 @@ def read_table(path: str | Path, name: str | None = None) -> tuple[pd.DataFrame,
         meta, df = doc["meta"], pd.DataFrame(doc["rows"])
     else:
         meta = json.loads(sidecar_path(path).read_text(encoding="utf-8"))
+        f32 = set(meta.get("float32_columns", ()))
         kinds = {c: k for c, k, _ in COLUMNS[name or meta["table"]]}
         df = pd.read_csv(path, keep_default_na=False, na_values=[""],
-                         dtype={c: DTYPES[k] if k != "bool" else "string"
+                         dtype={c: "float32" if c in f32
+                                else DTYPES[k] if k != "bool" else "string"
                                 for c, k in kinds.items()})
         for c, k in kinds.items():
-            if k == "bool":
-                df[c] = df[c].map({"True": True, "False": False}, na_action="ignore")
-    return conform(df, name or meta["table"]), meta
+            if k == "bool" and c in df:
+                df[c] = df[c].map({"True": True, "False": False, "true": True,
+                                   "false": False}, na_action="ignore")
+    return conform(df, name or meta["table"], meta.get("float32_columns", ())), meta
 
 
 def export_all(store: Store, out_dir: str | Path, fmt: str = "csv",
                robot_length_m: float | None = None,
-               names: tuple[str, ...] = TABLE_NAMES) -> list[Path]:
-    """Every tidy table into ``out_dir`` plus the BIDS tree in ``out_dir/bids`` (one DB read)."""
+               names: tuple[str, ...] = TABLE_NAMES,
+               tables: StudyTables | None = None) -> list[Path]:
+    """Every tidy table into ``out_dir`` plus the BIDS tree in ``out_dir/bids`` (one DB read,
+    each table built once)."""
     out_dir = Path(out_dir)
-    data = load_study(store)
-    paths = [export_table(store, n, fmt, out_dir / f"{n}.{fmt}", data, robot_length_m)
+    tables = tables or StudyTables(store, robot_length_m=robot_length_m)
+    paths = [export_table(store, n, fmt, out_dir / f"{n}.{fmt}", tables=tables)
              for n in names]
-    paths.append(export_bids(store, out_dir / "bids", data))
+    paths.append(write_bids(tables.data, out_dir / "bids", hits=tables["hits"]))
     return paths
 
 

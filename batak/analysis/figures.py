@@ -44,10 +44,15 @@ def _title(fig, text: str) -> None:
 
 
 def save(fig, stem: Path) -> list[Path]:
+    """PNG and SVG of the figure, cropped to what it draws (the tight box is found once
+    for both, so each file costs one draw)."""
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    fig.set_dpi(120)
+    box = fig.get_tightbbox(fig.canvas.get_renderer()).padded(
+        matplotlib.rcParams["savefig.pad_inches"])
     for p in paths:
-        fig.savefig(p, dpi=120, bbox_inches="tight")
+        fig.savefig(p, dpi=120, bbox_inches=box)
     plt.close(fig)
     return paths
 
@@ -108,28 +113,50 @@ def seq_windows(trials: pd.DataFrame, colours: dict[str, str], stem: Path) -> li
     return save(fig, stem)
 
 
+MAX_PATH_POINTS = 1000
+"""Points drawn per path: every k-th sample (time order, last one kept), k the smallest step
+that keeps a path under this; at 200 Hz that is k <= 3 for trials under 15 s."""
+
+
+def plotted(t: np.ndarray, max_points: int = MAX_PATH_POINTS) -> np.ndarray:
+    """Row indices of one path to draw: in time order, thinned to at most ``max_points``."""
+    order = np.argsort(t, kind="stable")
+    step = -(-len(order) // max_points) if len(order) > max_points else 1
+    keep = order[::step]
+    if len(order) and keep[-1] != order[-1]:
+        keep = np.append(keep, order[-1])
+    return keep
+
+
 def trajectories(last5: pd.DataFrame, colours: dict[str, str], view: str,
                  stem: Path) -> list[Path]:
     """Nondimensional paths of the last five trials: rows = tests, columns = mappings."""
     if not len(last5):
         return []
     h, v = VIEWS[view]
-    labels = [m for m in colours if m in set(last5["mapping"])]
+    used = set(last5["mapping"].unique())
+    labels = [m for m in colours if m in used]
     fig, axes = plt.subplots(len(TESTS), len(labels), figsize=(3.2 * len(labels), 8.5),
                              squeeze=False, sharex=True, sharey=True)
+    cols = ["t_s", *ndl_columns("human", h + v), *ndl_columns("robot", h + v)]
+    panels = dict(iter(last5.groupby(["test", "mapping"], sort=False)))
     for i, test in enumerate(TESTS):
         for j, m in enumerate(labels):
             ax = axes[i, j]
-            g = last5[(last5["test"] == test) & (last5["mapping"] == m)]
-            for n, (_, tr) in enumerate(g.groupby(["subject", "part", "trial"])):
-                tr = tr.sort_values("t_s")
-                hx, hz = (tr[c].to_numpy(float) for c in ndl_columns("human", h + v))
-                robot = m != HUMAN_MAPPING
+            g = panels.get((test, m), last5.iloc[:0])
+            robot = m != HUMAN_MAPPING
+            paths: list[list[np.ndarray]] = [[], [], [], []]  # hx, hz, rx, rz
+            for _, tr in g.groupby(["subject", "part", "trial"]):
+                t, *xy = (tr[c].to_numpy(float) for c in cols)
+                keep = plotted(t)
+                for path, values in zip(paths, xy, strict=True):
+                    path += [values[keep], [np.nan]]  # NaN: one line per trial
+            if len(g):  # one artist per system and panel, its trials split by NaN
+                hx, hz, rx, rz = (np.concatenate(p) for p in paths)
                 ax.plot(hx, hz, lw=0.6, color=HUMAN_COLOUR if robot else colours[m],
-                        ls="--" if robot else "-", label="subject" if n == 0 else None)
+                        ls="--" if robot else "-", label="subject")
                 if robot:
-                    rx, rz = (tr[c].to_numpy(float) for c in ndl_columns("robot", h + v))
-                    ax.plot(rx, rz, lw=0.9, color=colours[m], label="robot" if n == 0 else None)
+                    ax.plot(rx, rz, lw=0.9, color=colours[m], label="robot")
             ax.set_aspect("equal", adjustable="box")
             ax.grid(alpha=0.3)
             if i == 0:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from batak.store.samples import SAMPLE_COLUMNS
+from batak.store.bulk import SampleColumns, read_store_samples
 from batak.store.store import Store
 
 HUMAN_MAPPING = "none"
@@ -64,16 +64,11 @@ def load_study(store: Store) -> StudyData:
                      None if info is None else info.name, store.table("clock_sync"))
 
 
-def load_samples(store: Store, data: StudyData) -> pd.DataFrame:
-    """All logged samples with their session and part ids (empty frame when none)."""
-    frames = []
-    for sid in data.sessions["session_id"]:
-        df = store.read_samples(sid)
-        if len(df):
-            df.insert(0, "session_id", sid)
-            frames.append(df)
-    if not frames:
-        cols = ["session_id", *SAMPLE_COLUMNS, "part_id"]
-        return pd.DataFrame({c: pd.Series(dtype=float) for c in cols}).astype(
-            {"session_id": object, "part_id": object})
-    return pd.concat(frames, ignore_index=True)
+def load_samples(store: Store, data: StudyData,
+                 windows: pd.DataFrame | None = None) -> SampleColumns:
+    """The logged samples of the study's sessions, decoded in bulk (``store.bulk``).
+
+    Session order then write order, values in their stored width. ``windows`` (session_id,
+    t_from, t_to in host seconds) reads only the blocks overlapping them.
+    """
+    return read_store_samples(store, list(data.sessions["session_id"]), windows)

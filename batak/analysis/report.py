@@ -17,7 +17,9 @@ from batak.analysis import figures as F
 from batak.analysis import stats as S
 from batak.analysis import tables as T
 from batak.analysis import trajectories as TJ
-from batak.analysis.load import StudyData, load_samples, load_study
+from batak.analysis.export import StudyTables
+from batak.analysis.load import StudyData, load_samples
+from batak.store.bulk import store_sample_blocks
 from batak.store.store import Store
 from batak.teleop.rig import Rig, load_rig
 
@@ -77,28 +79,53 @@ def _fastest_human(stable: pd.DataFrame) -> str | None:
     return None if not len(g) else str(g.sort_values("stable_mean_ms")["subject"].iloc[0])
 
 
+def report_windows(data: StudyData, trials: pd.DataFrame, onsets: pd.DataFrame,
+                   n_last: int = 5) -> pd.DataFrame:
+    """The stretches of samples the report reads (session_id, t_from, t_to, host s): the
+    last ``n_last`` complete trials of each testing combination (trajectories) and the
+    step-response window after each human onset used."""
+    keys = TJ.last_trial_keys(trials, n_last)
+    win = T.trial_windows(data)
+    win = win.astype({"part": "Int64", "trial": "Int64"}).merge(
+        keys, on=[*TJ.COMBO_KEYS, "part", "trial"])
+    return pd.concat([
+        pd.DataFrame({"session_id": win["session_id"], "t_from": win["start_s"],
+                      "t_to": win["end_s"]}),
+        pd.DataFrame({"session_id": onsets["session_id"], "t_from": onsets["onset_s"],
+                      "t_to": onsets["onset_s"] + TJ.STEP_WINDOW_S}),
+    ], ignore_index=True)
+
+
 def write_report(
-    store: Store, out_dir: str | Path, robot_length_m: float | None = None, rig: Rig | None = None
+    store: Store, out_dir: str | Path, robot_length_m: float | None = None, rig: Rig | None = None,
+    tables: StudyTables | None = None,
 ) -> Report:
-    """Figures (PNG + SVG), statistics tables (CSV) and ``report.md`` into ``out_dir``."""
+    """Figures (PNG + SVG), statistics tables (CSV) and ``report.md`` into ``out_dir``.
+
+    Only the sample blocks the figures and metrics use are decoded (``report_windows``).
+    ``tables``: the tables of this database already built (an export run's), else read.
+    """
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
     rig = rig or load_rig()
-    data = load_study(store)
+    tables = tables or StudyTables(store)
+    data = tables.data
     colours = F.mapping_colours(data)
-    hits = T.hits_table(data)
-    trials = T.trials_table(data)
-    stable = T.stable_table(trials)
-    adaptation = T.adaptation_table(trials)
-    samples = T.samples_table(load_samples(store, data), data, robot_length_m or rig.robot.length)
+    hits = tables["hits"]
+    trials = tables["trials"]
+    stable = tables["stable"]
+    adaptation = tables["adaptation"]
     strikes, onsets = _strikes_and_onsets(hits, data)
-    last5 = TJ.last_trials(samples, trials=trials)
-    robot_steps = TJ.robot_step_curves(rig)
     fastest = _fastest_human(stable)
     human_onsets = onsets[
         (onsets["section"] == "human") & (onsets["test"] == "RxnM") & (onsets["subject"] == fastest)
     ]
+    logged = store_sample_blocks(store) > 0
+    samples = T.samples_table(load_samples(store, data, report_windows(data, trials, human_onsets)),
+                              data, robot_length_m or rig.robot.length)
+    last5 = TJ.last_trials(samples, trials=trials)
+    robot_steps = TJ.robot_step_curves(rig)
     human_steps = TJ.human_step_curves(samples, human_onsets) if len(samples) else []
     rep = Report(out / "report.md")
     rep.tables = {
@@ -109,7 +136,7 @@ def write_report(
         "mappings_across_subjects": S.mappings_across_subjects(stable),
         "order": S.order_table(trials),
         "order_effect": S.order_effect(trials),
-        "trajectory_metrics": TJ.trajectory_metrics(samples, strikes, trials=trials)
+        "trajectory_metrics": TJ.trajectory_metrics(samples, strikes, trials=trials, last=last5)
         if len(last5)
         else pd.DataFrame(),
         "step_responses": TJ.compare_steps(robot_steps, human_steps),
@@ -129,7 +156,7 @@ def write_report(
         "step_responses": F.step_responses(robot_steps, human_steps, fig / "step_responses"),
     }
     rep.figures = [p for paths in drawn.values() for p in paths]
-    if not len(samples):
+    if not logged:
         rep.notes.append(
             "No trajectory samples are logged in this database yet: the "
             "trajectory figures and metrics and the human step responses are "

@@ -1,19 +1,25 @@
 """Column schemas of the tidy tables: type and meaning of every exported column.
 
 One place for both: exports cast to these types (so CSV, parquet and JSON read back equal)
-and write the descriptions into their metadata, and the BIDS sidecars reuse them.
+and write the descriptions into their metadata, and the BIDS sidecars reuse them. Kind
+``value`` is a logged sample value: float32 when the store holds it as float32 (sample layout
+v1-f4, the default), else float64; exports list the float32 ones in their provenance.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
 DTYPES = {
     "str": pd.StringDtype(),
     "int": pd.Int64Dtype(),
     "float": "float64",
+    "value": "float64",  # float32 instead when the store holds the column as float32
     "bool": pd.BooleanDtype(),
 }
+FLOAT32 = np.dtype(np.float32)
+FLOAT64 = np.dtype(np.float64)
 
 CONTEXT = [
     ("subject", "str", "subject code"),
@@ -114,29 +120,29 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
         *CONTEXT[:5],
         ("trial", "int", "trial the sample falls in (empty between trials)"),
         ("t_s", "float", "host time (s)"),
-        *[(f"theta_h{i}", "float", "human topological arm angle (rad)") for i in range(1, 5)],
+        *[(f"theta_h{i}", "value", "human topological arm angle (rad)") for i in range(1, 5)],
         *[
             (
                 f"human_ee_{a}",
-                "float",
+                "value",
                 "human end-effector (m; x forward, y left, z up, origin at the shoulder)",
             )
             for a in "xyz"
         ],
-        *[(f"theta_cmd{i}", "float", "commanded robot arm angle (rad)") for i in range(1, 5)],
+        *[(f"theta_cmd{i}", "value", "commanded robot arm angle (rad)") for i in range(1, 5)],
         *[
-            (f"theta_dot_cmd{i}", "float", "commanded robot arm angular velocity (rad/s)")
+            (f"theta_dot_cmd{i}", "value", "commanded robot arm angular velocity (rad/s)")
             for i in range(1, 5)
         ],
-        *[(f"phi{i}", "float", "robot actuator position (rad)") for i in range(1, 5)],
-        *[(f"robot_ee_{a}", "float", "robot end-effector (m, same frame)") for a in "xyz"],
+        *[(f"phi{i}", "value", "robot actuator position (rad)") for i in range(1, 5)],
+        *[(f"robot_ee_{a}", "value", "robot end-effector (m, same frame)") for a in "xyz"],
         ("flags", "int", "teleop loop flag bits"),
         *[
-            (f"human_ee_{a}_ndl", "float", "human end-effector / subject arm length L_H")
+            (f"human_ee_{a}_ndl", "value", "human end-effector / subject arm length L_H")
             for a in "xyz"
         ],
         *[
-            (f"robot_ee_{a}_ndl", "float", "robot end-effector / robot arm length L_R")
+            (f"robot_ee_{a}_ndl", "value", "robot end-effector / robot arm length L_R")
             for a in "xyz"
         ],
     ],
@@ -144,23 +150,47 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
 TABLE_NAMES = tuple(COLUMNS)
 
 
-def conform(df: pd.DataFrame, name: str) -> pd.DataFrame:
-    """The table's columns in schema order and types (extra columns are dropped)."""
-    out = pd.DataFrame(index=range(len(df)))
+def float32_columns(df: pd.DataFrame, name: str) -> list[str]:
+    """The table's ``value`` columns that ``df`` holds as float32 (exports record them)."""
+    return [c for c, k, _ in COLUMNS[name] if k == "value" and c in df and df[c].dtype == FLOAT32]
+
+
+def conform(df: pd.DataFrame, name: str, float32: tuple[str, ...] | list[str] = ()) -> pd.DataFrame:
+    """The table's columns in schema order and types (extra columns are dropped).
+
+    ``value`` columns stay float32 when they are float32 (or are named in ``float32``, as
+    when reading an export back), else float64. Columns already of their type are kept
+    as they are, without a copy.
+    """
+    n = len(df)
+    out: dict[str, object] = {}
     for col, kind, _ in COLUMNS[name]:
-        values = df[col].reset_index(drop=True) if col in df else pd.Series([None] * len(df))
-        if kind == "float":
-            values = pd.to_numeric(values, errors="coerce").astype("float64")
+        values = df[col].reset_index(drop=True) if col in df else pd.Series([None] * n)
+        if kind in ("float", "value"):
+            want = FLOAT32 if kind == "value" and (values.dtype == FLOAT32 or col in float32) \
+                else FLOAT64
+            if values.dtype != want:
+                values = pd.to_numeric(values, errors="coerce").astype(want)
+            values = values.to_numpy()
         elif kind == "int":
-            values = pd.array(pd.to_numeric(values, errors="coerce"), dtype="Int64")
+            if not isinstance(values.dtype, pd.Int64Dtype):
+                values = pd.array(pd.to_numeric(values, errors="coerce"), dtype="Int64")
+            else:
+                values = values.array
         elif kind == "bool":
-            values = pd.array(values.astype(object).where(values.notna(), None), dtype="boolean")
+            if not isinstance(values.dtype, pd.BooleanDtype):
+                values = pd.array(values.astype(object).where(values.notna(), None),
+                                  dtype="boolean")
+            else:
+                values = values.array
+        elif values.dtype == DTYPES["str"]:
+            values = values.array
         elif isinstance(values.dtype, pd.StringDtype):  # already text: a vectorised cast
             values = values.astype(DTYPES["str"]).array
         else:
             values = pd.array(values.astype(object).where(values.notna(), None), dtype="string")
         out[col] = values
-    return out
+    return pd.DataFrame(out, index=pd.RangeIndex(n), copy=False)
 
 
 def descriptions(name: str) -> dict[str, str]:

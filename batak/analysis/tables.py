@@ -11,10 +11,13 @@ import math
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from batak.analysis.learning import detect_adaptation, fit_learning_curve
 from batak.analysis.load import HUMAN_MAPPING, StudyData
-from batak.analysis.schema import conform
+from batak.analysis.schema import DTYPES, conform
+from batak.store.bulk import SampleColumns
+from batak.store.samples import VALUE_COLUMNS
 
 COMBO_KEYS = ["subject", "section", "mapping", "test"]
 TRIAL_KEYS = ["subject", "section", "part", "test"]
@@ -223,83 +226,174 @@ def _latest_sync(sync: pd.DataFrame) -> pd.DataFrame:
 
 
 def samples_table(
-    samples: pd.DataFrame,
+    samples: SampleColumns | pd.DataFrame,
     data: StudyData,
     robot_length_m: float,
     windows_: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
-    """Samples with context, the trial they fall in, and nondimensional end-effector columns."""
-    s = samples.copy()
+    """Samples with context, the trial they fall in, and nondimensional end-effector columns.
+
+    ``samples``: as ``load.load_samples`` returns them (or a frame with ``session_id``,
+    ``part_id`` and the sample columns). Built column by column from the decoded arrays:
+    context comes per session or part and is spread over their samples; value columns keep
+    the width the store holds them in (float32 for layout v1-f4), the nondimensional ones
+    too (computed in float64, then rounded to it).
+    """
+    sc = samples if isinstance(samples, SampleColumns) else columns_from_frame(samples)
+    n = len(sc)
     sessions = data.sessions.set_index("session_id")
-    s["subject"] = _map_few(s["session_id"], sessions["subject"])
-    s["section"] = _map_few(s["session_id"], sessions["section"])
+    subjects = sessions["subject"].reindex(list(sc.session_ids))
+    sections = sessions["section"].reindex(list(sc.session_ids))
     parts = data.trials.drop_duplicates("part_id").set_index("part_id")
-    s["part"] = _map_few(s["part_id"], parts["part_index"]) if len(parts) else pd.NA
-    codes = (
-        _map_few(s["part_id"], parts["mapping_code"])
-        if len(parts)
-        else pd.Series([None] * len(s), dtype=object)
-    )
-    s["mapping"] = _labels(data, s["section"], codes)
-    s = _assign_trials(s, trial_windows(data) if windows_ is None else windows_)
-    arm = s["subject"].map(data.subjects.set_index("subject")["arm_length_m"]).astype(float)
+    part_ids = list(sc.part_ids)
+    part_index = parts["part_index"].reindex(part_ids) if len(parts) else \
+        pd.Series([pd.NA] * len(part_ids), dtype=object)
+    codes = parts["mapping_code"].reindex(part_ids) if len(parts) else \
+        pd.Series([None] * len(part_ids), dtype=object)
+    # the mapping label per (session, part) pair that occurs (pairs come in runs: blocks)
+    pair = sc.session.astype(np.int64) * (len(part_ids) + 1) + (sc.part + 1)
+    starts, run_pair = _runs(pair)
+    pairs, run_code = np.unique(run_pair, return_inverse=True)
+    pair_code = np.repeat(run_code.reshape(-1), np.diff(np.append(starts, n)))
+    labels = []
+    for p in pairs.tolist():
+        sess, part = divmod(p, len(part_ids) + 1)
+        code = codes.iloc[part - 1] if part > 0 else None
+        section = sections.iloc[sess]
+        known = code is not None and not (isinstance(code, float) and math.isnan(code))
+        labels.append(data.label(section, code) if known and section != "human"
+                      else HUMAN_MAPPING)
+    out: dict[str, object] = {
+        "session_id": _text(list(sc.session_ids), sc.session),
+        "subject": _text(_nullable(subjects), sc.session),
+        "section": _text(_nullable(sections), sc.session),
+        "part": _ints(part_index, sc.part),
+        "mapping": _text(labels, pair_code),
+    }
+    win = trial_windows(data) if windows_ is None else windows_
+    test_code, test_labels, trial = _assign_trials(sc, win)
+    out["test"] = _text(test_labels, test_code)
+    out["trial"] = trial
+    out["t_s"] = sc.t_s
+    for c in VALUE_COLUMNS:
+        out[c] = sc.column(c)
+    out["flags"] = pd.arrays.IntegerArray(sc.flags.astype(np.int64), np.zeros(n, dtype=bool))
+    arm = data.subjects.set_index("subject")["arm_length_m"]
+    arm_by_session = pd.to_numeric(subjects.map(arm), errors="coerce").to_numpy(dtype=float)
+    arm_s = arm_by_session[sc.session] if n else np.zeros(0)
+    width = sc.values.dtype
     for a in "xyz":
-        s[f"human_ee_{a}_ndl"] = s[f"human_ee_{a}"] / arm
-        s[f"robot_ee_{a}_ndl"] = s[f"robot_ee_{a}"] / robot_length_m
-    return conform(s, "samples")
+        out[f"human_ee_{a}_ndl"] = (sc.column(f"human_ee_{a}") / arm_s).astype(width)
+        out[f"robot_ee_{a}_ndl"] = (sc.column(f"robot_ee_{a}").astype(np.float64)
+                                    / robot_length_m).astype(width)
+    return conform(pd.DataFrame(out, copy=False), "samples")
 
 
-def _map_few(keys: pd.Series, mapping: pd.Series) -> pd.Series:
-    """``keys.map(mapping)`` for many rows with few distinct keys: map the distinct ones."""
-    idx, uniq = pd.factorize(keys, use_na_sentinel=True)
-    mapped = pd.Series(uniq, dtype=object).map(mapping)
-    out = mapped.take(np.where(idx < 0, 0, idx)) if len(mapped) else keys.map(mapping)
-    out = out.set_axis(keys.index)
-    if (idx < 0).any():
-        out[idx < 0] = keys.map(mapping)[idx < 0]
-    return out
+def columns_from_frame(df: pd.DataFrame) -> SampleColumns:
+    """A samples frame (session_id, part_id, the sample columns) as ``SampleColumns``."""
+    sess, session_ids = pd.factorize(df["session_id"], use_na_sentinel=True)
+    part, part_ids = pd.factorize(df["part_id"], use_na_sentinel=True) if "part_id" in df \
+        else (np.full(len(df), -1), [])
+    values = np.vstack([df[c].to_numpy(dtype=np.float64) for c in VALUE_COLUMNS]) if len(df) \
+        else np.empty((len(VALUE_COLUMNS), 0))
+    return SampleColumns(tuple(session_ids), tuple(part_ids), sess.astype(np.int32),
+                         np.asarray(part, dtype=np.int32), df["t_s"].to_numpy(dtype=np.float64),
+                         values, df["flags"].to_numpy(dtype=np.uint32))
 
 
-def _labels(data: StudyData, section: pd.Series, codes: pd.Series) -> pd.Series:
-    """``data.label`` for many rows at once: one call per distinct code."""
-    codes = pd.Series(np.asarray(codes, dtype=object), index=section.index)
-    present = codes.notna()
-    uniq = pd.unique(codes[present])
-    lookup = {c: data.label("robot", c) for c in uniq}
-    out = codes.map(lookup).astype(object)
-    human = (section.astype(object) == "human").to_numpy(dtype=bool)
-    out[human | ~present.to_numpy()] = HUMAN_MAPPING
-    return out
+def _nullable(values: pd.Series) -> list:
+    return [None if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v))
+            else str(v) for v in values]
 
 
-def _assign_trials(s: pd.DataFrame, win: pd.DataFrame) -> pd.DataFrame:
-    """The trial (and its test) whose [start_s, end_s] holds each sample, else empty."""
-    s = s.reset_index(drop=True)
-    s["test"], s["trial"] = None, pd.NA
-    if not len(s) or not len(win):
-        return s
-    w = win.sort_values("start_s")[["session_id", "start_s", "end_s", "test", "trial"]]
-    w = w.reset_index(drop=True)
-    sess = s["session_id"].astype(object).to_numpy()
+def _runs(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start index and value of each run of equal consecutive codes."""
+    codes = np.asarray(codes)
+    if not len(codes):
+        return np.zeros(0, dtype=np.int64), codes[:0]
+    starts = np.flatnonzero(np.concatenate([[True], codes[1:] != codes[:-1]]))
+    return starts, codes[starts]
+
+
+def _text(labels: list, codes: np.ndarray) -> pd.api.extensions.ExtensionArray:
+    """``labels[codes]`` as a string array (code -1, or a label None, is missing).
+
+    Built run by run (sample context changes once per block, not per sample): each run's
+    text is one repeated bytes object, with offsets and validity computed in numpy.
+    """
+    codes = np.asarray(codes, dtype=np.int64)
+    n = len(codes)
+    text = [None if v is None else str(v).encode("utf-8") for v in labels]
+    size = np.array([0 if v is None else len(v) for v in text] + [0], dtype=np.int64)
+    valid_label = np.array([v is not None for v in text] + [False])
+    codes = np.where(codes < 0, len(text), codes)  # -1 -> the trailing "missing" slot
+    starts, run_code = _runs(codes)
+    counts = np.diff(np.append(starts, n))
+    data = b"".join([text[c] * k for c, k in zip(run_code.tolist(), counts.tolist(),
+                                                 strict=True)
+                     if c < len(text) and text[c] is not None])
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(size[codes], out=offsets[1:])
+    valid = valid_label[codes]
+    bitmap = None if valid.all() else pa.py_buffer(np.packbits(valid, bitorder="little"))
+    arr = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data),
+                                           bitmap, n - int(valid.sum()))
+    out = pd.arrays.ArrowStringArray(arr)
+    return out if out.dtype == DTYPES["str"] else out.astype(DTYPES["str"])
+
+
+def _ints(per_code: pd.Series, codes: np.ndarray) -> pd.api.extensions.ExtensionArray:
+    """``per_code[codes]`` as nullable integers (code -1, or a missing value, is missing)."""
+    vals = pd.array(pd.to_numeric(pd.Series(list(per_code), dtype=object), errors="coerce"),
+                    dtype="Int64")
+    values = np.append(vals.to_numpy(dtype=np.int64, na_value=0), 0)
+    missing = np.append(vals.isna(), True)
+    codes = np.where(np.asarray(codes) < 0, len(vals), codes)
+    return pd.arrays.IntegerArray(values[codes], missing[codes])
+
+
+def _assign_trials(sc: SampleColumns, win: pd.DataFrame) -> tuple[np.ndarray, list, object]:
+    """The trial (and its test) whose [start_s, end_s] holds each sample, else missing.
+
+    Returns per-sample codes into a list of test names, and the trial numbers (Int64).
+    Windows are taken in start order within each session, the latest start at or before
+    a sample's time wins if the sample is not past its end.
+    """
+    n = len(sc)
+    hit = np.full(n, -1, dtype=np.int64)
+    if not n or not len(win):
+        return hit, [], pd.arrays.IntegerArray(np.zeros(n, dtype=np.int64),
+                                               np.ones(n, dtype=bool))
+    w = win.sort_values("start_s", kind="stable")[["session_id", "start_s", "end_s", "test",
+                                                    "trial"]].reset_index(drop=True)
     wsess = w["session_id"].astype(object).to_numpy()
-    t = s["t_s"].to_numpy(dtype=float)
-    hit = np.full(len(s), -1, dtype=np.int64)
+    starts_all = w["start_s"].to_numpy(dtype=float)
+    ends_all = w["end_s"].to_numpy(dtype=float)
+    rank = {sid: i for i, sid in enumerate(sc.session_ids)}
+    # the rows of each session: runs of one session code (reads come in session order)
+    starts, run_session = _runs(sc.session)
+    ends = np.append(starts[1:], n)
     for sid in pd.unique(wsess):
-        rows = np.flatnonzero(sess == sid)
-        if not len(rows):
+        code = rank.get(sid)
+        if code is None:
             continue
+        mine = np.flatnonzero(run_session == code)
+        if not len(mine):
+            continue
+        rows = np.concatenate([np.arange(starts[i], ends[i]) for i in mine]) \
+            if len(mine) > 1 else np.arange(starts[mine[0]], ends[mine[0]])
         cand = np.flatnonzero(wsess == sid)  # in start_s order, as merge_asof takes them
-        starts = w["start_s"].to_numpy(dtype=float)[cand]
-        ends = w["end_s"].to_numpy(dtype=float)[cand]
-        k = np.searchsorted(starts, t[rows], side="right") - 1
+        starts_w, ends_w = starts_all[cand], ends_all[cand]
+        t = sc.t_s[rows]
+        k = np.searchsorted(starts_w, t, side="right") - 1
         ok = k >= 0
-        ok[ok] = t[rows][ok] <= ends[k[ok]]
+        ok[ok] = t[ok] <= ends_w[k[ok]]
         hit[rows[ok]] = cand[k[ok]]
-    inside = hit >= 0
-    test = np.full(len(s), None, dtype=object)
-    test[inside] = w["test"].astype(object).to_numpy()[hit[inside]]
-    trial = np.full(len(s), np.nan)
-    trial[inside] = pd.to_numeric(w["trial"], errors="coerce").to_numpy(dtype=float)[hit[inside]]
-    s["test"] = pd.Series(test, index=s.index, dtype=object)
-    s["trial"] = trial
-    return s
+    test_of_window, tests = pd.factorize(w["test"].astype(object), use_na_sentinel=True)
+    outside = hit < 0
+    pick = np.maximum(hit, 0)
+    test_code = np.where(outside, -1, test_of_window[pick])  # a window without a test: -1
+    trial_num = pd.array(pd.to_numeric(w["trial"], errors="coerce"), dtype="Int64")
+    trial = pd.arrays.IntegerArray(trial_num.to_numpy(dtype=np.int64, na_value=0)[pick],
+                                   outside | trial_num.isna()[pick])
+    return test_code, list(tests), trial

@@ -85,33 +85,50 @@ def last_trials(samples: pd.DataFrame, n_last: int = 5,
     s = samples[samples["trial"].notna() & samples["test"].notna()]
     if not len(s):
         return s
-    if trials is not None:
-        done = trials[trials["complete"].fillna(False).astype(bool)]
-        keys = done[[*COMBO_KEYS, "part", "trial"]]
-    else:
-        keys = s[[*COMBO_KEYS, "part", "trial"]].drop_duplicates()
-    keys = keys.astype({"part": "Int64", "trial": "Int64"}).sort_values([*COMBO_KEYS, "part",
-                                                                          "trial"])
-    keep = keys.groupby(COMBO_KEYS).tail(n_last)
+    keep = last_trial_keys(trials if trials is not None else s, n_last,
+                           complete_only=trials is not None)
     return s.merge(keep, on=[*COMBO_KEYS, "part", "trial"])
 
 
+def last_trial_keys(trials: pd.DataFrame, n_last: int = 5,
+                    complete_only: bool = True) -> pd.DataFrame:
+    """(subject, section, mapping, test, part, trial) of the last ``n_last`` trials of each
+    testing combination, in run order; of the complete ones when ``complete_only``."""
+    if complete_only:
+        trials = trials[trials["complete"].fillna(False).astype(bool)]
+    keys = trials[[*COMBO_KEYS, "part", "trial"]].drop_duplicates()
+    keys = keys.astype({"part": "Int64", "trial": "Int64"}).sort_values([*COMBO_KEYS, "part",
+                                                                          "trial"])
+    return keys.groupby(COMBO_KEYS).tail(n_last)
+
+
 def trajectory_metrics(samples: pd.DataFrame, strikes_s: pd.DataFrame | None = None,
-                       n_last: int = 5, trials: pd.DataFrame | None = None) -> pd.DataFrame:
+                       n_last: int = 5, trials: pd.DataFrame | None = None,
+                       last: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per trial of the last five: straightness and peak height (ndl) of each system's path,
     and the frontal and sagittal orientation offset between the human's and the robot's path.
 
     ``strikes_s``: columns session_id, t_s of the valid strikes, used to cut movements.
+    ``last``: ``last_trials(samples, n_last, trials)`` when the caller has it already.
     """
+    keys = [*COMBO_KEYS, "part", "trial"]
+    last = last_trials(samples, n_last, trials) if last is None else last
+    if not len(last):
+        return pd.DataFrame()
+    last = last[[*keys, "session_id", "t_s", *ndl_columns("human"), *ndl_columns("robot")]]
+    strikes: dict[str, np.ndarray] = {}
+    if strikes_s is not None and len(strikes_s):
+        for sid, g in strikes_s.groupby("session_id", sort=False):
+            strikes[sid] = g["t_s"].to_numpy(dtype=float)
     rows = []
-    for key, g in last_trials(samples, n_last, trials).groupby([*COMBO_KEYS, "part", "trial"]):
+    for key, g in last.groupby(keys):
         g = g.sort_values("t_s")
+        t = g["t_s"].to_numpy()
         cuts = None
         if strikes_s is not None and len(strikes_s):
-            mine = strikes_s[strikes_s["session_id"] == g["session_id"].iloc[0]]["t_s"]
-            cuts = np.searchsorted(g["t_s"].to_numpy(), mine[(mine > g["t_s"].iloc[0])
-                                                            & (mine < g["t_s"].iloc[-1])])
-        row = dict(zip([*COMBO_KEYS, "part", "trial"], key, strict=True))
+            mine = strikes.get(g["session_id"].iloc[0], np.zeros(0))
+            cuts = np.searchsorted(t, mine[(mine > t[0]) & (mine < t[-1])])
+        row = dict(zip(keys, key, strict=True))
         paths = {}
         for system in SYSTEMS:
             p = g[ndl_columns(system)].to_numpy(float)
@@ -164,8 +181,13 @@ def robot_step_curves(rig: Rig | None = None, amplitudes=(0.3, 0.3, 0.5, 0.5),
     return out
 
 
+STEP_WINDOW_S = 0.6
+"""How long after a reaction-test onset the human's joints are read as a step response."""
+
+
 def human_step_curves(samples: pd.DataFrame, onsets: pd.DataFrame, max_n: int = 16,
-                      window_s: float = 0.6, min_step_rad: float = 0.05) -> list[StepCurve]:
+                      window_s: float = STEP_WINDOW_S,
+                      min_step_rad: float = 0.05) -> list[StepCurve]:
     """The human's joint movements after reaction-test onsets, read as step responses.
 
     ``onsets``: session_id, onset_s, hit_s of valid reaction-test hits (host seconds), latest
@@ -174,15 +196,28 @@ def human_step_curves(samples: pd.DataFrame, onsets: pd.DataFrame, max_n: int = 
     """
     out: list[StepCurve] = []
     counts = dict.fromkeys(DOF_NAMES, 0)
+    joints = [f"theta_h{i + 1}" for i in range(len(DOF_NAMES))]
+    by_session = {}  # session -> (times in time order, their rows, the joint columns)
+    if len(onsets):
+        wanted = samples["session_id"].isin(set(onsets["session_id"]))
+        for sid, g in samples[wanted].groupby("session_id", sort=False):
+            t_all = g["t_s"].to_numpy(float)
+            order = np.argsort(t_all, kind="stable")
+            by_session[sid] = (t_all[order], order, t_all,
+                               [g[c].to_numpy(float) for c in joints])
     for _, o in onsets.iloc[::-1].iterrows():
-        s = samples[(samples["session_id"] == o["session_id"]) & (samples["t_s"] >= o["onset_s"])
-                    & (samples["t_s"] <= o["onset_s"] + window_s)]
-        if len(s) < 3:
+        if o["session_id"] not in by_session:
             continue
-        t = s["t_s"].to_numpy(float) - o["onset_s"]
+        t_sorted, order, t_all, ys = by_session[o["session_id"]]
+        lo = np.searchsorted(t_sorted, o["onset_s"], side="left")
+        hi = np.searchsorted(t_sorted, o["onset_s"] + window_s, side="right")
+        rows = np.sort(order[lo:hi])  # in the samples' own order, as a mask keeps them
+        if len(rows) < 3:
+            continue
+        t = t_all[rows] - o["onset_s"]
         at_hit = int(np.searchsorted(t, o["hit_s"] - o["onset_s"]).clip(0, len(t) - 1))
         for i, dof in enumerate(DOF_NAMES):
-            y = s[f"theta_h{i + 1}"].to_numpy(float)
+            y = ys[i][rows]
             step = y[at_hit] - y[0]
             if counts[dof] >= max_n or not np.isfinite(step) or abs(step) < min_step_rad:
                 continue

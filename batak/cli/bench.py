@@ -68,13 +68,19 @@ def store(
 
 @app.command("export")
 def export(
-    db: str = typer.Option(None, "--db", help="Study database (default: the demo study in data/)."),
+    db: str = typer.Option(None, "--db",
+                           help="Study database (default: the demo study, data/demo.sqlite)."),
+    fmt: str = typer.Option("csv", "--format", help="Export format: csv, parquet or json."),
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
 ) -> None:
     """Time all exports and the report on a study database."""
     from batak.analysis.bench import run_bench
+    from batak.analysis.export import FORMATS
 
-    _show("batak bench export", run_bench(db or "data/study.sqlite"), as_json)
+    if fmt not in FORMATS:
+        raise typer.BadParameter(f"unknown format {fmt!r}; use one of {', '.join(FORMATS)}",
+                                 param_hint="--format")
+    _show("batak bench export", run_bench(db or "data/demo.sqlite", fmt), as_json)
 
 
 @app.command("sim")

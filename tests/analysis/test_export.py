@@ -76,6 +76,18 @@ def test_write_is_atomic(tmp_path):
         write_frame(bad, tmp_path / "t.xlsx", "xlsx", {})
 
 
+def test_exports_are_ordinary_files_by_the_umask(tmp_path):
+    """The atomic write's temporary file is 0600; the export itself follows the umask."""
+    import os
+
+    old = os.umask(0o022)
+    try:
+        write_frame(pd.DataFrame({"x": [1, 2]}), tmp_path / "t.csv", "csv", {})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "t.csv").stat().st_mode & 0o777 == 0o644
+
+
 def test_unknown_table_is_a_clear_error(known, tmp_path):
     with pytest.raises(ExportError, match="unknown table"):
         export_table(known[0], "nope", out=tmp_path / "x.csv")

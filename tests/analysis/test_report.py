@@ -1,6 +1,7 @@
 """write_report on a small real study (engine + virtual board) and on the known study."""
 
 import numpy as np
+import pandas as pd
 import pytest
 from matplotlib import image
 
@@ -63,6 +64,26 @@ def test_report_with_samples_draws_every_figure(known, tmp_path):
             assert_real_png(p)
     assert "No trajectory samples" not in rep.page.read_text()
     assert rep.tables["trajectory_metrics"]["offset_frontal_deg"].iloc[0] == pytest.approx(30)
+
+
+def test_report_decodes_only_the_samples_it_uses(known, tmp_path):
+    from batak.analysis import tables as T
+    from batak.analysis import trajectories as TJ
+    from batak.analysis.load import load_samples, load_study
+    from batak.analysis.report import report_windows
+    from tests.analysis.known import L_R
+
+    store, ids = known
+    data = load_study(store)
+    trials = T.trials_table(data)
+    everything = T.samples_table(load_samples(store, data), data, L_R)
+    windows = report_windows(data, trials, pd.DataFrame(columns=["session_id", "onset_s"]))
+    read = T.samples_table(load_samples(store, data, windows), data, L_R)
+    assert len(everything) == 105 and len(read) == 50  # trial 12's block only
+    assert set(read["trial"]) == {12}
+    full = TJ.trajectory_metrics(everything, trials=trials)
+    rep = write_report(store, tmp_path, robot_length_m=L_R)
+    pd.testing.assert_frame_equal(rep.tables["trajectory_metrics"], full)
 
 
 def test_bench_reports_both_keys(real_db):

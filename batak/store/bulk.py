@@ -1,0 +1,224 @@
+"""Bulk, read-only decoding of sample blocks for exports and analyses.
+
+``queries.read_samples`` decodes one session's blocks one at a time into a float64 frame;
+an export of a whole study wants all of them at once, column by column, in the width they
+were stored in. ``read_sample_columns`` does that with one metadata query, one query for
+the payloads, the decompression spread over threads (zlib releases the GIL) and three
+array copies per block (times, the value columns, flags).
+
+The block format is the one documented in ``samples.py`` (column-major payload, layouts
+``v1-f4`` / ``v1-f8``, codecs ``zlib`` / ``raw``); nothing here writes.
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import sqlalchemy as sa
+
+from batak.errors import StoreError
+from batak.store import db
+from batak.store import schema as t
+from batak.store.samples import CODECS, LAYOUTS, SAMPLE_COLUMNS, VALUE_COLUMNS
+
+N_VALUES = len(VALUE_COLUMNS)
+ID_CHUNK = 500  # ids per IN (...) when only some blocks are read
+THREADED_BYTES = 4 << 20  # inflate in threads only when there is this much to do
+
+
+@dataclass(frozen=True)
+class SampleColumns:
+    """Decoded samples of many sessions, in session order then block order.
+
+    ``session`` and ``part`` are per-sample indices into ``session_ids`` / ``part_ids``
+    (``part`` is -1 for samples written outside any part). ``values`` is
+    ``(len(VALUE_COLUMNS), n)``: one contiguous row per value column, float32 when every
+    block read is in layout v1-f4, else float64.
+    """
+
+    session_ids: tuple[str, ...]
+    part_ids: tuple[str, ...]
+    session: np.ndarray  # int32
+    part: np.ndarray  # int32, -1 = no part
+    t_s: np.ndarray  # float64
+    values: np.ndarray  # (22, n) float32 or float64
+    flags: np.ndarray  # uint32
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def column(self, name: str) -> np.ndarray:
+        if name == "t_s":
+            return self.t_s
+        if name == "flags":
+            return self.flags
+        return self.values[VALUE_COLUMNS.index(name)]
+
+    def frame(self) -> pd.DataFrame:
+        """As ``read_samples`` frames, with ``session_id`` first: float64 values, uint32 flags."""
+        sessions = np.asarray([*self.session_ids, None], dtype=object)
+        parts = np.asarray([*self.part_ids, None], dtype=object)
+        columns: dict[str, object] = {
+            "session_id": pd.Series(sessions[self.session], dtype=object)}
+        for name in SAMPLE_COLUMNS:
+            col = self.column(name)
+            columns[name] = col if name in ("t_s", "flags") else col.astype(np.float64)
+        columns["part_id"] = pd.Series(parts[self.part], dtype=object)  # -1: None
+        return pd.DataFrame(columns, copy=False)
+
+
+def _block_index(conn: sa.Connection, session_ids: Sequence[str] | None) -> pd.DataFrame:
+    b = t.sample_block.c
+    query = sa.select(b.id, b.session_id, b.part_id, b.seq, b.t0_s, b.t1_s, b.n, b.layout,
+                      b.codec).order_by(b.session_id, b.seq)
+    if session_ids is not None:
+        query = query.where(b.session_id.in_(list(session_ids)))
+    result = conn.execute(query)
+    keys = list(result.keys())
+    rows = result.all()
+    columns = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
+    return pd.DataFrame({k: pd.Series(list(c), dtype=object) if k in ("id", "session_id",
+                                                                      "part_id", "layout",
+                                                                      "codec")
+                         else np.asarray(c, dtype=float if k in ("t0_s", "t1_s") else np.int64)
+                         for k, c in zip(keys, columns, strict=True)})
+
+
+def count_sample_blocks(conn: sa.Connection) -> int:
+    """How many sample blocks the database holds (0: no trajectories logged)."""
+    return int(conn.execute(sa.select(sa.func.count()).select_from(t.sample_block)).scalar())
+
+
+def _select_windows(index: pd.DataFrame, windows: pd.DataFrame) -> np.ndarray:
+    """Which blocks overlap any (session_id, t_from, t_to) window."""
+    keep = np.zeros(len(index), dtype=bool)
+    if not len(index) or not len(windows):
+        return keep
+    bs = index["session_id"].to_numpy(dtype=object)
+    t0 = index["t0_s"].to_numpy(dtype=float)
+    t1 = index["t1_s"].to_numpy(dtype=float)
+    ws = windows["session_id"].to_numpy(dtype=object)
+    lo = windows["t_from"].to_numpy(dtype=float)
+    hi = windows["t_to"].to_numpy(dtype=float)
+    for sid in pd.unique(ws):
+        rows = np.flatnonzero(bs == sid)
+        if not len(rows):
+            continue
+        mine = ws == sid
+        order = np.argsort(lo[mine], kind="stable")
+        wlo, whi = lo[mine][order], hi[mine][order]
+        reach = np.maximum.accumulate(whi)  # furthest end among windows starting so far
+        # a block [t0, t1] overlaps a window iff some window starts <= t1 and ends >= t0
+        k = np.searchsorted(wlo, t1[rows], side="right") - 1
+        ok = k >= 0
+        ok[ok] = reach[k[ok]] >= t0[rows][ok]
+        keep[rows[ok]] = True
+    return keep
+
+
+def _payloads(conn: sa.Connection, ids: list[str], everything: bool,
+              session_ids: Sequence[str] | None) -> list[bytes]:
+    """The data of the blocks ``ids``, in that order (one query when reading everything)."""
+    b = t.sample_block.c
+    found: dict[str, bytes] = {}
+    if everything:
+        query = sa.select(b.id, b.data)
+        if session_ids is not None:
+            query = query.where(b.session_id.in_(list(session_ids)))
+        found.update(conn.execute(query).all())  # blocks written since the index are ignored
+    else:
+        for lo in range(0, len(ids), ID_CHUNK):
+            chunk = ids[lo:lo + ID_CHUNK]
+            found.update(conn.execute(sa.select(b.id, b.data).where(b.id.in_(chunk))).all())
+    return [found[i] for i in ids]
+
+
+def _inflate(items: list[tuple[bytes, str]]) -> list[bytes]:
+    return [zlib.decompress(d) if codec == "zlib" else bytes(d) for d, codec in items]
+
+
+def _inflate_all(data: list[bytes], codecs: list[str]) -> list[bytes]:
+    items = list(zip(data, codecs, strict=True))
+    workers = min(os.cpu_count() or 1, 4)
+    if workers < 2 or sum(map(len, data)) < THREADED_BYTES:
+        return _inflate(items)
+    step = -(-len(items) // workers)
+    with ThreadPoolExecutor(workers) as pool:
+        parts = pool.map(_inflate, [items[i:i + step] for i in range(0, len(items), step)])
+        return [raw for part in parts for raw in part]
+
+
+def read_sample_columns(conn: sa.Connection, session_ids: Sequence[str] | None = None,
+                        windows: pd.DataFrame | None = None) -> SampleColumns:
+    """Decode the sample blocks of ``session_ids`` (all sessions when None), in that order.
+
+    ``windows`` (columns session_id, t_from, t_to, host seconds) restricts the read to the
+    blocks that overlap one of them; whole blocks are returned, so callers cut the samples
+    to their windows themselves.
+    """
+    index = _block_index(conn, session_ids)
+    if session_ids is None:
+        order = list(pd.unique(index["session_id"]))
+    else:
+        order = list(dict.fromkeys(session_ids))
+    rank = {sid: i for i, sid in enumerate(order)}
+    everything = windows is None
+    if not everything:
+        index = index[_select_windows(index, windows)]
+    index = index[index["session_id"].isin(rank)]
+    index = index.assign(_rank=index["session_id"].map(rank))
+    index = index.sort_values(["_rank", "seq"], kind="stable").reset_index(drop=True)
+    bad = set(index["layout"]) - set(LAYOUTS) | set(index["codec"]) - set(CODECS)
+    if bad:
+        raise StoreError(f"sample blocks in unknown layout/codec: {', '.join(sorted(bad))}")
+    data = _payloads(conn, index["id"].tolist(), everything, session_ids)
+    raws = _inflate_all(data, index["codec"].tolist())
+
+    ns = index["n"].to_numpy(dtype=np.int64)
+    total = int(ns.sum())
+    f8 = (index["layout"] == "v1-f8").any()
+    value_dtype = np.dtype("<f8") if f8 else np.dtype("<f4")
+    t_s = np.empty(total, dtype=np.float64)
+    values = np.empty((N_VALUES, total), dtype=value_dtype)
+    flags = np.empty(total, dtype=np.uint32)
+    lo = 0
+    for raw, n, layout in zip(raws, ns.tolist(), index["layout"].tolist(), strict=True):
+        width = LAYOUTS[layout]
+        expected = n * (8 + N_VALUES * width.itemsize + 4)
+        if len(raw) != expected:
+            raise StoreError(f"sample block is {len(raw)} bytes; {n} samples in {layout} "
+                             f"need {expected}")
+        hi = lo + n
+        t_s[lo:hi] = np.frombuffer(raw, "<f8", n)
+        values[:, lo:hi] = np.frombuffer(raw, width, N_VALUES * n, 8 * n).reshape(N_VALUES, n)
+        flags[lo:hi] = np.frombuffer(raw, "<u4", n, expected - 4 * n)
+        lo = hi
+    del raws
+
+    session_codes = index["_rank"].to_numpy(dtype=np.int32)
+    part_codes, part_ids = pd.factorize(index["part_id"], use_na_sentinel=True)
+    return SampleColumns(
+        session_ids=tuple(order),
+        part_ids=tuple(part_ids),
+        session=np.repeat(session_codes, ns),
+        part=np.repeat(part_codes.astype(np.int32), ns),
+        t_s=t_s, values=values, flags=flags)
+
+
+def store_sample_blocks(store) -> int:
+    """``count_sample_blocks`` on a ``Store``."""
+    with db.converted("count samples", store.where), store.engine.connect() as conn:
+        return count_sample_blocks(conn)
+
+
+def read_store_samples(store, session_ids: Sequence[str] | None = None,
+                       windows: pd.DataFrame | None = None) -> SampleColumns:
+    """``read_sample_columns`` on a ``Store``, with its errors turned into ``StoreError``s."""
+    with db.converted("read samples", store.where), store.engine.connect() as conn:
+        return read_sample_columns(conn, session_ids, windows)

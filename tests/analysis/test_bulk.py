@@ -1,0 +1,168 @@
+"""Bulk sample decoding, the samples table it feeds, and the Arrow CSV writer."""
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pytest
+
+from batak.analysis import export as E
+from batak.analysis import tables as T
+from batak.analysis.export import read_table, write_csv
+from batak.analysis.load import load_samples, load_study
+from batak.store import open_store, sample_dtype
+from batak.store.bulk import read_store_samples, store_sample_blocks
+from batak.store.samples import VALUE_COLUMNS
+from tests.analysis.known import L_R
+
+
+def _rows(t0: float, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    rows = np.zeros(n, dtype=sample_dtype())
+    rows["t_s"] = t0 + np.arange(n) * 0.005
+    for c in VALUE_COLUMNS:
+        rows[c] = rng.normal(0, 0.3, n)
+    rows["human_ee_y"][: n // 3] = -0.0  # signed zeros must survive
+    rows["theta_cmd1"][::7] = np.nan  # not measured
+    rows["flags"] = rng.integers(0, 2**32 - 1, n, dtype=np.uint64)
+    return rows
+
+
+@pytest.fixture(scope="module")
+def mixed(new_db):
+    """Two sessions; blocks in every layout and codec, with and without a part."""
+    path = new_db("bulk")
+    store = open_store(str(path), create=True)
+    store.create_study("bulk", "[study]\nname = 'bulk'\n", seed=1)
+    store.add_subject("S01", 0.05, 0.30, 0.35)
+    a = store.start_session("S01", "human", "op", "rig")
+    pa_ = store.add_part(a, 1)
+    store.add_samples(a, None, _rows(0.0, 30, 1), block_rows=7)
+    store.add_samples(a, pa_, _rows(1.0, 50, 2), layout="v1-f8", compress=False, block_rows=20)
+    store.add_samples(a, pa_, _rows(2.0, 40, 3), compress=False, block_rows=16)
+    store.end_session(a, "complete")
+    b = store.start_session("S01", "robot", "op", "rig")
+    store.add_samples(b, None, _rows(5.0, 25, 4), block_rows=10)
+    yield store, (a, b)
+    store.close()
+
+
+def test_bulk_decode_matches_read_samples(mixed):
+    store, sessions = mixed
+    got = read_store_samples(store, list(sessions)).frame()
+    want = pd.concat([store.read_samples(s).assign(session_id=s) for s in sessions],
+                     ignore_index=True)
+    cols = [c for c in want.columns if c not in ("part_id", "session_id")]
+    pd.testing.assert_frame_equal(got[cols], want[cols])
+    for c in ("part_id", "session_id"):
+        assert got[c].fillna("-").tolist() == want[c].fillna("-").tolist()
+    assert got["flags"].dtype == np.uint32 and got["part_id"].isna().sum() == 30 + 25
+    # session order is the caller's, block order within a session is write order
+    back = read_store_samples(store, list(sessions[::-1])).frame()
+    assert back["session_id"].iloc[0] == sessions[1] and len(back) == len(got)
+    assert np.signbit(got["human_ee_y"].iloc[0])
+
+
+def test_bulk_keeps_float32_only_when_every_block_is(mixed):
+    store, (a, b) = mixed
+    assert read_store_samples(store, [b]).values.dtype == np.float32
+    assert read_store_samples(store, [a, b]).values.dtype == np.float64  # a has v1-f8 blocks
+
+
+def test_bulk_windows_read_only_overlapping_blocks(mixed):
+    store, (a, b) = mixed
+    windows = pd.DataFrame({"session_id": [a, b], "t_from": [1.02, 99.0], "t_to": [1.03, 100]})
+    got = read_store_samples(store, [a, b], windows)
+    assert set(got.session_ids[i] for i in np.unique(got.session)) == {a}
+    t = got.t_s
+    assert len(t) == 20 and t.min() == pytest.approx(1.0) and t.max() == pytest.approx(1.095)
+    none = read_store_samples(store, [a, b], windows.iloc[:0])
+    assert len(none) == 0 and none.values.shape == (len(VALUE_COLUMNS), 0)
+    assert store_sample_blocks(store) == 5 + 3 + 3 + 3
+
+
+def test_samples_table_from_frame_or_columns_agree(known):
+    store, _ = known
+    data = load_study(store)
+    cols = load_samples(store, data)
+    a = T.samples_table(cols, data, L_R)
+    b = T.samples_table(cols.frame(), data, L_R)  # float64 input: float64 value columns
+    assert a["theta_h1"].dtype == np.float32 and b["theta_h1"].dtype == np.float64
+    for c in a.columns:
+        x = a[c]
+        y = b[c].astype(np.float32) if x.dtype == np.float32 else b[c]
+        assert x.equals(y), c
+    # nondimensional columns are the float64 quotient rounded once to float32
+    want = (cols.frame()["human_ee_y"] / 0.65).astype(np.float32)
+    assert a["human_ee_y_ndl"].equals(want.rename("human_ee_y_ndl"))
+
+
+def test_samples_export_records_float32_and_reads_back_float32(known, tmp_path):
+    store, _ = known
+    for fmt in ("csv", "parquet", "json"):
+        path = E.export_table(store, "samples", fmt, tmp_path / f"s.{fmt}")
+        df, meta = read_table(path)
+        assert "theta_h1" in meta["float32_columns"] and "t_s" not in meta["float32_columns"]
+        assert df["robot_ee_z_ndl"].dtype == np.float32 and df["t_s"].dtype == np.float64
+    # a float32 cell is the float32's shortest text, not the float64 one of its value
+    cells = pd.read_csv(tmp_path / "s.csv", dtype=str, keep_default_na=False)
+    parquet, _ = read_table(tmp_path / "s.parquet")
+    y = parquet["robot_ee_y"]
+    row = int(np.flatnonzero(y.notna() & (y.abs() > 0.01) & (y != y.round(3)))[0])
+    value = parquet["robot_ee_y"].iloc[row]
+    assert cells["robot_ee_y"].iloc[row] == str(np.float32(value))
+    assert len(cells["robot_ee_y"].iloc[row]) < len(repr(float(value)))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_float_text_is_arrows_text_run_by_run(dtype):
+    rng = np.random.default_rng(3)
+    v = np.repeat(rng.normal(0, 1, 3000).astype(dtype), rng.integers(1, 5, 3000))
+    v[rng.random(len(v)) < 0.1] = np.nan
+    v[:4] = [0.0, -0.0, -0.0, np.inf]
+    v[10:20] = 1e-17
+    arr = pa.array(v, from_pandas=True)
+    for piece in (arr, arr.slice(5, 777), pa.chunked_array([arr.slice(0, 9), arr.slice(9)])):
+        want = pc.cast(piece, pa.string())
+        got = E.float_text(piece)
+        assert got.equals(want.combine_chunks() if isinstance(want, pa.ChunkedArray) else want)
+    distinct = pa.array(rng.normal(0, 1, 100).astype(dtype))  # no runs: cast as is
+    assert E.float_text(distinct).equals(pc.cast(distinct, pa.string()))
+
+
+def _frame(n: int) -> pd.DataFrame:
+    rng = np.random.default_rng(5)
+    return pd.DataFrame({
+        "s": pd.array(rng.choice(["a", "b", None], n), dtype="string"),
+        "i": pd.Series(rng.integers(-5, 5, n), dtype="Int64").where(rng.random(n) > 0.2),
+        "f": np.where(rng.random(n) > 0.2, rng.normal(0, 1, n), np.nan),
+        "g": np.repeat(rng.normal(0, 1, n // 4 + 1).astype(np.float32), 4)[:n],
+        "b": pd.Series(rng.random(n) > 0.5, dtype="boolean").where(rng.random(n) > 0.1),
+    })
+
+
+def _read(path) -> pd.DataFrame:
+    df = pd.read_csv(path, keep_default_na=False, na_values=[""],
+                     dtype={"s": "string", "i": "Int64", "f": "float64", "g": "float32",
+                            "b": "string"})
+    df["b"] = df["b"].map({"True": True, "False": False}, na_action="ignore").astype("boolean")
+    return df
+
+
+def test_csv_threaded_pieces_write_the_same_file(tmp_path, monkeypatch):
+    df = _frame(5003)
+    write_csv(df, tmp_path / "one.csv")
+    monkeypatch.setattr(E, "CSV_THREADED_ROWS", 10)
+    monkeypatch.setattr(E, "CSV_CHUNK_ROWS", 333)
+    write_csv(df, tmp_path / "many.csv")
+    assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "many.csv").read_bytes()
+    pd.testing.assert_frame_equal(_read(tmp_path / "many.csv"), df)
+    assert (tmp_path / "one.csv").read_text().splitlines()[0] == "s,i,f,g,b"
+
+
+def test_csv_quotes_cells_that_need_it(tmp_path):
+    df = _frame(50)
+    df["s"] = pd.array(["plain", 'has "quote"', "a,b", "two\nlines", None] * 10,
+                       dtype="string")
+    write_csv(df, tmp_path / "q.csv")
+    pd.testing.assert_frame_equal(_read(tmp_path / "q.csv"), df)
