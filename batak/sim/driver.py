@@ -29,14 +29,13 @@ from batak.engine.machine import Phase
 from batak.sim.behaviour import Movement, Response, Segment, SimulatedSubject
 from batak.sim.reaching import MinJerkPath, fitts_duration
 from batak.sim.stepchain import StepChain
+from batak.sim.ticks import RATE_HZ, tick_after, tick_at_or_before
 from batak.sim.tracechain import FastChain
 from batak.teleop import arm
 from batak.teleop.mappings import make_mapping
 from batak.teleop.rig import Rig, load_rig
 from batak.teleop.sources import NATURAL_SWIVEL
 
-RATE_HZ = 1000
-"""Chain tick rate (the teleop loop's)."""
 CALIBRATION_MAPPING = "task"
 """Mapping the robot runs before the session's first (blinded) switch: the calibration
 touches. The same for every subject and session, so it tells nothing about the codes."""
@@ -45,20 +44,6 @@ CHECK_AFTER_S = 0.35
 MAX_CORRECTIONS = 2
 SETTLE_POINT_M = 0.005
 """A resting fist closer than this to where it should be does not move again."""
-
-
-def tick_at_or_before(t: float) -> int:
-    """The last tick k (time k / RATE_HZ) not after host time t."""
-    k = math.floor(t * RATE_HZ)
-    while (k + 1) / RATE_HZ <= t:
-        k += 1
-    while k / RATE_HZ > t:
-        k -= 1
-    return k
-
-
-def tick_after(t: float) -> int:
-    return tick_at_or_before(t) + 1
 
 
 class FistPlan:

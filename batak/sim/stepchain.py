@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from batak.board import messages as m
+from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
 from batak.teleop.loop import TeleopLoop
@@ -34,8 +35,6 @@ class _TickClock:
 
 class StepChain:
     def __init__(self, ctx) -> None:
-        from batak.sim.driver import RATE_HZ
-
         self.ctx = ctx
         self.rate = RATE_HZ
         self.k = ctx.k0

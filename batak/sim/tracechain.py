@@ -13,6 +13,7 @@ import numpy as np
 
 from batak.board import messages as m
 from batak.sim import fastchain as fc
+from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
 from batak.teleop.filters import VelocityApproximator
@@ -79,8 +80,6 @@ class Window:
 
 class FastChain:
     def __init__(self, ctx) -> None:
-        from batak.sim.driver import RATE_HZ
-
         self.ctx = ctx
         self.rate = RATE_HZ
         self.kw = self.H = ctx.k0
