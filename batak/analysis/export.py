@@ -144,6 +144,7 @@ def _json_value(v):
 _CSV_SPECIAL = (",", '"', "\n", "\r")
 CSV_CHUNK_ROWS = 50_000  # rows per piece of text one thread formats
 CSV_THREADED_ROWS = 200_000  # below this, one thread
+JSON_CHUNK_ROWS = 20_000  # rows turned into dicts at a time
 
 
 def _needs_quote(text: str) -> bool:
@@ -271,11 +272,18 @@ def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]
         with atomic_path(out) as tmp:
             pq.write_table(table, tmp, use_dictionary=text)
         return [out]
-    rows = [{k: _json_value(v) for k, v in row.items()}
-            for row in df.astype(object).to_dict(orient="records")]
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps({"meta": meta, "rows": rows}, allow_nan=False) + "\n",
-                       encoding="utf-8")
+    # {"meta": ..., "rows": [...]} written a piece of rows at a time: the same text as one
+    # json.dumps of the whole, without a dict per row of a 2-million-row table in memory
+    with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8") as f:
+        f.write('{"meta": ' + json.dumps(meta, allow_nan=False) + ', "rows": [')
+        sep = ""
+        for start in range(0, len(df), JSON_CHUNK_ROWS):
+            piece = df.iloc[start:start + JSON_CHUNK_ROWS].astype(object)
+            for row in piece.to_dict(orient="records"):
+                f.write(sep + json.dumps({k: _json_value(v) for k, v in row.items()},
+                                         allow_nan=False))
+                sep = ", "
+        f.write("]}\n")
     return [out]
 
 
