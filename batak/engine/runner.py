@@ -130,6 +130,8 @@ class SessionRunner:
         self._do(self.engine.start())
         while not self.engine.done:
             if stop_when is not None and stop_when(self.engine):
+                if self.effector is not None:
+                    self._log_samples(self.clock.now())
                 if self.writer is not None:
                     self.writer.flush()
                 return "open"
