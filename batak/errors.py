@@ -47,6 +47,9 @@ class BoardNack(BoardError):
         super().__init__(message)
         self.code = code
 
+    def __reduce__(self):  # picklable (a demo worker's error reaches the parent process)
+        return (type(self), (str(self), self.code))
+
 
 class TeleopError(BatakError):
     """The teleoperation loop cannot run as configured."""

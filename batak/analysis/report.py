@@ -86,8 +86,13 @@ def report_windows(data: StudyData, trials: pd.DataFrame, onsets: pd.DataFrame,
     step-response window after each human onset used."""
     keys = TJ.last_trial_keys(trials, n_last)
     win = T.trial_windows(data)
-    win = win.astype({"part": "Int64", "trial": "Int64"}).merge(
-        keys, on=[*TJ.COMBO_KEYS, "part", "trial"])
+    on = [*TJ.COMBO_KEYS, "part", "trial"]
+    if len(win) and len(keys):
+        win = win.astype({"part": "Int64", "trial": "Int64"})
+        keys = keys.astype({c: win[c].dtype for c in on})  # an empty frame's columns are float
+        win = win.merge(keys, on=on)
+    else:
+        win = pd.DataFrame({"session_id": [], "start_s": [], "end_s": []})
     return pd.concat([
         pd.DataFrame({"session_id": win["session_id"], "t_from": win["start_s"],
                       "t_to": win["end_s"]}),

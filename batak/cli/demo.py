@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import typer
@@ -45,7 +46,8 @@ def demo(
         def progress(done: int, total: int, label: str) -> None:
             bar.update(task, completed=done, total=total, description=f"simulating {label:12}")
 
-        result = run_demo(db, protocol, subjects, seed, progress, workers=workers)
+        result = run_demo(db, protocol, subjects, seed, progress,
+                          workers=workers or os.cpu_count() or 1)
     combos = sorted({(r["section"], r["mapping_code"], r["test"]) for r in result.summary},
                     key=lambda c: (c[0] != "human", c[1], ("Seq", "RxnS", "RxnM").index(c[2])))
     table = Table(title=f"stable mean reaction times, ms (last ten trials) - seed {seed}")

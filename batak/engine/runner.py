@@ -212,6 +212,8 @@ class SessionRunner:
             self.part_id = self._existing.get(a.index) or s.add_part(sid, a.index, a.mapping_code)
             self._existing[a.index] = self.part_id
             if self.writer is not None:
+                if self.effector is not None:  # what came before belongs to the part before
+                    self._log_samples(self.clock.now())
                 self.writer.set_part(self.part_id)
         elif isinstance(a, ev.Prompt):
             self.operator.prompt(a.text, a.wait, a.code)

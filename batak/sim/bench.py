@@ -8,6 +8,7 @@ fresh SQLite file, and the simulated trial time is divided by the wall time it t
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -24,7 +25,7 @@ def run_bench(n_subjects: int = 6, protocol: str = "wang2021", seed: int = 0,
         db = str(Path(tmp) / "bench.sqlite")
         t0 = time.perf_counter()
         result = run_demo(db, protocol=protocol, n_subjects=n_subjects, seed=seed,
-                          workers=workers)
+                          workers=workers or os.cpu_count() or 1)
         wall = time.perf_counter() - t0
     sim = result.sim_s
     by_section: dict[str, float] = {}

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import multiprocessing
-import os
 from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -30,9 +29,11 @@ from batak.clock import VirtualClock
 from batak.engine.protocol import load_protocol
 from batak.engine.runner import ScriptedOperator, SessionRunner
 from batak.engine.study import create_study, open_or_resume, study_protocol
+from batak.errors import StoreError
 from batak.sim.behaviour import SimulatedSubject
 from batak.sim.driver import SimulatedRig
 from batak.sim.subject_file import load_subjects
+from batak.store import db as store_db
 from batak.store import open_store
 from batak.store.sample_writer import SampleWriter
 from batak.teleop.rig import load_rig
@@ -165,25 +166,28 @@ def stable_means(store) -> list[dict]:
 
 def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int = 0,
              progress: Progress | None = None, *, mode: str = "fast",
-             subjects_dir: str | Path = SUBJECTS_DIR, workers: int | None = None) -> DemoResult:
+             subjects_dir: str | Path = SUBJECTS_DIR, workers: int = 1) -> DemoResult:
     """Create the study in ``db``, run every subject's two sections, summarise.
 
     Subjects are independent (each has its own seeded generator and its own sessions), so
-    they run in ``workers`` processes at once (default: one per core, at most one per
+    with ``workers > 1`` they run in that many processes at once (at most one per
     subject), each writing to the same database; the hits do not depend on ``workers``
     (allocation slots are claimed in subject order first). Workers start as with
     ``spawn``, so a script that calls this with ``workers > 1`` needs the
-    ``if __name__ == "__main__":`` guard, as for any ``multiprocessing`` program."""
+    ``if __name__ == "__main__":`` guard, as for any ``multiprocessing`` program;
+    ``batak demo`` and ``batak bench sim`` use one per core."""
     params = load_subjects(subjects_dir)
     if not 1 <= n_subjects <= len(params):
         raise ValueError(f"n_subjects must be 1..{len(params)}, got {n_subjects}")
     params = params[:n_subjects]
     proto = load_protocol(protocol)
-    if workers is None:
-        workers = os.cpu_count() or 1
-    workers = max(1, min(workers, n_subjects))
+    workers = max(1, min(int(workers), n_subjects))
     store = open_store(db, create=True, durable=False)
     try:
+        url = store_db.resolve_url(db)
+        if workers > 1 and url.get_backend_name() == "sqlite" and store_db.sqlite_file(url) is None:
+            raise StoreError("a demo in several processes needs a database file or a server "
+                             f"URL, not {db!r} (or use workers=1)")
         create_study(store, proto, seed=seed, n_slots=n_subjects)
         for p in params:
             a = p.anthropometrics
@@ -191,48 +195,51 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
             store.add_subject(p.code, a.l1_m, a.upper_arm_m, a.forearm_m, sha)
         for p in params:  # slots in subject order, before any session races for one
             store.claim_allocation(p.code)
-    finally:
-        store.close()
-    total = estimate_trials(proto, len(proto.mappings)) * n_subjects
-    result = DemoResult(db=db, seed=seed, protocol=proto.name, workers=workers)
-    done = [0]
+        total = estimate_trials(proto, len(proto.mappings)) * n_subjects
+        result = DemoResult(db=db, seed=seed, protocol=proto.name, workers=workers)
+        done = [0]
 
-    def tick(label: str) -> None:
-        done[0] += 1
-        if progress is not None:
-            progress(done[0], max(total, done[0]), label)
+        def tick(label: str) -> None:
+            done[0] += 1
+            if progress is not None:
+                progress(done[0], max(total, done[0]), label)
 
-    jobs = [(db, i, seed, mode, str(subjects_dir)) for i in range(n_subjects)]
-    if workers == 1:
-        for job in jobs:
-            result.sessions.extend(_run_subject(*job, on_trial=tick))
-    else:
-        result.sessions.extend(_run_parallel(jobs, workers, tick))
-    store = open_store(db, durable=False)
-    try:
+        if workers == 1:  # in this process, on this store
+            for i in range(n_subjects):
+                result.sessions.extend(_subject_sessions(store, i, seed, mode,
+                                                         str(subjects_dir), tick))
+        else:
+            jobs = [(db, i, seed, mode, str(subjects_dir)) for i in range(n_subjects)]
+            result.sessions.extend(_run_parallel(jobs, workers, tick))
         result.summary = stable_means(store)
+        return result
     finally:
         store.close()
-    return result
 
 
-def _run_subject(db: str, i: int, seed: int, mode: str, subjects_dir: str,
-                 on_trial: Callable[[str], None] | None = None) -> list[SessionStats]:
-    """Both sections of subject i (human first, as in the paper), in this process."""
+def _subject_sessions(store, i: int, seed: int, mode: str, subjects_dir: str,
+                      on_trial: Callable[[str], None] | None = None) -> list[SessionStats]:
+    """Both sections of subject i (human first, as in the paper)."""
     p = load_subjects(subjects_dir)[i]
     subject = SimulatedSubject(p, np.random.default_rng([seed, i]))
     rig = load_rig()
     out = []
+    for section in ("human", "robot"):
+        tick = None if on_trial is None else partial(on_trial, f"{p.code} {section}")
+        _, stats = run_session(store, subject, section, seed=seed * 1000 + i, rig=rig,
+                               mode=mode, on_trial=tick)
+        out.append(stats)
+    return out
+
+
+def _run_subject(db: str, i: int, seed: int, mode: str, subjects_dir: str,
+                 on_trial: Callable[[str], None] | None = None) -> list[SessionStats]:
+    """``_subject_sessions`` on a store of its own (a worker process)."""
     store = open_store(db, durable=False)
     try:
-        for section in ("human", "robot"):
-            tick = None if on_trial is None else partial(on_trial, f"{p.code} {section}")
-            _, stats = run_session(store, subject, section, seed=seed * 1000 + i, rig=rig,
-                                   mode=mode, on_trial=tick)
-            out.append(stats)
+        return _subject_sessions(store, i, seed, mode, subjects_dir, on_trial)
     finally:
         store.close()
-    return out
 
 
 def _queue_trials(queue, db: str, i: int, seed: int, mode: str,
@@ -259,8 +266,12 @@ def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
                 for f in finished:
                     f.result()  # re-raises a worker's error here
         except BaseException:
-            for f in futures:
-                f.cancel()
+            # stop at once: queued subjects are dropped, running ones stopped (their
+            # sessions stay open, as after any crash; the demo is re-run, not resumed)
+            workers_now = list(getattr(pool, "_processes", {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in workers_now:
+                proc.terminate()
             raise
         while not queue.empty():
             tick(queue.get())

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from batak.jit import jit
 from batak.teleop import arm
 from batak.teleop.safety import _WALL_BISECT
 
-_jit = numba.njit(cache=True, nogil=True)
+_jit = jit
 
 # limiter constants k: joint_min[0:4], joint_max[4:8], velocity[8:12], acceleration[12:16],
 # T 16, wall 17, robot L1 18, upper 19, forearm 20
@@ -190,13 +190,17 @@ def robot_ticks(cmd, z, a, g, prev, vp, k, tr, phi, v, p, h, substeps, geom, tar
     """The robot side of the loop for a chunk of mapped commands: approximator -> limiter ->
     transmission -> robot dynamics, with the robot's end-effector (at the start of each
     tick, as the loop reads it) and the proximity switches. State (z, prev, vp, phi, v)
-    is updated in place; stops before a non-finite command (returns the ticks done)."""
+    is updated in place; stops before a non-finite command or approximator state (returns
+    the ticks done)."""
     n = cmd.shape[0]
     nd, pr, ne, cpl = tr[0], tr[9], tr[10], tr[11]
     cand, td_out, mixed = np.empty(4), np.empty(4), np.empty(4)
     tdot = np.empty(4)
     for m in range(n):
-        if not finite_row(cmd, m):
+        # a non-finite command, or a filter state made non-finite by one (so the velocity
+        # would be): the real filter's case, not this loop's
+        if not (finite_row(cmd, m) and math.isfinite(z[0]) and math.isfinite(z[1])
+                and math.isfinite(z[2]) and math.isfinite(z[3])):
             return m
         for i in range(4):  # VelocityApproximator.update
             o_zb[m, i] = z[i]

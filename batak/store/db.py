@@ -79,7 +79,9 @@ def make_engine(url: URL, busy_timeout_ms: int = BUSY_TIMEOUT_MS, durable: bool 
     the program, but not a power cut (SQLite WAL ``synchronous = NORMAL``; PostgreSQL
     ``synchronous_commit = off``), and cost no disk flush each."""
     if url.get_backend_name() != "sqlite":
-        args = {} if durable else {"options": "-c synchronous_commit=off"}
+        given = url.query.get("options") or ""  # libpq options already in the URL stay
+        given = " ".join(given) if isinstance(given, tuple) else given
+        args = {} if durable else {"options": f"{given} -c synchronous_commit=off".strip()}
         return sa.create_engine(url, pool_pre_ping=True, connect_args=args)
     engine = sa.create_engine(url, connect_args={"timeout": busy_timeout_ms / 1000})
     _install_sqlite_hooks(engine, busy_timeout_ms, "FULL" if durable else "NORMAL")

@@ -130,6 +130,9 @@ class Store:
     def _insert(self, table: sa.Table, action: str, duplicate: str | None = None,
                 **values: Any) -> str:
         """Insert one row in its own transaction; ``duplicate`` names a unique-key clash."""
+        unknown = set(values) - set(table.c.keys())
+        if unknown:  # parameters name no column: SQLAlchemy would drop them silently
+            raise StoreError(f"{table.name} has no column {', '.join(sorted(unknown))}")
         row_id = db.new_id()
         try:
             with self._write(action) as conn:

@@ -31,15 +31,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from batak.errors import ConfigError
+from batak.jit import jit
 
-_jit = numba.njit(cache=True, nogil=True)
-"""The scalar kinematics are compiled (IEEE arithmetic in source order, no fast-math): the
-1 kHz loop calls them one by one, the batch forms loop over rows in compiled code, and both
-give the same bits."""
+_jit = jit
+"""The scalar kinematics are compiled (``batak.jit``): the 1 kHz loop calls them one by
+one, the batch forms loop over rows in compiled code, and both give the same bits."""
 
 _EPS = 1e-9
 _PITCH_LO = -0.5 * math.pi

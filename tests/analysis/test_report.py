@@ -55,6 +55,18 @@ def test_report_on_a_real_study_without_samples(real_db, tmp_path):
     assert (tmp_path / "tables" / "mappings_across_subjects.csv").exists()
 
 
+def test_report_on_a_study_with_nothing_run_yet(new_db, tmp_path):
+    """A study just created (protocol, allocation, no session): a page, not a traceback."""
+    from batak.engine.protocol import load_protocol
+    from batak.engine.study import create_study
+    from batak.store import open_store
+
+    with open_store(new_db("empty"), create=True) as store:
+        create_study(store, load_protocol("short"), seed=1, n_slots=2)
+        rep = write_report(store, tmp_path)
+    assert rep.page.exists() and "No trajectory samples" in rep.page.read_text()
+
+
 def test_report_with_samples_draws_every_figure(known, tmp_path):
     rep = write_report(known[0], tmp_path)
     assert {p.stem for p in rep.figures} == set(ALL)

@@ -66,6 +66,10 @@ def test_compiled_limiter_is_the_safety_layer():
     th0 = np.array([0.2, 0.4, 0.6, 0.8])
     steps = rng.normal(0, 0.004, (n, 4)) + (rng.random((n, 4)) < 0.01) * rng.normal(0, 0.3, (n, 4))
     cmd = th0 + np.cumsum(steps, axis=0)
+    # and a slow push through the workspace wall and back (the wall's bisection)
+    far = np.array([0.29, 0.92, 1.35, -0.03])  # wall_x about 0.35 m, beyond the 0.29 m wall
+    ramp = np.sin(np.linspace(0.0, np.pi, 1000))[:, None]
+    cmd[2500:3500] = cmd[2500] + ramp * (far - cmd[2500])
     tdot = rng.normal(0, 5.0, (n, 4))
     cmd[1500, 2] = np.nan  # off the fast path: the real filter takes that tick
     t = np.arange(1, n + 1) * 1e-3
@@ -83,6 +87,7 @@ def test_compiled_limiter_is_the_safety_layer():
         (b.prev, b.v_prev, int(b._active), b.last_fresh_t)
     assert flags & SafetyFlag.ACCEL_LIMIT and flags & SafetyFlag.VELOCITY_LIMIT \
         and flags & SafetyFlag.JOINT_LIMIT and flags & SafetyFlag.NON_FINITE
+    assert np.count_nonzero(fl_b & SafetyFlag.WORKSPACE_WALL) > 50
 
 
 def test_batch_proximity_rule_is_the_virtual_boards():
@@ -140,8 +145,16 @@ def test_fused_robot_loop_is_the_stages_one_by_one():
     assert fused.layer.prev == staged.layer.prev and fused.layer.v_prev == staged.layer.v_prev
     flags = np.concatenate(got["flags"])
     assert np.any(flags)  # the limiter intervened somewhere
-    bad = cmd[:400].copy()
+    bad = cmd[:800].copy()
     bad[250, 1] = np.nan
-    a = _robot_side(rig).run(t[:400], bad, targets, radii)
-    assert a["flags"][250] & SafetyFlag.NON_FINITE and not a["flags"][249] & SafetyFlag.NON_FINITE
-    assert np.all(np.isfinite(a["cmd"]))
+    fused, staged = _robot_side(rig), _robot_side(rig)
+    for lo, hi in ((0, 400), (400, 800)):  # the chunk after the NaN carries its effects on
+        a = fused.run(t[lo:hi], bad[lo:hi], targets, radii)
+        b = staged.staged(t[lo:hi], bad[lo:hi], targets, radii)
+        for key, arr in a.items():
+            want = b[key][:hi - lo] if key in ("phi", "v") else b[key]
+            np.testing.assert_array_equal(arr, want, err_msg=f"{key} {lo}")
+        if lo == 0:
+            assert a["flags"][250] & SafetyFlag.NON_FINITE
+            assert not a["flags"][249] & SafetyFlag.NON_FINITE
+        assert np.all(np.isfinite(a["cmd"]))

@@ -27,7 +27,7 @@ def _hits(store) -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def short2(tmp_path_factory):
-    return _demo(tmp_path_factory, "short2", protocol="short", n_subjects=2, seed=5)
+    return _demo(tmp_path_factory, "short2", protocol="short", n_subjects=2, seed=5, workers=2)
 
 
 @pytest.fixture(scope="module")
@@ -136,3 +136,23 @@ def test_subjects_in_parallel_processes_give_the_same_hits_as_one_process(tmp_pa
     pd.testing.assert_frame_equal(_hits(par), _hits(one))
     assert [(s.subject, s.section, s.trials) for s in result_par.sessions] == \
         [(s.subject, s.section, s.trials) for s in result_one.sessions]
+
+
+def test_samples_belong_to_the_part_their_trial_is_in(short2):
+    """A sample is written under the part it was taken in, also across a part switch
+    (the simulation collects samples once a second; the runner collects before it
+    switches the writer to the next part)."""
+    from batak.analysis import tables as T
+    from batak.analysis.export import StudyTables
+
+    _, store = short2
+    tb = StudyTables(store)
+    s = tb["samples"]
+    win = T.trial_windows(tb.data)[["session_id", "start_s", "part"]]
+    s = s[s["trial"].notna()][["session_id", "t_s", "part"]]
+    m = pd.merge_asof(s.astype({"session_id": object}).sort_values("t_s"),
+                      win.astype({"session_id": object}).sort_values("start_s"),
+                      left_on="t_s", right_on="start_s", by="session_id",
+                      suffixes=("", "_trial"))
+    assert len(m) > 1000
+    assert (m["part"].astype(float) == m["part_trial"].astype(float)).all()

@@ -167,3 +167,24 @@ def test_locked_database_is_reported_as_locked(store_url: str, sqlite_path: Path
         holder.execute("ROLLBACK")
         holder.close()
         blocked.close()
+
+
+def test_errors_survive_pickling() -> None:
+    """A demo worker's error is pickled to the parent; every error class must survive it."""
+    import pickle
+
+    from batak import errors
+
+    for cls in vars(errors).values():
+        if isinstance(cls, type) and issubclass(cls, errors.BatakError):
+            e = cls("boom", 7) if cls is errors.BoardNack else cls("boom")
+            back = pickle.loads(pickle.dumps(e))
+            assert type(back) is cls and str(back) == "boom"
+            assert getattr(back, "code", None) == getattr(e, "code", None)
+
+
+def test_an_insert_naming_no_column_is_refused(store) -> None:
+    from batak.store import schema as t
+
+    with pytest.raises(StoreError, match="event has no column bogus"):
+        store._insert(t.event, "record an event", session_id=None, bogus=1)

@@ -1,0 +1,78 @@
+"""numba for batak's compiled loops: one decorator, and a cache that cannot go stale.
+
+numba caches a compiled function next to its source and checks only that file's time
+stamp, so a change to a function or constant it uses from another module (the kinematics
+in ``teleop/arm.py``, the limiter's constants in ``teleop/safety.py``) would leave a stale
+compiled copy; and an install without a writable ``__pycache__`` cannot import a
+``cache=True`` function at all. So batak's compiled functions are cached in a directory
+named after a hash of every source they are compiled from (and numba's version), under
+the user's cache directory, else the temporary one, else not at all. ``NUMBA_CACHE_DIR``,
+if set, is left to numba.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numba
+
+_PACKAGE = Path(__file__).resolve().parent
+SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py")
+"""Every module with compiled functions, or whose names they compile in."""
+
+
+def source_tag(sources: tuple[str, ...] = SOURCES) -> str:
+    h = hashlib.sha256(numba.__version__.encode())
+    for rel in sources:
+        h.update((_PACKAGE / rel).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".probe-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def cache_dir() -> str | None:
+    """Where batak's compiled functions are cached ('' for nowhere; None: numba's own
+    ``NUMBA_CACHE_DIR``)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    tag = f"numba-{source_tag()}"
+    bases = [os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache", tempfile.gettempdir()]
+    for base in bases:
+        path = Path(base) / "batak" / tag
+        if _writable(path):
+            return str(path)
+    return ""
+
+
+_CACHE_DIR = cache_dir()
+
+
+def jit(fn):
+    """``numba.njit(nogil=True)``, cached in ``cache_dir()`` (IEEE arithmetic in source
+    order: no fast-math, so the compiled code gives the Python code's results)."""
+    if _CACHE_DIR == "":
+        return numba.njit(nogil=True)(fn)
+    old = numba.config.CACHE_DIR
+    try:
+        if _CACHE_DIR is not None:
+            numba.config.CACHE_DIR = _CACHE_DIR  # read once, when the cache is set up
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba found no place to cache after all
+        return numba.njit(nogil=True)(fn)
+    finally:
+        numba.config.CACHE_DIR = old
+
+
+__all__ = ["SOURCES", "cache_dir", "jit", "source_tag"]

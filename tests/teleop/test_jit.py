@@ -1,0 +1,34 @@
+"""batak.jit: compiled functions cached per source version, and importable without any
+writable cache directory."""
+
+import os
+import subprocess
+import sys
+
+from batak import jit
+
+
+def test_cache_is_named_after_the_sources_it_compiles():
+    assert jit.source_tag() == jit.source_tag()
+    assert jit.source_tag(("teleop/arm.py",)) != jit.source_tag(("teleop/arm.py", "jit.py"))
+    where = jit.cache_dir()
+    if where:  # a writable cache here: named after the tag
+        assert where.endswith(f"numba-{jit.source_tag()}") and os.access(where, os.W_OK)
+
+
+def test_kinematics_compile_with_no_writable_cache_anywhere():
+    """A read-only install, a read-only home and temp: compiled, just not cached."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    code = ("import pathlib\n"
+            "def refuse(self, *a, **k):\n"
+            "    raise PermissionError(13, 'read-only', str(self))\n"
+            "pathlib.Path.mkdir = refuse\n"
+            "import batak.jit as j, math, numpy as np\n"
+            "from batak.teleop import arm\n"
+            "g = arm.ArmGeometry(0.05, 0.3, 0.33, math.radians(150))\n"
+            "th = arm.ik_position_batch(g, np.full((2, 3), 0.2), 0.3)\n"
+            "print(repr(j._CACHE_DIR), np.allclose(th[0], arm.ik_position(g, (0.2,) * 3, 0.3)))\n")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["''", "True"]
