@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 import batak
+from batak.analysis.files import umask
 from batak.analysis.load import HUMAN_MAPPING, StudyData
 from batak.analysis.tables import hits_table
 
@@ -151,6 +152,7 @@ def write_bids(data: StudyData, out_dir: Path, hits: pd.DataFrame | None = None)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
+        tmp.chmod(0o777 & ~umask())  # mkdtemp makes it 0700; the tree is a normal folder
         _write_tree(data, tmp, hits)
         old = None
         if out_dir.exists():

@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 import batak
 from batak.analysis import tables as T
 from batak.analysis.bids import write_bids
+from batak.analysis.files import umask
 from batak.analysis.load import StudyData, load_samples, load_study
 from batak.analysis.schema import (
     COLUMNS,
@@ -115,17 +116,11 @@ def atomic_path(out: Path):
     os.close(fd)
     try:
         yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; an export is a normal file
+        os.chmod(tmp, 0o666 & ~umask())  # mkstemp makes it 0600; an export is a normal file
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 def sidecar_path(out: Path) -> Path:

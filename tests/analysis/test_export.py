@@ -88,6 +88,22 @@ def test_exports_are_ordinary_files_by_the_umask(tmp_path):
     assert (tmp_path / "t.csv").stat().st_mode & 0o777 == 0o644
 
 
+def test_bids_tree_is_an_ordinary_folder(known, tmp_path):
+    import os
+
+    from batak.analysis.bids import write_bids
+    from batak.analysis.load import load_study
+
+    store, _ = known
+    old = os.umask(0o022)
+    try:
+        out = write_bids(load_study(store), tmp_path / "bids")
+    finally:
+        os.umask(old)
+    assert out.stat().st_mode & 0o777 == 0o755
+    assert all(p.stat().st_mode & 0o777 in (0o755, 0o644) for p in out.rglob("*"))
+
+
 def test_unknown_table_is_a_clear_error(known, tmp_path):
     with pytest.raises(ExportError, match="unknown table"):
         export_table(known[0], "nope", out=tmp_path / "x.csv")
