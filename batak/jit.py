@@ -48,9 +48,12 @@ def cache_dir() -> str | None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
     tag = f"numba-{source_tag()}"
-    bases = [os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache", tempfile.gettempdir()]
-    for base in bases:
-        path = Path(base) / "batak" / tag
+    # the temporary fallback must not be a folder named "batak": a script run from the
+    # temp dir would import it instead of the package
+    places = [Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "batak",
+              Path(tempfile.gettempdir()) / f"batak-cache-{os.getuid()}"]
+    for place in places:
+        path = place / tag
         if _writable(path):
             return str(path)
     return ""

@@ -32,3 +32,16 @@ def test_kinematics_compile_with_no_writable_cache_anywhere():
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["''", "True"]
+
+
+def test_the_temporary_cache_cannot_shadow_the_package():
+    """Falling back to the temp dir must not create an importable folder named batak."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = "/proc/no-cache"  # not writable: the temp dir is used
+    code = "import batak.jit as j; print(j._CACHE_DIR)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    where = out.stdout.strip()
+    parent = os.path.basename(os.path.dirname(where))
+    assert where and not parent.isidentifier(), where
