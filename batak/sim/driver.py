@@ -389,4 +389,4 @@ class SimulatedRig:
         self._rx["last"] = (t_c, dataclasses.replace(c, movement=mv))
 
 
-__all__ = ["FistPlan", "SimulatedRig", "Watch", "tick_after", "tick_at_or_before"]
+__all__ = ["FistPlan", "SimulatedRig", "Watch"]

@@ -170,16 +170,22 @@ def integrate(phi0, v0, pc, pdc, p, h, substeps):  # pragma: no cover (compiled)
 
 
 @_jit
+def inside_point(positions, radii_mm, x, y, z, out, k):  # pragma: no cover (compiled)
+    """The virtual board's proximity rule for one point, into ``out[k]`` (the distance as
+    ``np.linalg.norm`` sums it, in mm, ``<=`` the radius)."""
+    for i in range(positions.shape[0]):
+        dx = positions[i, 0] - x
+        dy = positions[i, 1] - y
+        dz = positions[i, 2] - z
+        out[k, i] = math.sqrt(dx * dx + dy * dy + dz * dz) * 1000.0 <= radii_mm[i]
+
+
+@_jit
 def inside_rows(positions, radii_mm, p):  # pragma: no cover (compiled)
-    """The virtual board's proximity rule (distance as ``np.linalg.norm`` sums it)."""
-    n, m = p.shape[0], positions.shape[0]
-    out = np.empty((n, m), np.bool_)
-    for k in range(n):
-        for i in range(m):
-            dx = positions[i, 0] - p[k, 0]
-            dy = positions[i, 1] - p[k, 1]
-            dz = positions[i, 2] - p[k, 2]
-            out[k, i] = math.sqrt(dx * dx + dy * dy + dz * dz) * 1000.0 <= radii_mm[i]
+    """``inside_point`` for every row of p (N, 3): (N, targets) bool."""
+    out = np.empty((p.shape[0], positions.shape[0]), np.bool_)
+    for k in range(p.shape[0]):
+        inside_point(positions, radii_mm, p[k, 0], p[k, 1], p[k, 2], out, k)
     return out
 
 
@@ -232,11 +238,7 @@ def robot_ticks(cmd, z, a, g, prev, vp, k, tr, phi, v, p, h, substeps, geom, tar
         t4 = tr[4] * (phi[3] - tr[8]) / ne - cpl * t3
         W = arm._forward(geom[0], geom[1], geom[2], 0.5 * (aa + bb), 0.5 * (aa - bb), t3, t4)[2]
         o_ree[m, 0], o_ree[m, 1], o_ree[m, 2] = W[0], W[1], W[2]
-        for j in range(targets.shape[0]):
-            dx = targets[j, 0] - W[0]
-            dy = targets[j, 1] - W[1]
-            dz = targets[j, 2] - W[2]
-            o_inside[m, j] = math.sqrt(dx * dx + dy * dy + dz * dz) * 1000.0 <= radii[j]
+        inside_point(targets, radii, W[0], W[1], W[2], o_inside, m)
         phi[0], v[0] = actuator_tick(phi[0], v[0], pc0, pd0, p, 0, h, substeps)
         phi[1], v[1] = actuator_tick(phi[1], v[1], pc1, pd1, p, 1, h, substeps)
         phi[2], v[2] = actuator_tick(phi[2], v[2], pc2, pd2, p, 2, h, substeps)

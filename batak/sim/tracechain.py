@@ -194,10 +194,6 @@ class FastChain:
 
         self.ctx.board.at(h / self.rate, wake)
 
-    def _lockstep(self) -> bool:
-        """Never: a changed detection distance (calibration) cuts the trace instead."""
-        return False
-
     def _settings_changed(self, host_t: float) -> None:
         """The board took a new detection distance at ``host_t``: ticks after it were
         computed with the old one, so they are recomputed (as the stepwise loop sees them)."""
@@ -212,7 +208,7 @@ class FastChain:
         while self.H <= k:
             end = self.ctx.plan.end_time
             plan_end = int(end * self.rate) + SETTLE_TICKS if end > 0 else 0
-            ahead = 1 if self._lockstep() else min(CHUNK_TICKS, max(MIN_TICKS, plan_end - self.H))
+            ahead = min(CHUNK_TICKS, max(MIN_TICKS, plan_end - self.H))
             kb = self.H + ahead
             for cap in self._plan_may_change():
                 if self.H < cap < kb:
