@@ -12,11 +12,10 @@ AIC wins.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize
 
 CV_THRESHOLD = 0.10
 """Largest coefficient of variation of the last ten per-trial means that counts as converged."""
@@ -39,12 +38,79 @@ class CurveFit:
     n_points: int
 
 
-def _exp(k, a, b, r):
-    return a + b * np.exp(-r * (k - 1.0))
+RATE_MAX = 10.0
+AMPLITUDE_SPAN = 10.0  # |amplitude| at most this many times the range of the means
+RATE_GRID = np.concatenate(([0.0], np.geomspace(1e-3, RATE_MAX, 240)))
+"""Rates tried before the bracketed refinement: dense enough that no second valley hides
+between two neighbours for the ~10-60 points of a practice curve."""
 
 
-def _power(k, a, b, r):
-    return a + b * np.power(k, -r)
+def _basis(name: str, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """g(k) for each rate in ``r`` (rows) and trial rank in ``k`` (columns)."""
+    r = np.asarray(r, dtype=float)[..., None]
+    return np.exp(-r * (k - 1.0)) if name == "exp" else np.power(k, -r)
+
+
+def _linear_part(g: np.ndarray, y: np.ndarray, b_max: float):
+    """Best asymptote a >= 0 and amplitude |b| <= b_max for each row of ``g``, and the RSS.
+
+    For a fixed rate the model is linear in (a, b), a convex problem on a box: its minimum
+    is the unconstrained one when feasible, else on an edge (a = 0, or b = +-b_max), each
+    edge's minimum in closed form. All candidates are scored and the best feasible kept.
+    """
+    n = y.shape[-1]
+    gm = g.mean(axis=-1)
+    ym = y.mean()
+    gc = g - gm[..., None]
+    sgg = np.einsum("...i,...i->...", gc, gc)
+    sgy = gc @ (y - ym)
+    flat = sgg <= 1e-12 * n
+    b0 = np.where(flat, 0.0, sgy / np.where(flat, 1.0, sgg))
+    gg = np.einsum("...i,...i->...", g, g)
+    cands = [
+        (ym - b0 * gm, b0),
+        (np.zeros_like(gm), np.clip((g @ y) / np.maximum(gg, 1e-300), -b_max, b_max)),
+        (np.maximum(0.0, ym - b_max * gm), np.full_like(gm, b_max)),
+        (np.maximum(0.0, ym + b_max * gm), np.full_like(gm, -b_max)),
+    ]
+    best_a = best_b = best_rss = None
+    for a, b in cands:
+        resid = y - a[..., None] - b[..., None] * g
+        rss = np.einsum("...i,...i->...", resid, resid)
+        rss = np.where((a >= 0) & (np.abs(b) <= b_max), rss, np.inf)
+        if best_rss is None:
+            best_a, best_b, best_rss = a, b, rss
+        else:
+            take = rss < best_rss
+            best_a = np.where(take, a, best_a)
+            best_b = np.where(take, b, best_b)
+            best_rss = np.where(take, rss, best_rss)
+    return best_a, best_b, best_rss
+
+
+def _fit_model(name: str, k: np.ndarray, y: np.ndarray, b_max: float):
+    """Least squares of a + b g_rate(k) over the bounded (a, b, rate) box, by variable projection.
+
+    The linear pair is solved exactly for each rate (``_linear_part``), which leaves a 1-D
+    problem in the rate: a grid finds its valley and a bounded Brent search refines it. This
+    finds the global bounded minimum that a local solver from a starting guess may miss, at
+    a fraction of its cost.
+    """
+    _, _, rss = _linear_part(_basis(name, k, RATE_GRID), y, b_max)
+    i = int(np.argmin(rss))
+    lo, hi = RATE_GRID[max(i - 1, 0)], RATE_GRID[min(i + 1, len(RATE_GRID) - 1)]
+
+    def cost(r: float) -> float:
+        return float(_linear_part(_basis(name, k, r), y, b_max)[2])
+
+    best_r, best = float(RATE_GRID[i]), float(rss[i])
+    if hi > lo:
+        res = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                       options={"xatol": 1e-9 * max(hi, 1e-3)})
+        if res.fun < best:
+            best_r, best = float(res.x), float(res.fun)
+    a, b, rss = _linear_part(_basis(name, k, best_r), y, b_max)
+    return float(a), float(b), best_r, float(rss)
 
 
 def _aic(rss: float, n: int, p: int) -> float:
@@ -52,7 +118,10 @@ def _aic(rss: float, n: int, p: int) -> float:
 
 
 def fit_learning_curve(k, y) -> CurveFit:
-    """Fit exponential and power-law practice curves to per-trial means; fall back robustly."""
+    """Fit exponential and power-law practice curves to per-trial means; fall back robustly.
+
+    Bounds: asymptote >= 0, |amplitude| <= 10 x the range of the means, 0 <= rate <= 10.
+    """
     k = np.asarray(k, dtype=float)
     y = np.asarray(y, dtype=float)
     ok = np.isfinite(k) & np.isfinite(y)
@@ -61,20 +130,12 @@ def fit_learning_curve(k, y) -> CurveFit:
     if n < 2:
         return CurveFit("none", math.nan, math.nan, math.nan, math.nan, math.nan, n)
     fits = []
-    if n >= 5:
-        lo, span = float(np.min(y)), float(np.ptp(y)) or 1.0
-        for name, f in (("exp", _exp), ("power", _power)):
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    p, _ = optimize.curve_fit(
-                        f, k, y, p0=(lo, y[0] - lo, 0.3), maxfev=5000,
-                        bounds=([0.0, -10 * span, 0.0], [np.inf, 10 * span, 10.0]))
-            except (RuntimeError, ValueError, optimize.OptimizeWarning):
-                continue
-            rss = float(np.sum((y - f(k, *p)) ** 2))
-            if np.all(np.isfinite(p)):
-                fits.append((_aic(rss, n, 3), name, p, rss))
+    if n >= 5 and np.all(k > 0):
+        b_max = AMPLITUDE_SPAN * (float(np.ptp(y)) or 1.0)
+        for name in ("exp", "power"):
+            a, b, r, rss = _fit_model(name, k, y, b_max)
+            if math.isfinite(rss):
+                fits.append((_aic(rss, n, 3), name, (a, b, r), rss))
     if fits:
         _, name, (a, b, r), rss = min(fits, key=lambda item: item[0])
         if r <= 0:
@@ -106,10 +167,17 @@ class Adaptation:
 
 
 def _theil_sen(k: np.ndarray, y: np.ndarray) -> float:
+    """Theil-Sen slope: the median of the slopes between all pairs of points (distinct k)."""
     ok = np.isfinite(y)
     if ok.sum() < 3:
         return math.nan
-    return float(stats.theilslopes(y[ok], k[ok]).slope)
+    k, y = k[ok], y[ok]
+    i, j = np.triu_indices(len(k), 1)
+    dk = k[j] - k[i]
+    distinct = dk != 0
+    if not distinct.any():
+        return math.nan
+    return float(np.median((y[j] - y[i])[distinct] / dk[distinct]))
 
 
 def detect_adaptation(means, sds, cv_threshold: float = CV_THRESHOLD) -> Adaptation:

@@ -104,3 +104,36 @@ def test_order_table_and_effect(trials):
     assert (row.first_a, row.first_b, row.n_a, row.n_b) == ("A", "B", 1, 1)
     assert (row.mean_a_ms, row.mean_b_ms) == (-20.0, 60.0)
     assert row.p_mannwhitney == pytest.approx(1.0)
+
+
+def test_theil_sen_is_the_median_pairwise_slope():
+    from batak.analysis.learning import _theil_sen
+    rng = np.random.default_rng(1)
+    for n in (4, 11, 60):
+        k = np.arange(1, n + 1, dtype=float)
+        y = rng.normal(size=n) + 0.1 * k
+        y[n // 2] = np.nan
+        ok = np.isfinite(y)
+        assert _theil_sen(k, y) == pytest.approx(stats.theilslopes(y[ok], k[ok]).slope)
+    assert math.isnan(_theil_sen(np.arange(3.0), np.array([1.0, np.nan, 2.0])))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_learning_curve_is_the_bounded_least_squares_optimum(seed):
+    """No local solver started anywhere in the box finds a lower error than the fit."""
+    from scipy import optimize
+
+    rng = np.random.default_rng(seed)
+    k = np.arange(1, 41, dtype=float)
+    y = 350 + rng.uniform(-50, 300) * np.exp(-rng.uniform(0.01, 1.0) * (k - 1))
+    y = y + rng.normal(0, 25, size=len(k))
+    fit = S.fit_learning_curve(k, y)
+    span = np.ptp(y)
+    assert fit.asymptote_ms >= 0 and abs(fit.amplitude_ms) <= 10 * span and 0 <= fit.rate <= 10
+    model = {"exp": lambda k, a, b, r: a + b * np.exp(-r * (k - 1)),
+             "power": lambda k, a, b, r: a + b * k ** -r}[fit.model]
+    rss = fit.rmse_ms ** 2 * len(k)
+    for r0 in (0.01, 0.1, 0.5, 2.0):
+        p, _ = optimize.curve_fit(model, k, y, p0=(y.min(), y[0] - y.min(), r0), maxfev=5000,
+                                  bounds=([0, -10 * span, 0], [np.inf, 10 * span, 10]))
+        assert rss <= np.sum((y - model(k, *p)) ** 2) * (1 + 1e-7)
