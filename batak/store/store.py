@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sqlite3
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ import batak
 from batak.errors import BlindingError, StoreError
 from batak.store import db, migrate, queries
 from batak.store import schema as t
+from batak.store.fastinsert import SqliteInserter
 from batak.store.records import (
     AllocationSlot,
     SealedMapping,
@@ -34,6 +36,7 @@ from batak.store.records import (
 )
 from batak.store.samples import DEFAULT_LAYOUT, as_matrix, encode_block, split_rows
 from batak.store.seal import key_digest
+from batak.store.writelock import WriteLock
 
 
 def open_store(url_or_path: str | None = None, create: bool = False, *,
@@ -86,6 +89,10 @@ class Store:
         self._writer = db.writer(engine)
         self.url = url
         self.where = db.describe(url)
+        path = db.sqlite_file(url)
+        self._lock = (WriteLock(path, db.BUSY_TIMEOUT_MS / 1000) if path is not None
+                      else nullcontext())
+        self._rows = SqliteInserter(engine, self._lock) if path is not None else None
 
     # -- lifecycle --------------------------------------------------------------------
 
@@ -94,7 +101,11 @@ class Store:
         return self._engine
 
     def close(self) -> None:
+        if self._rows is not None:
+            self._rows.close()
         self._engine.dispose()
+        if isinstance(self._lock, WriteLock):
+            self._lock.close()
 
     def __enter__(self) -> Store:
         return self
@@ -119,7 +130,7 @@ class Store:
 
     @contextmanager
     def _write(self, action: str) -> Iterator[sa.Connection]:
-        with db.converted(action, self.where), self._writer.begin() as conn:
+        with db.converted(action, self.where), self._lock, self._writer.begin() as conn:
             yield conn
 
     @contextmanager
@@ -135,11 +146,16 @@ class Store:
             raise StoreError(f"{table.name} has no column {', '.join(sorted(unknown))}")
         row_id = db.new_id()
         try:
-            with self._write(action) as conn:
-                conn.execute(table.insert(), {"id": row_id, **values})
+            if self._rows is not None:  # SQLite: the thin path (see fastinsert)
+                with db.converted(action, self.where):
+                    self._rows.insert(table, {"id": row_id, **values})
+            else:
+                with self._write(action) as conn:
+                    conn.execute(table.insert(), {"id": row_id, **values})
         except StoreError as err:
             cause = err.__cause__
-            if duplicate and isinstance(cause, exc.IntegrityError) and _is_unique(cause):
+            if duplicate and isinstance(cause, exc.IntegrityError | sqlite3.IntegrityError) \
+                    and _is_unique(cause):
                 raise StoreError(duplicate) from cause
             raise
         return row_id
@@ -542,6 +558,13 @@ class Store:
         rows = [{"id": db.new_id(), "session_id": session_id, "part_id": part_id,
                  "t0_s": b.t0_s, "t1_s": b.t1_s, "n": b.n, "layout": b.layout,
                  "codec": b.codec, "data": b.data, "written_at": now} for b in blocks]
+        if self._rows is not None:  # SQLite: the thin path (see fastinsert)
+            with db.converted("write samples", self.where), self._rows.transaction() as con:
+                top = con.execute("SELECT max(seq) FROM sample_block WHERE session_id = ?",
+                                  (session_id,)).fetchone()[0]
+                for seq, row in enumerate(rows, start=(top or 0) + 1):
+                    self._rows.add(con, t.sample_block, {**row, "seq": seq})
+            return [r["id"] for r in rows]
         with self._write("write samples") as conn:
             top = conn.execute(sa.select(sa.func.max(t.sample_block.c.seq))
                                .where(t.sample_block.c.session_id == session_id)).scalar()
@@ -592,7 +615,7 @@ class Store:
             return queries.frame(conn, sa.select(t.metadata.tables[name]))
 
 
-def _is_unique(err: exc.IntegrityError) -> bool:
+def _is_unique(err: exc.IntegrityError | sqlite3.IntegrityError) -> bool:
     message = db.driver_message(err).lower()
     return "unique" in message or "duplicate key" in message
 
