@@ -60,7 +60,9 @@ def _invert_shape(u_target: float) -> float:
     lo, hi = 0.0, 1.0
     for _ in range(60):  # 2^-60: far below a microsecond for any human movement
         mid = 0.5 * (lo + hi)
-        if float(min_jerk_shape(mid)) < u_target:
+        # min_jerk_shape(mid) in float arithmetic (same operations, same bits, no numpy
+        # call per step); mid is in (0, 1), so the clamp is a no-op
+        if mid * mid * mid * (10.0 + mid * (-15.0 + 6.0 * mid)) < u_target:
             lo = mid
         else:
             hi = mid

@@ -117,7 +117,12 @@ class FastChain:
         t = np.arange(ka, kb) / self.rate
         n = len(t)
         fist = ctx.plan.positions(t)
-        th, hee = self._human_ik(fist)
+        if self.robot:
+            th, hee = self._human_ik(fist)
+        else:  # only the logged ticks' arm angles are ever read (no loop runs on them)
+            th, hee = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
+            logged = slice((ctx.k0 + 4 - ka) % 5, None, 5)  # the ticks ``rows`` reads
+            th[logged], hee[logged] = self._human_ik(fist[logged])
         out = {"fist": fist, "theta_h": th, "human_ee": hee}
         radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
         if not self.robot:
