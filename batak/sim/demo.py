@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import multiprocessing
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -68,6 +69,8 @@ class SessionStats:
     status: str
     sim_s: float
     trials: int
+    cpu_s: float = 0.0
+    """CPU time the session's process spent on it (a figure for the bench)."""
 
 
 @dataclass
@@ -101,6 +104,7 @@ def run_session(store, subject: SimulatedSubject, section: str, *, seed: int, ri
                 mode: str = "fast", on_trial: Callable[[], None] | None = None,
                 world: BoardWorld | None = None) -> tuple[str, SessionStats]:
     """One section of one subject on its own virtual clock (sections are on different days)."""
+    cpu0 = time.process_time()
     rig = rig or load_rig()
     protocol, _ = study_protocol(store)
     a = subject.params.anthropometrics
@@ -139,7 +143,8 @@ def run_session(store, subject: SimulatedSubject, section: str, *, seed: int, ri
     status = runner.run()
     writer.close()
     client.close()
-    return sid, SessionStats(subject.code, section, status, clock.now(), count[0])
+    return sid, SessionStats(subject.code, section, status, clock.now(), count[0],
+                             time.process_time() - cpu0)
 
 
 def stable_means(store) -> list[dict]:
