@@ -14,6 +14,7 @@ except in CI (``CI=true``), where a missing server fails them.
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 import uuid
 from collections.abc import Callable, Iterator
@@ -26,11 +27,22 @@ PG_ENV = "BATAK_TEST_PG"
 BACKENDS = ("sqlite", "postgresql")
 
 
+_SHM_BASETEMP: list[str] = []
+
+
 def pytest_configure(config):
     shm = "/dev/shm"
     if config.option.basetemp is None and os.path.isdir(shm) and os.access(shm, os.W_OK):
         config.option.basetemp = tempfile.mkdtemp(prefix="batak-pytest-", dir=shm)
+        _SHM_BASETEMP.append(config.option.basetemp)
     config.addinivalue_line("markers", "pg: needs a PostgreSQL server ($BATAK_TEST_PG)")
+
+
+def pytest_unconfigure(config):
+    """tmpfs is memory: the run's files go with it (``BATAK_KEEP_TMP=1`` keeps them)."""
+    if not os.environ.get("BATAK_KEEP_TMP"):
+        for path in _SHM_BASETEMP:
+            shutil.rmtree(path, ignore_errors=True)
 
 
 def in_ci() -> bool:
