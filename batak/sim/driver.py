@@ -44,6 +44,8 @@ CHECK_AFTER_S = 0.35
 MAX_CORRECTIONS = 2
 SETTLE_POINT_M = 0.005
 """A resting fist closer than this to where it should be does not move again."""
+REST_AFTER_S = 1e-6
+"""Past its end by this much, every stroke of a movement is at s > 1 whatever the rounding."""
 
 
 class FistPlan:
@@ -77,6 +79,9 @@ class FistPlan:
         return t_ref, movement
 
     def positions(self, times: np.ndarray) -> np.ndarray:
+        """Fist positions at ascending ``times``: each movement from its onset to the next
+        one's, and once it has ended (every stroke's s past 1, where u(s) is clamped), its
+        resting point repeated from one evaluation (the same bits as evaluating each)."""
         out = np.empty((len(times), 3))
         first = 0
         if len(times):  # pieces are in time order: start from the last one begun by times[0]
@@ -86,11 +91,20 @@ class FistPlan:
                     first = j
                     break
         out[:] = self.start
-        for t_ref, mv in self.pieces[first:]:
-            t0 = t_ref + mv.onset_s
-            sel = times >= t0
-            if np.any(sel):
-                out[sel] = mv.position_at(times[sel] - t_ref)
+        pieces = self.pieces
+        for j in range(first, len(pieces)):
+            t_ref, mv = pieces[j]
+            lo = int(np.searchsorted(times, t_ref + mv.onset_s, "left"))
+            hi = len(times) if j + 1 == len(pieces) else \
+                int(np.searchsorted(times, pieces[j + 1][0] + pieces[j + 1][1].onset_s, "left"))
+            if lo >= hi:
+                continue
+            rest = max(lo, min(hi, int(np.searchsorted(times, t_ref + mv.end_s + REST_AFTER_S,
+                                                        "left"))))
+            if rest > lo:
+                out[lo:rest] = mv.position_at(times[lo:rest] - t_ref)
+            if rest < hi:
+                out[rest:hi] = mv.position_at(times[rest:rest + 1] - t_ref)
         return out
 
     def position(self, t: float) -> np.ndarray:
