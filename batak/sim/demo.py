@@ -247,43 +247,57 @@ def _run_subject(db: str, i: int, seed: int, mode: str, subjects_dir: str,
         store.close()
 
 
-def _queue_trials(queue, db: str, i: int, seed: int, mode: str,
+_WORKER: dict = {}
+"""A worker process's end of the progress queue (``trials``, set by ``_worker_init``)."""
+
+
+def _worker_init(queue) -> None:
+    _WORKER["trials"] = queue
+
+
+def _queue_trials(db: str, i: int, seed: int, mode: str,
                   subjects_dir: str) -> list[SessionStats]:
-    return _run_subject(db, i, seed, mode, subjects_dir, on_trial=queue.put)
+    return _run_subject(db, i, seed, mode, subjects_dir, on_trial=_WORKER["trials"].put)
 
 
 def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
                   ) -> list[SessionStats]:
     """Subjects in worker processes, forked from a fresh single-threaded server that has
     imported batak (no inherited connections or threads, no import per worker); trial ends
-    come back on a queue for the progress bar. A failing subject stops the demo."""
+    come back on a pipe for the progress bar (a ``SimpleQueue``: a put is written before
+    it returns, so once a subject's future is done its trial ends can all be read). A
+    failing subject stops the demo."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["batak.sim.demo"])
-    with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        queue = manager.Queue()
-        futures = [pool.submit(_queue_trials, queue, *job) for job in jobs]
-        pending = set(futures)
-        try:
-            while pending:
-                finished, pending = wait(pending, timeout=0.1, return_when=FIRST_EXCEPTION)
-                while not queue.empty():
-                    tick(queue.get())
-                for f in finished:
-                    f.result()  # re-raises a worker's error here
-        except BaseException:
-            # stop at once: queued subjects are dropped, running ones stopped (their
-            # sessions stay open, as after any crash; the demo is re-run, not resumed)
-            workers_now = list(getattr(pool, "_processes", {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in workers_now:
-                proc.terminate()
-            raise
-        while not queue.empty():
-            tick(queue.get())
-        out: list[SessionStats] = []
-        for f in futures:
-            out.extend(f.result())
-        return out
+    queue = ctx.SimpleQueue()
+    try:
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(queue,)) as pool:
+            futures = [pool.submit(_queue_trials, *job) for job in jobs]
+            pending = set(futures)
+            try:
+                while pending:
+                    finished, pending = wait(pending, timeout=0.1, return_when=FIRST_EXCEPTION)
+                    while not queue.empty():
+                        tick(queue.get())
+                    for f in finished:
+                        f.result()  # re-raises a worker's error here
+            except BaseException:
+                # stop at once: queued subjects are dropped, running ones stopped (their
+                # sessions stay open, as after any crash; the demo is re-run, not resumed)
+                workers_now = list(getattr(pool, "_processes", {}).values())
+                pool.shutdown(wait=False, cancel_futures=True)
+                for proc in workers_now:
+                    proc.terminate()
+                raise
+            while not queue.empty():
+                tick(queue.get())
+            out: list[SessionStats] = []
+            for f in futures:
+                out.extend(f.result())
+            return out
+    finally:
+        queue.close()
 
 
 __all__ = ["DemoResult", "SessionStats", "estimate_trials", "run_demo", "run_session",
