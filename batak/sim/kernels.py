@@ -197,17 +197,30 @@ def robot_ticks(cmd, z, a, g, prev, vp, k, tr, phi, v, p, h, substeps, geom, tar
     transmission -> robot dynamics, with the robot's end-effector (at the start of each
     tick, as the loop reads it) and the proximity switches. State (z, prev, vp, phi, v)
     is updated in place; stops before a non-finite command or approximator state (returns
-    the ticks done)."""
+    the ticks done).
+
+    A tick is a pure function of the state and the command, so once a tick leaves the
+    state unchanged (to the bit: a settled robot under a resting arm), every following
+    tick with the same command bits repeats it: its rows are copied, not recomputed."""
     n = cmd.shape[0]
     nd, pr, ne, cpl = tr[0], tr[9], tr[10], tr[11]
     cand, td_out, mixed = np.empty(4), np.empty(4), np.empty(4)
     tdot = np.empty(4)
-    for m in range(n):
+    cmd_bits = cmd.view(np.int64)
+    state = (z.view(np.int64), prev.view(np.int64), vp.view(np.int64),
+             phi.view(np.int64), v.view(np.int64))
+    before = np.empty((5, 4), np.int64)
+    before_phi = np.empty(4, np.int64)  # phi at the start of the previous tick
+    m = 0
+    while m < n:
         # a non-finite command, or a filter state made non-finite by one (so the velocity
         # would be): the real filter's case, not this loop's
         if not (finite_row(cmd, m) and math.isfinite(z[0]) and math.isfinite(z[1])
                 and math.isfinite(z[2]) and math.isfinite(z[3])):
             return m
+        for j in range(5):
+            for i in range(4):
+                before[j, i] = state[j][i]
         for i in range(4):  # VelocityApproximator.update
             o_zb[m, i] = z[i]
             e = cmd[m, i] - z[i]
@@ -231,19 +244,62 @@ def robot_ticks(cmd, z, a, g, prev, vp, k, tr, phi, v, p, h, substeps, geom, tar
         for i in range(4):
             o_phi[m, i] = phi[i]
             o_v[m, i] = v[i]
-        # Transmission.theta_from_phi of the state the loop reads, then the robot's FK
-        aa = tr[1] * (phi[0] - tr[5]) / nd
-        bb = tr[2] * (phi[1] - tr[6]) / nd
-        t3 = tr[3] * (phi[2] - tr[7]) / pr
-        t4 = tr[4] * (phi[3] - tr[8]) / ne - cpl * t3
-        W = arm._forward(geom[0], geom[1], geom[2], 0.5 * (aa + bb), 0.5 * (aa - bb), t3, t4)[2]
-        o_ree[m, 0], o_ree[m, 1], o_ree[m, 2] = W[0], W[1], W[2]
-        inside_point(targets, radii, W[0], W[1], W[2], o_inside, m)
+        if m and state[3][0] == before_phi[0] and state[3][1] == before_phi[1] \
+                and state[3][2] == before_phi[2] and state[3][3] == before_phi[3]:
+            # the actuators stood still last tick (friction holds a resting robot while the
+            # approximator still converges): the same pose, the same end-effector
+            for i in range(3):
+                o_ree[m, i] = o_ree[m - 1, i]
+            for i in range(o_inside.shape[1]):
+                o_inside[m, i] = o_inside[m - 1, i]
+        else:
+            # Transmission.theta_from_phi of the state the loop reads, then the robot's FK
+            aa = tr[1] * (phi[0] - tr[5]) / nd
+            bb = tr[2] * (phi[1] - tr[6]) / nd
+            t3 = tr[3] * (phi[2] - tr[7]) / pr
+            t4 = tr[4] * (phi[3] - tr[8]) / ne - cpl * t3
+            W = arm._forward(geom[0], geom[1], geom[2], 0.5 * (aa + bb), 0.5 * (aa - bb),
+                             t3, t4)[2]
+            o_ree[m, 0], o_ree[m, 1], o_ree[m, 2] = W[0], W[1], W[2]
+            inside_point(targets, radii, W[0], W[1], W[2], o_inside, m)
+        for i in range(4):
+            before_phi[i] = state[3][i]
         phi[0], v[0] = actuator_tick(phi[0], v[0], pc0, pd0, p, 0, h, substeps)
         phi[1], v[1] = actuator_tick(phi[1], v[1], pc1, pd1, p, 1, h, substeps)
         phi[2], v[2] = actuator_tick(phi[2], v[2], pc2, pd2, p, 2, h, substeps)
         phi[3], v[3] = actuator_tick(phi[3], v[3], pc3, pd3, p, 3, h, substeps)
+        settled = True
+        for j in range(5):
+            for i in range(4):
+                if state[j][i] != before[j, i]:
+                    settled = False
+        while settled and m + 1 < n and cmd_bits[m + 1, 0] == cmd_bits[m, 0] \
+                and cmd_bits[m + 1, 1] == cmd_bits[m, 1] and cmd_bits[m + 1, 2] == cmd_bits[m, 2] \
+                and cmd_bits[m + 1, 3] == cmd_bits[m, 3]:
+            _repeat_row(m, o_tdot, o_zb, o_th, o_td, o_flags, o_vprev, o_phi, o_v, o_ree,
+                        o_inside)
+            m += 1
+        m += 1
     for i in range(4):
         o_phi[n, i] = phi[i]
         o_v[n, i] = v[i]
     return n
+
+
+@_jit
+def _repeat_row(m, o_tdot, o_zb, o_th, o_td, o_flags, o_vprev, o_phi, o_v, o_ree, o_inside
+                ):  # pragma: no cover (compiled)
+    """Tick m + 1's outputs are tick m's (see ``robot_ticks``)."""
+    for i in range(4):
+        o_tdot[m + 1, i] = o_tdot[m, i]
+        o_zb[m + 1, i] = o_zb[m, i]
+        o_th[m + 1, i] = o_th[m, i]
+        o_td[m + 1, i] = o_td[m, i]
+        o_vprev[m + 1, i] = o_vprev[m, i]
+        o_phi[m + 1, i] = o_phi[m, i]
+        o_v[m + 1, i] = o_v[m, i]
+    for i in range(3):
+        o_ree[m + 1, i] = o_ree[m, i]
+    for i in range(o_inside.shape[1]):
+        o_inside[m + 1, i] = o_inside[m, i]
+    o_flags[m + 1] = o_flags[m]

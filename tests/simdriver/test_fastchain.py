@@ -158,3 +158,31 @@ def test_fused_robot_loop_is_the_stages_one_by_one():
             assert a["flags"][250] & SafetyFlag.NON_FINITE
             assert not a["flags"][249] & SafetyFlag.NON_FINITE
         assert np.all(np.isfinite(a["cmd"]))
+
+
+def test_fused_loop_repeats_a_settled_robot_to_the_bit():
+    """Long rests settle the robot (a tick that leaves the state unchanged), where the fused
+    loop copies rows instead of computing them; the result is still the stages' own."""
+    rig = load_rig()
+    rng = np.random.default_rng(5)
+    c, _ = _commands(rng, 2500)
+    cmd = np.concatenate([c[:1500] * 0.5, np.repeat(c[1499:1500] * 0.5, 2500, axis=0),
+                          c[1500:] * 0.5, np.repeat(c[-1:] * 0.5, 2000, axis=0)])
+    cmd = cmd + np.array([0.1, 0.2, 0.3, 0.4])
+    cmd[4200] = np.nextafter(cmd[4200], np.inf)  # a one-ulp nudge in the middle of a rest
+    t = np.arange(1, len(cmd) + 1) * 1e-3
+    targets = rng.normal(0, 0.25, (6, 3))
+    radii = np.full(6, 80.0)
+    fused, staged = _robot_side(rig), _robot_side(rig)
+    for lo, hi in ((0, 3000), (3000, len(cmd))):
+        a = fused.run(t[lo:hi], cmd[lo:hi], targets, radii)
+        b = staged.staged(t[lo:hi], cmd[lo:hi], targets, radii)
+        for key, arr in a.items():
+            want = b[key][:hi - lo] if key in ("phi", "v") else b[key]
+            np.testing.assert_array_equal(arr, want, err_msg=key)
+        still = np.all(b["z"][1:] == b["z"][:-1], axis=1) & np.all(b["phi"][1:hi - lo]
+                                                                   == b["phi"][:hi - lo - 1],
+                                                                   axis=1)
+        assert still.sum() > 20  # the settled case was exercised
+    for x in ("z", "phi", "v"):
+        np.testing.assert_array_equal(getattr(fused, x), getattr(staged, x))
