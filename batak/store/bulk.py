@@ -3,33 +3,46 @@
 ``queries.read_samples`` decodes one session's blocks one at a time into a float64 frame;
 an export of a whole study wants all of them at once, column by column, in the width they
 were stored in. ``read_sample_columns`` does that with one metadata query, one query for
-the payloads, the decompression spread over threads (zlib releases the GIL) and three
-array copies per block (times, the value columns, flags).
+the payloads, fetched in batches that are inflated and copied straight into the output
+columns on worker threads (the codecs release the GIL) while the next batch is fetched;
+neither the compressed nor the inflated bytes of the whole read are ever held at once.
 
 The block format is the one documented in ``samples.py`` (column-major payload, layouts
-``v1-f4`` / ``v1-f8``, codecs ``zlib`` / ``raw``); nothing here writes.
+``v1-f4`` / ``v1-f8``, its codecs, ``samples.inflate``); nothing here writes.
 """
 
 from __future__ import annotations
 
 import os
-import zlib
-from collections.abc import Sequence
+import sys
+from collections import deque
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import sqlalchemy as sa
 
 from batak.errors import StoreError
 from batak.store import db
 from batak.store import schema as t
-from batak.store.samples import CODECS, LAYOUTS, SAMPLE_COLUMNS, VALUE_COLUMNS
+from batak.store.samples import (
+    CODECS,
+    LAYOUTS,
+    SAMPLE_COLUMNS,
+    VALUE_COLUMNS,
+    inflate,
+    payload_size,
+)
 
 N_VALUES = len(VALUE_COLUMNS)
 ID_CHUNK = 500  # ids per IN (...) when only some blocks are read
 THREADED_BYTES = 4 << 20  # inflate in threads only when there is this much to do
+FETCH_ROWS = 256  # blocks fetched (and handed to a decoding thread) at a time
+_ZSTD = pa.Codec("zstd")
+LITTLE = sys.byteorder == "little"  # byte planes go straight into native-order columns
 
 
 @dataclass(frozen=True)
@@ -122,36 +135,110 @@ def _select_windows(index: pd.DataFrame, windows: pd.DataFrame) -> np.ndarray:
     return keep
 
 
-def _payloads(conn: sa.Connection, ids: list[str], everything: bool,
-              session_ids: Sequence[str] | None) -> list[bytes]:
-    """The data of the blocks ``ids``, in that order (one query when reading everything)."""
+def _payload_batches(conn: sa.Connection, ids: list[str], everything: bool,
+                     session_ids: Sequence[str] | None) -> Iterator[list[tuple[str, bytes]]]:
+    """(id, data) of the blocks, a batch of rows at a time (one query when reading
+    everything); callers drop ids they did not index (blocks written since)."""
     b = t.sample_block.c
-    found: dict[str, bytes] = {}
     if everything:
         query = sa.select(b.id, b.data)
         if session_ids is not None:
             query = query.where(b.session_id.in_(list(session_ids)))
-        found.update(conn.execute(query).all())  # blocks written since the index are ignored
-    else:
-        for lo in range(0, len(ids), ID_CHUNK):
-            chunk = ids[lo:lo + ID_CHUNK]
-            found.update(conn.execute(sa.select(b.id, b.data).where(b.id.in_(chunk))).all())
-    return [found[i] for i in ids]
+        yield from conn.execute(query).partitions(FETCH_ROWS)
+        return
+    for lo in range(0, len(ids), ID_CHUNK):
+        chunk = ids[lo:lo + ID_CHUNK]
+        yield conn.execute(sa.select(b.id, b.data).where(b.id.in_(chunk))).all()
 
 
-def _inflate(items: list[tuple[bytes, str]]) -> list[bytes]:
-    return [zlib.decompress(d) if codec == "zlib" else bytes(d) for d, codec in items]
+class _Decoder:
+    """Inflates blocks straight into their slices of the output columns.
+
+    Each block goes to the samples it owns in index order, so batches can be decoded in
+    any order, on any thread; the compressed and inflated bytes of a batch are dropped as
+    soon as it is done, never all held at once.
+    """
+
+    def __init__(self, index: pd.DataFrame, value_dtype: np.dtype) -> None:
+        self.slot = {bid: k for k, bid in enumerate(index["id"].tolist())}
+        self.ns = index["n"].to_numpy(dtype=np.int64).tolist()
+        self.codecs = index["codec"].tolist()
+        self.layouts = index["layout"].tolist()
+        self.firsts = np.concatenate([[0], np.cumsum(self.ns, dtype=np.int64)]).tolist()
+        total = self.firsts[-1]
+        self.t_s = np.empty(total, dtype=np.float64)
+        self.values = np.empty((N_VALUES, total), dtype=value_dtype)
+        self.flags = np.empty(total, dtype=np.uint32)
+
+    def decode(self, rows: list[tuple[str, bytes]]) -> int:
+        """Decode the indexed blocks among ``rows``; returns how many there were."""
+        done = 0
+        for bid, data in rows:
+            k = self.slot.get(bid)
+            if k is None:  # written after the index was read
+                continue
+            n, layout, codec = self.ns[k], self.layouts[k], self.codecs[k]
+            lo = self.firsts[k]
+            hi = lo + n
+            if codec == "bs-zstd" and LAYOUTS[layout] == self.values.dtype and LITTLE:
+                self._unshuffle(_zstd_planes(data, n, layout), n, lo, hi)
+            else:
+                raw = inflate(data, n, layout, codec)
+                width = LAYOUTS[layout]
+                self.t_s[lo:hi] = np.frombuffer(raw, "<f8", n)
+                self.values[:, lo:hi] = np.frombuffer(raw, width, N_VALUES * n,
+                                                      8 * n).reshape(N_VALUES, n)
+                self.flags[lo:hi] = np.frombuffer(raw, "<u4", n, len(raw) - 4 * n)
+            done += 1
+        return done
+
+    def _unshuffle(self, planes: bytes, n: int, lo: int, hi: int) -> None:
+        """Put a byte-shuffled payload's planes straight into the output columns' bytes:
+        one strided copy per byte plane, no unshuffled payload in between."""
+        src = np.frombuffer(planes, np.uint8)
+        width = self.values.dtype.itemsize
+        sections = ((self.t_s[lo:hi].view(np.uint8).reshape(1, n, 8), 8),
+                    (self.values[:, lo:hi].view(np.uint8).reshape(N_VALUES, n, width), width),
+                    (self.flags[lo:hi].view(np.uint8).reshape(1, n, 4), 4))
+        at = 0
+        for dest, size in sections:
+            count = dest.shape[0] * n
+            plane = src[at:at + size * count].reshape(size, dest.shape[0], n)
+            for j in range(size):  # plane j: byte j of every element, in element order
+                dest[:, :, j] = plane[j]
+            at += size * count
 
 
-def _inflate_all(data: list[bytes], codecs: list[str]) -> list[bytes]:
-    items = list(zip(data, codecs, strict=True))
+def _zstd_planes(data: bytes, n: int, layout: str) -> bytes:
+    """The byte planes of a ``bs-zstd`` block (see ``samples``), checked for size."""
+    expected = payload_size(n, layout)
+    try:
+        planes = _ZSTD.decompress(data, decompressed_size=expected, asbytes=True)
+    except (OSError, pa.ArrowException) as err:
+        raise StoreError(f"sample block does not decompress (bs-zstd): {err}") from err
+    if len(planes) != expected:
+        raise StoreError(f"sample block is {len(planes)} bytes; {n} samples in {layout} "
+                         f"need {expected}")
+    return planes
+
+
+def _decode_all(decoder: _Decoder, batches: Iterator[list[tuple[str, bytes]]],
+                threaded: bool) -> int:
+    """Decode batches as they are fetched, on worker threads when ``threaded`` (the
+    codecs and numpy's copies release the GIL); returns how many indexed blocks were decoded."""
+    if not threaded:
+        return sum(decoder.decode(rows) for rows in batches)
     workers = min(os.cpu_count() or 1, 4)
-    if workers < 2 or sum(map(len, data)) < THREADED_BYTES:
-        return _inflate(items)
-    step = -(-len(items) // workers)
+    done = 0
     with ThreadPoolExecutor(workers) as pool:
-        parts = pool.map(_inflate, [items[i:i + step] for i in range(0, len(items), step)])
-        return [raw for part in parts for raw in part]
+        pending: deque = deque()
+        for rows in batches:
+            pending.append(pool.submit(decoder.decode, rows))
+            while len(pending) > 2 * workers:  # bounds the fetched bytes not yet decoded
+                done += pending.popleft().result()
+        while pending:
+            done += pending.popleft().result()
+    return done
 
 
 def read_sample_columns(conn: sa.Connection, session_ids: Sequence[str] | None = None,
@@ -177,29 +264,16 @@ def read_sample_columns(conn: sa.Connection, session_ids: Sequence[str] | None =
     bad = set(index["layout"]) - set(LAYOUTS) | set(index["codec"]) - set(CODECS)
     if bad:
         raise StoreError(f"sample blocks in unknown layout/codec: {', '.join(sorted(bad))}")
-    data = _payloads(conn, index["id"].tolist(), everything, session_ids)
-    raws = _inflate_all(data, index["codec"].tolist())
-
     ns = index["n"].to_numpy(dtype=np.int64)
-    total = int(ns.sum())
     f8 = (index["layout"] == "v1-f8").any()
-    value_dtype = np.dtype("<f8") if f8 else np.dtype("<f4")
-    t_s = np.empty(total, dtype=np.float64)
-    values = np.empty((N_VALUES, total), dtype=value_dtype)
-    flags = np.empty(total, dtype=np.uint32)
-    lo = 0
-    for raw, n, layout in zip(raws, ns.tolist(), index["layout"].tolist(), strict=True):
-        width = LAYOUTS[layout]
-        expected = n * (8 + N_VALUES * width.itemsize + 4)
-        if len(raw) != expected:
-            raise StoreError(f"sample block is {len(raw)} bytes; {n} samples in {layout} "
-                             f"need {expected}")
-        hi = lo + n
-        t_s[lo:hi] = np.frombuffer(raw, "<f8", n)
-        values[:, lo:hi] = np.frombuffer(raw, width, N_VALUES * n, 8 * n).reshape(N_VALUES, n)
-        flags[lo:hi] = np.frombuffer(raw, "<u4", n, expected - 4 * n)
-        lo = hi
-    del raws
+    decoder = _Decoder(index, np.dtype("<f8") if f8 else np.dtype("<f4"))
+    workers = min(os.cpu_count() or 1, 4)
+    raw_bytes = int(ns.sum()) * (12 + N_VALUES * (8 if f8 else 4))  # about, inflated
+    batches = _payload_batches(conn, index["id"].tolist(), everything, session_ids)
+    done = _decode_all(decoder, batches, workers >= 2 and raw_bytes >= THREADED_BYTES)
+    if done != len(index):
+        raise StoreError(f"{len(index) - done} of {len(index)} sample blocks were deleted "
+                         "while they were read")
 
     session_codes = index["_rank"].to_numpy(dtype=np.int32)
     part_codes, part_ids = pd.factorize(index["part_id"], use_na_sentinel=True)
@@ -208,7 +282,7 @@ def read_sample_columns(conn: sa.Connection, session_ids: Sequence[str] | None =
         part_ids=tuple(part_ids),
         session=np.repeat(session_codes, ns),
         part=np.repeat(part_codes.astype(np.int32), ns),
-        t_s=t_s, values=values, flags=flags)
+        t_s=decoder.t_s, values=decoder.values, flags=decoder.flags)
 
 
 def store_sample_blocks(store) -> int:

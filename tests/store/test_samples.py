@@ -159,3 +159,25 @@ def test_writer_counts_what_it_could_not_write(study: Store) -> None:
     assert report.write_errors >= 1 and "FOREIGN KEY" in report.last_error
     with pytest.raises(StoreError, match="closed"):
         writer.append(_rows(0, 1))
+
+
+def test_blocks_written_before_in_zlib_still_decode_and_new_ones_are_smaller() -> None:
+    """Old databases hold zlib blocks; new blocks are byte-shuffled zstd (smaller, and
+    faster to write and read), and a damaged one is refused with the reason."""
+    import zlib
+
+    n = 1000
+    t = np.arange(n) * 0.005
+    matrix = np.column_stack([t, *(np.sin(t * (1 + c / 7)) for c in range(N_COLUMNS - 2)),
+                              np.zeros(n)]).astype(np.float32).astype(np.float64)
+    new = encode_block(matrix)
+    raw = encode_block(matrix, compress=False)
+    old = zlib.compress(raw.data, 1)
+    assert new.codec == "bs-zstd" and raw.codec == "raw"
+    np.testing.assert_array_equal(decode_block(old, n, "v1-f4", "zlib"), matrix)
+    np.testing.assert_array_equal(decode_block(new.data, n, "v1-f4", "bs-zstd"), matrix)
+    assert len(new.data) < len(old)
+    with pytest.raises(StoreError, match="does not decompress"):
+        decode_block(new.data[:-10], n, "v1-f4", "bs-zstd")
+    with pytest.raises(StoreError, match="unknown layout"):
+        decode_block(new.data, n, "v1-f4", "lz77")
