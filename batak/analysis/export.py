@@ -9,7 +9,8 @@ back with the table's column types, so the formats compare equal.
 ``StudyTables`` builds each table once per run (export_all, the bench, a report). CSV text
 comes from Arrow's CSV writer, in row pieces formatted on worker threads; the millions of
 sample rows make float formatting the cost of a CSV export, so runs of repeated values are
-formatted once (``float_text``).
+formatted once (``float_text``). ``export_all`` writes the samples table on a thread of its
+own while it does the other tables and the BIDS tree (``frame_writer``).
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ import json
 import math
 import os
 import tempfile
+import threading
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
@@ -61,7 +64,9 @@ class StudyTables:
 
     One export run (``export_all``, the bench, a report) shares one instance, so the trials
     table behind trials, stable and adaptation, or the hits behind hits and BIDS, is built
-    once. It is a cache of one read: make a new one to see rows written since.
+    once. It is a cache of one read: make a new one to see rows written since. Threads may
+    share it (``export_all`` builds the samples on one): a table asked for while another
+    thread builds it is waited for, not built twice.
     """
 
     def __init__(self, store: Store, data: StudyData | None = None,
@@ -69,14 +74,26 @@ class StudyTables:
         self.store = store
         self.data = data or load_study(store)
         self.robot_length_m = robot_length_m
-        self._built: dict[str, pd.DataFrame] = {}
+        self._built: dict[str, Future] = {}
+        self._lock = threading.Lock()
 
     def __getitem__(self, name: str) -> pd.DataFrame:
         if name not in TABLE_NAMES:
             raise ExportError(f"unknown table {name!r}; choose one of {', '.join(TABLE_NAMES)}")
-        if name not in self._built:
-            self._built[name] = self._build(name)
-        return self._built[name]
+        with self._lock:
+            built = self._built.get(name)
+            mine = built is None
+            if mine:
+                built = self._built[name] = Future()
+        if mine:
+            try:
+                built.set_result(self._build(name))
+            except BaseException as exc:
+                with self._lock:  # not cached: asking again tries again
+                    del self._built[name]
+                built.set_exception(exc)
+                raise
+        return built.result()
 
     def _build(self, name: str) -> pd.DataFrame:
         data = self.data
@@ -227,36 +244,60 @@ def write_csv(df: pd.DataFrame, path: Path) -> None:
     needs quotes, then the file is written again with Arrow quoting what needs it. Column
     names that would need quoting, or columns Arrow cannot type, go to pandas' writer.
     """
+    csv_writer(df)(path)
+
+
+def csv_writer(df: pd.DataFrame) -> Callable[[Path], None]:
+    """``write_csv`` in two steps: the frame to Arrow now, the returned call writes it."""
     cols = [str(c) for c in df.columns]
-    if not cols or any(_needs_quote(c) for c in cols):
+
+    def by_pandas(path: Path) -> None:
         df.to_csv(path, index=False, na_rep="", lineterminator="\n")
-        return
+
+    if not cols or any(_needs_quote(c) for c in cols):
+        return by_pandas
     try:
         table = csv_arrow_table(df)
     except pa.ArrowException:  # columns Arrow cannot type (e.g. mixed objects)
-        df.to_csv(path, index=False, na_rep="", lineterminator="\n")
-        return
+        return by_pandas
     header = (",".join(cols) + "\n").encode("utf-8")
-    try:
-        with open(path, "wb") as fh:
-            fh.write(header)
-            _write_csv_body(table, fh, "none")
-    except pa.ArrowInvalid:  # a cell holds a comma, quote or line break: quote those
-        with open(path, "wb") as fh:
-            fh.write(header)
-            _write_csv_body(table, fh, "needed")
+
+    def by_arrow(path: Path) -> None:
+        try:
+            with open(path, "wb") as fh:
+                fh.write(header)
+                _write_csv_body(table, fh, "none")
+        except pa.ArrowInvalid:  # a cell holds a comma, quote or line break: quote those
+            with open(path, "wb") as fh:
+                fh.write(header)
+                _write_csv_body(table, fh, "needed")
+
+    return by_arrow
 
 
 def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]:
     """Write one conformed table atomically; returns the files written."""
+    return frame_writer(df, out, fmt, meta)()
+
+
+def frame_writer(df: pd.DataFrame, out: Path, fmt: str,
+                 meta: dict) -> Callable[[], list[Path]]:
+    """``write_frame`` in two steps. This call does what holds the GIL throughout (the frame
+    to Arrow); the returned one writes, in Arrow's writers that mostly release it, so
+    another thread can do that part without waiting on this one (``export_all``)."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if fmt == "csv":
-        side = sidecar_path(out)
-        with atomic_path(out) as tmp, atomic_path(side) as tmp_side:
-            write_csv(df, tmp)
-            tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-        return [out, side]
+        body = csv_writer(df)
+
+        def csv() -> list[Path]:
+            side = sidecar_path(out)
+            with atomic_path(out) as tmp, atomic_path(side) as tmp_side:
+                body(tmp)
+                tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+            return [out, side]
+
+        return csv
     if fmt == "parquet":
         table = pa.Table.from_pandas(df, preserve_index=False)
         table = table.replace_schema_metadata(
@@ -264,22 +305,30 @@ def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]
         # dictionary pages for text (few distinct values); floats rarely repeat enough
         text = [f.name for f in table.schema
                 if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
-        with atomic_path(out) as tmp:
-            pq.write_table(table, tmp, use_dictionary=text)
+
+        def parquet() -> list[Path]:
+            with atomic_path(out) as tmp:
+                pq.write_table(table, tmp, use_dictionary=text)
+            return [out]
+
+        return parquet
+
+    def json_rows() -> list[Path]:
+        # {"meta": ..., "rows": [...]} written a piece of rows at a time: the same text as
+        # one json.dumps of the whole, without a dict per row of a 2-million-row table
+        with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8") as f:
+            f.write('{"meta": ' + json.dumps(meta, allow_nan=False) + ', "rows": [')
+            sep = ""
+            for start in range(0, len(df), JSON_CHUNK_ROWS):
+                piece = df.iloc[start:start + JSON_CHUNK_ROWS].astype(object)
+                for row in piece.to_dict(orient="records"):
+                    f.write(sep + json.dumps({k: _json_value(v) for k, v in row.items()},
+                                             allow_nan=False))
+                    sep = ", "
+            f.write("]}\n")
         return [out]
-    # {"meta": ..., "rows": [...]} written a piece of rows at a time: the same text as one
-    # json.dumps of the whole, without a dict per row of a 2-million-row table in memory
-    with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8") as f:
-        f.write('{"meta": ' + json.dumps(meta, allow_nan=False) + ', "rows": [')
-        sep = ""
-        for start in range(0, len(df), JSON_CHUNK_ROWS):
-            piece = df.iloc[start:start + JSON_CHUNK_ROWS].astype(object)
-            for row in piece.to_dict(orient="records"):
-                f.write(sep + json.dumps({k: _json_value(v) for k, v in row.items()},
-                                         allow_nan=False))
-                sep = ", "
-        f.write("]}\n")
-    return [out]
+
+    return json_rows
 
 
 def export_table(store: Store, name: str, fmt: str = "csv", out: str | Path | None = None,
@@ -290,6 +339,14 @@ def export_table(store: Store, name: str, fmt: str = "csv", out: str | Path | No
     ``float32`` value columns (samples stored as v1-f4) are listed in the provenance as
     ``float32_columns`` so ``read_table`` reads every format back at that width.
     """
+    return _export_job(store, name, fmt, out, data, robot_length_m, tables)()
+
+
+def _export_job(store: Store, name: str, fmt: str, out: str | Path | None,
+                data: StudyData | None, robot_length_m: float | None,
+                tables: StudyTables | None) -> Callable[[], Path]:
+    """``export_table`` in two steps: the table and its conversion now, the write later
+    (see ``frame_writer``)."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if name not in TABLE_NAMES:
@@ -301,8 +358,13 @@ def export_table(store: Store, name: str, fmt: str = "csv", out: str | Path | No
     f32 = float32_columns(df, name)
     if f32:
         meta["float32_columns"] = f32
-    write_frame(df, path, fmt, meta)
-    return path
+    write = frame_writer(df, path, fmt, meta)
+
+    def job() -> Path:
+        write()
+        return path
+
+    return job
 
 
 def read_table(path: str | Path, name: str | None = None) -> tuple[pd.DataFrame, dict]:
@@ -335,13 +397,28 @@ def export_all(store: Store, out_dir: str | Path, fmt: str = "csv",
                names: tuple[str, ...] = TABLE_NAMES,
                tables: StudyTables | None = None) -> list[Path]:
     """Every tidy table into ``out_dir`` plus the BIDS tree in ``out_dir/bids`` (one DB read,
-    each table built once)."""
+    each table built once).
+
+    The samples table, by far the largest, is built and converted for its writer first,
+    then written on a thread of its own while this one does the rest: Arrow's writers run
+    outside the GIL, the other tables and the BIDS tree mostly inside it. (Whatever holds
+    the GIL, like building the samples or converting them, is done here before: on the
+    other thread it would queue for the GIL behind this one's Python.)
+    """
     out_dir = Path(out_dir)
     tables = tables or StudyTables(store, robot_length_m=robot_length_m)
-    paths = [export_table(store, n, fmt, out_dir / f"{n}.{fmt}", tables=tables)
-             for n in names]
-    paths.append(write_bids(tables.data, out_dir / "bids", hits=tables["hits"]))
-    return paths
+
+    def job(name: str) -> Callable[[], Path]:
+        return _export_job(store, name, fmt, out_dir / f"{name}.{fmt}", None, None, tables)
+
+    aside = "samples" if "samples" in names and (os.cpu_count() or 1) > 1 else None
+    with ThreadPoolExecutor(1) as pool:
+        pending = pool.submit(job(aside)) if aside else None
+        paths = {n: job(n)() for n in names if n != aside}
+        bids = write_bids(tables.data, out_dir / "bids", hits=tables["hits"])
+        if pending is not None:
+            paths[aside] = pending.result()
+    return [paths[n] for n in names] + [bids]
 
 
 def export_bids(store: Store, out_dir: str | Path, data: StudyData | None = None) -> Path:

@@ -15,6 +15,7 @@ import pyarrow as pa
 
 from batak.analysis.learning import detect_adaptation, fit_learning_curve
 from batak.analysis.load import HUMAN_MAPPING, StudyData
+from batak.analysis.memory import small_pages
 from batak.analysis.schema import DTYPES, conform
 from batak.store.bulk import SampleColumns
 from batak.store.samples import VALUE_COLUMNS
@@ -225,6 +226,7 @@ def _latest_sync(sync: pd.DataFrame) -> pd.DataFrame:
     return sync.sort_values("at").groupby("session_id")[["offset_us", "drift_ppm"]].last()
 
 
+@small_pages()
 def samples_table(
     samples: SampleColumns | pd.DataFrame,
     data: StudyData,
@@ -280,13 +282,24 @@ def samples_table(
     out["flags"] = pd.arrays.IntegerArray(sc.flags.astype(np.int64), np.zeros(n, dtype=bool))
     arm = data.subjects.set_index("subject")["arm_length_m"]
     arm_by_session = pd.to_numeric(subjects.map(arm), errors="coerce").to_numpy(dtype=float)
-    arm_s = arm_by_session[sc.session] if n else np.zeros(0)
     width = sc.values.dtype
+    starts, run_session = _runs(sc.session)
+    ends = np.append(starts[1:], n)[:len(starts)]
+    bounds = list(zip(starts.tolist(), ends.tolist(), run_session.tolist(), strict=True))
     for a in "xyz":
-        out[f"human_ee_{a}_ndl"] = (sc.column(f"human_ee_{a}") / arm_s).astype(width)
-        out[f"robot_ee_{a}_ndl"] = (sc.column(f"robot_ee_{a}").astype(np.float64)
-                                    / robot_length_m).astype(width)
+        out[f"human_ee_{a}_ndl"] = human = np.empty(n, dtype=width)
+        col = sc.column(f"human_ee_{a}")
+        for lo, hi, code in bounds:  # one arm length per session run
+            _ratio(col[lo:hi], arm_by_session[code], human[lo:hi])
+        out[f"robot_ee_{a}_ndl"] = _ratio(sc.column(f"robot_ee_{a}"), robot_length_m,
+                                          np.empty(n, dtype=width))
     return conform(pd.DataFrame(out, copy=False), "samples")
+
+
+def _ratio(x: np.ndarray, divisor: float, out: np.ndarray) -> np.ndarray:
+    """``x / divisor`` computed in float64 and rounded once to ``out``'s width, in numpy's
+    buffered chunks (no full-length float64 temporary)."""
+    return np.divide(x, np.float64(divisor), out=out, dtype=np.float64, casting="same_kind")
 
 
 def columns_from_frame(df: pd.DataFrame) -> SampleColumns:
@@ -318,27 +331,16 @@ def _runs(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _text(labels: list, codes: np.ndarray) -> pd.api.extensions.ExtensionArray:
     """``labels[codes]`` as a string array (code -1, or a label None, is missing).
 
-    Built run by run (sample context changes once per block, not per sample): each run's
-    text is one repeated bytes object, with offsets and validity computed in numpy.
+    Arrow's ``take`` of the few labels: the text is copied per row in C++, no Python
+    object per row.
     """
-    codes = np.asarray(codes, dtype=np.int64)
-    n = len(codes)
-    text = [None if v is None else str(v).encode("utf-8") for v in labels]
-    size = np.array([0 if v is None else len(v) for v in text] + [0], dtype=np.int64)
-    valid_label = np.array([v is not None for v in text] + [False])
-    codes = np.where(codes < 0, len(text), codes)  # -1 -> the trailing "missing" slot
-    starts, run_code = _runs(codes)
-    counts = np.diff(np.append(starts, n))
-    data = b"".join([text[c] * k for c, k in zip(run_code.tolist(), counts.tolist(),
-                                                 strict=True)
-                     if c < len(text) and text[c] is not None])
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(size[codes], out=offsets[1:])
-    valid = valid_label[codes]
-    bitmap = None if valid.all() else pa.py_buffer(np.packbits(valid, bitorder="little"))
-    arr = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data),
-                                           bitmap, n - int(valid.sum()))
-    out = pd.arrays.ArrowStringArray(arr)
+    codes = np.asarray(codes)
+    if codes.dtype.kind not in "iu":
+        codes = codes.astype(np.int64)
+    text = pa.array([None if v is None else str(v) for v in labels], type=pa.large_string())
+    missing = codes < 0
+    index = pa.array(codes, mask=missing) if missing.any() else pa.array(codes)
+    out = pd.arrays.ArrowStringArray(text.take(index))
     return out if out.dtype == DTYPES["str"] else out.astype(DTYPES["str"])
 
 
@@ -370,25 +372,23 @@ def _assign_trials(sc: SampleColumns, win: pd.DataFrame) -> tuple[np.ndarray, li
     starts_all = w["start_s"].to_numpy(dtype=float)
     ends_all = w["end_s"].to_numpy(dtype=float)
     rank = {sid: i for i, sid in enumerate(sc.session_ids)}
+    by_code: dict[int, np.ndarray] = {}  # session code -> its windows, in start_s order
+    for sid in pd.unique(wsess):
+        code = rank.get(sid)
+        if code is not None:
+            by_code[code] = np.flatnonzero(wsess == sid)  # as merge_asof takes them
     # the rows of each session: runs of one session code (reads come in session order)
     starts, run_session = _runs(sc.session)
     ends = np.append(starts[1:], n)
-    for sid in pd.unique(wsess):
-        code = rank.get(sid)
-        if code is None:
+    for lo, hi, code in zip(starts.tolist(), ends.tolist(), run_session.tolist(), strict=True):
+        cand = by_code.get(code)
+        if cand is None:
             continue
-        mine = np.flatnonzero(run_session == code)
-        if not len(mine):
-            continue
-        rows = np.concatenate([np.arange(starts[i], ends[i]) for i in mine]) \
-            if len(mine) > 1 else np.arange(starts[mine[0]], ends[mine[0]])
-        cand = np.flatnonzero(wsess == sid)  # in start_s order, as merge_asof takes them
-        starts_w, ends_w = starts_all[cand], ends_all[cand]
-        t = sc.t_s[rows]
-        k = np.searchsorted(starts_w, t, side="right") - 1
+        t = sc.t_s[lo:hi]
+        k = np.searchsorted(starts_all[cand], t, side="right") - 1
         ok = k >= 0
-        ok[ok] = t[ok] <= ends_w[k[ok]]
-        hit[rows[ok]] = cand[k[ok]]
+        ok[ok] = t[ok] <= ends_all[cand][k[ok]]
+        hit[lo:hi][ok] = cand[k[ok]]
     test_of_window, tests = pd.factorize(w["test"].astype(object), use_na_sentinel=True)
     outside = hit < 0
     pick = np.maximum(hit, 0)

@@ -28,13 +28,18 @@ def _rows(t0: float, n: int, seed: int) -> np.ndarray:
     return rows
 
 
+def _study_store(new_db, name: str):
+    """A new database with a study and subject S01."""
+    store = open_store(str(new_db(name)), create=True)
+    store.create_study(name, f"[study]\nname = '{name}'\n", seed=1)
+    store.add_subject("S01", 0.05, 0.30, 0.35)
+    return store
+
+
 @pytest.fixture(scope="module")
 def mixed(new_db):
     """Two sessions; blocks in every layout and codec, with and without a part."""
-    path = new_db("bulk")
-    store = open_store(str(path), create=True)
-    store.create_study("bulk", "[study]\nname = 'bulk'\n", seed=1)
-    store.add_subject("S01", 0.05, 0.30, 0.35)
+    store = _study_store(new_db, "bulk")
     a = store.start_session("S01", "human", "op", "rig")
     pa_ = store.add_part(a, 1)
     store.add_samples(a, None, _rows(0.0, 30, 1), block_rows=7)
@@ -166,3 +171,108 @@ def test_csv_quotes_cells_that_need_it(tmp_path):
                        dtype="string")
     write_csv(df, tmp_path / "q.csv")
     pd.testing.assert_frame_equal(_read(tmp_path / "q.csv"), df)
+
+
+def test_bulk_decode_on_threads_in_small_batches_is_the_same(mixed, monkeypatch):
+    """Batches are decoded on worker threads in any order, each block into its own rows."""
+    import batak.store.bulk as B
+
+    store, sessions = mixed
+    want = read_store_samples(store, list(sessions))
+    monkeypatch.setattr(B, "THREADED_BYTES", 0)
+    monkeypatch.setattr(B, "FETCH_ROWS", 2)
+    monkeypatch.setattr(B, "ID_CHUNK", 3)
+    windows = pd.DataFrame({"session_id": list(sessions), "t_from": [0.0, 0.0],
+                            "t_to": [100.0, 100.0]})
+    for got in (read_store_samples(store, list(sessions)),
+                read_store_samples(store, list(sessions), windows)):
+        assert got.session_ids == want.session_ids and got.part_ids == want.part_ids
+        for name in ("session", "part", "t_s", "values", "flags"):
+            a, b = getattr(got, name), getattr(want, name)
+            assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
+
+
+def test_bulk_read_refuses_blocks_that_vanish_midway(mixed, monkeypatch):
+    import batak.store.bulk as B
+    from batak.errors import StoreError
+
+    store, sessions = mixed
+    batches = B._payload_batches
+
+    def lose_one(*args):
+        for i, rows in enumerate(batches(*args)):
+            yield rows[1:] if i == 0 else rows
+
+    monkeypatch.setattr(B, "_payload_batches", lose_one)
+    with pytest.raises(StoreError, match="deleted while they were read"):
+        read_store_samples(store, list(sessions))
+
+
+def test_context_text_columns_are_arrow_strings_built_by_take():
+    codes = np.array([0, 0, 1, -1, 2, 2, 0])
+    got = T._text(["a", None, "ccc"], codes)
+    assert got.dtype == pd.StringDtype() and isinstance(got, pd.arrays.ArrowStringArray)
+    assert got.tolist() == ["a", "a", pd.NA, pd.NA, "ccc", "ccc", "a"]
+    assert T._text([], np.array([-1, -1])).isna().all()
+    assert len(T._text(["a"], np.zeros(0, dtype=int))) == 0
+
+
+def test_samples_table_context_columns_are_arrow_backed(known):
+    store, _ = known
+    data = load_study(store)
+    s = T.samples_table(load_samples(store, data), data, L_R)
+    for c in ("session_id", "subject", "section", "mapping", "test"):
+        assert s[c].dtype == pd.StringDtype() and isinstance(s[c].array, pd.arrays.ArrowStringArray)
+    assert s["session_id"].notna().all() and set(s["subject"]) == {"S01"}
+
+
+@pytest.fixture(scope="module")
+def codecs(new_db):
+    """One session with blocks in every codec and layout, zlib ones as older stores wrote."""
+    import zlib
+
+    import sqlalchemy as sa
+
+    from batak.store import schema as t
+
+    store = _study_store(new_db, "codecs")
+    a = store.start_session("S01", "human", "op", "rig")
+    for i, layout in enumerate(("v1-f4", "v1-f8", "v1-f4", "v1-f8")):
+        store.add_samples(a, None, _rows(float(i), 40, i), layout=layout, block_rows=15)
+    old = store.add_samples(a, None, _rows(9.0, 30, 9), compress=False, block_rows=10)
+    b = t.sample_block.c
+    with store.engine.begin() as conn:  # as zlib, the codec stores used to write
+        for bid in old[:2]:
+            raw = conn.execute(sa.select(b.data).where(b.id == bid)).scalar_one()
+            conn.execute(sa.update(t.sample_block).where(b.id == bid)
+                         .values(codec="zlib", data=zlib.compress(raw, 1)))
+    store.end_session(a, "complete")
+    yield store, a
+    store.close()
+
+
+def test_bulk_decodes_every_codec_like_read_samples(codecs, monkeypatch):
+    import batak.store.bulk as B
+
+    store, a = codecs
+    want = store.read_samples(a)
+    cols = [c for c in want.columns if c not in ("part_id", "session_id")]
+    for threaded in (False, True):
+        if threaded:
+            monkeypatch.setattr(B, "THREADED_BYTES", 0)
+            monkeypatch.setattr(B, "FETCH_ROWS", 3)
+        got = read_store_samples(store, [a])
+        assert got.values.dtype == np.float64  # v1-f8 blocks among them
+        pd.testing.assert_frame_equal(got.frame()[cols], want[cols])
+    # float32 blocks alone: bs-zstd ones go straight into the columns, zlib ones too
+    windows = pd.DataFrame({"session_id": [a] * 3, "t_from": [0.0, 2.0, 9.0],
+                            "t_to": [0.2, 2.2, 9.05]})
+    got = read_store_samples(store, [a], windows)
+    assert got.values.dtype == np.float32
+    f32 = {c: np.float32 for c in VALUE_COLUMNS}
+    mine = want[want["t_s"].isin(got.t_s)].reset_index(drop=True)
+    assert len(mine) == len(got) == 40 + 40 + 20
+    pd.testing.assert_frame_equal(got.frame()[cols].astype(f32), mine[cols].astype(f32))
+    from batak.store.samples import CODECS
+
+    assert set(store.table("sample_block")["codec"]) == set(CODECS)

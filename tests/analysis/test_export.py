@@ -187,3 +187,84 @@ def test_bids_tree(exported, known):
         "A",
         "B",
     }
+
+
+def _without_time(meta: dict) -> dict:
+    return {k: v for k, v in meta.items() if k != "exported_at"}
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_export_all_with_samples_aside_matches_one_thread(known, tmp_path, monkeypatch, fmt):
+    """The samples table is written on a thread of its own; the files are the same."""
+    import os
+
+    store, _ = known
+    threaded = export_all(store, tmp_path / "threaded", fmt)
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    serial = export_all(store, tmp_path / "serial", fmt)
+    assert [p.relative_to(tmp_path / "threaded") for p in threaded] == \
+        [p.relative_to(tmp_path / "serial") for p in serial]
+    assert [p.name for p in threaded] == [f"{n}.{fmt}" for n in TABLE_NAMES] + ["bids"]
+    for a, b in zip(threaded[:-1], serial[:-1], strict=True):
+        (da, ma), (db, mb) = read_table(a), read_table(b)
+        pd.testing.assert_frame_equal(da, db)
+        assert _without_time(ma) == _without_time(mb)
+        if fmt == "csv":
+            assert a.read_bytes() == b.read_bytes()
+
+
+def test_study_tables_build_each_table_once_across_threads(known, monkeypatch):
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from batak.analysis.export import StudyTables
+
+    tables = StudyTables(known[0])
+    calls: list[str] = []
+    build = StudyTables._build
+
+    def slow_build(self, name):
+        calls.append(name)
+        time.sleep(0.05)  # so the other threads ask while it is being built
+        return build(self, name)
+
+    monkeypatch.setattr(StudyTables, "_build", slow_build)
+    with ThreadPoolExecutor(4) as pool:
+        frames = list(pool.map(lambda _: tables["stable"], range(4)))
+    assert calls.count("stable") == 1 and calls.count("trials") == 1
+    assert all(f is frames[0] for f in frames)
+
+
+def test_study_tables_do_not_cache_a_failed_build(known, monkeypatch):
+    from batak.analysis.export import StudyTables
+
+    tables = StudyTables(known[0])
+    build = StudyTables._build
+    failures = ["disk gone"]  # the first build fails, the next one works
+
+    def flaky(self, name):
+        if failures:
+            raise RuntimeError(failures.pop())
+        return build(self, name)
+
+    monkeypatch.setattr(StudyTables, "_build", flaky)
+    with pytest.raises(RuntimeError):
+        tables["hits"]
+    assert len(tables["hits"]) > 0
+
+
+def test_small_pages_restores_numpys_setting():
+    from batak.analysis.memory import _setter, small_pages
+
+    setter = _setter()
+    if setter is None:
+        pytest.skip("this numpy has no huge-page switch")
+    before = setter(True)
+    try:
+        with small_pages():
+            with small_pages():
+                assert setter(False) is False
+            assert setter(False) is False  # the outer block still holds it off
+        assert setter(True) is True  # restored on leaving the last block
+    finally:
+        setter(before)
