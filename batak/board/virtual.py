@@ -52,13 +52,6 @@ Listener = Callable[[float, int, int], None]
 """Called as ``listener(host_t, board_us, leds)`` whenever the LEDs change."""
 
 
-@dataclass(order=True)
-class _Item:
-    t: float
-    order: int
-    action: Callable[[], None] = field(compare=False)
-
-
 class _Link:
     """A FIFO of frames in flight with latency, jitter, corruption and loss."""
 
@@ -107,7 +100,7 @@ class VirtualBoard:
         rng = np.random.default_rng(world.seed)
         self._down = _Link(world.down, rng)
         self._up = _Link(world.up, np.random.default_rng(world.seed + 1))
-        self._agenda: list[_Item] = []
+        self._agenda: list[tuple[float, int, Callable[[], None]]] = []  # (t, order, action)
         self._order = itertools.count()
         self._boot_host_t = clock.now()
         self._start_us = world.start_us
@@ -150,7 +143,7 @@ class VirtualBoard:
     # ------------------------------------------------------------------ inputs
     def at(self, host_t: float, action: Callable[[], None]) -> None:
         """Run ``action`` when the world reaches host time ``host_t``."""
-        heapq.heappush(self._agenda, _Item(host_t, next(self._order), action))
+        heapq.heappush(self._agenda, (host_t, next(self._order), action))
 
     def press(self, target: int, at_board_us: int, hold_us: int = 80_000,
               source: int = m.Source.BUTTON) -> None:
@@ -210,7 +203,7 @@ class VirtualBoard:
     # -------------------------------------------------------------- the world
     def next_time(self) -> float | None:
         """The next host time at which something happens, if anything is scheduled."""
-        times = [self._agenda[0].t] if self._agenda else []
+        times = [self._agenda[0][0]] if self._agenda else []
         due = self.core.next_deadline()
         if due is not None:
             times.append(self.host_t(due))
@@ -225,7 +218,7 @@ class VirtualBoard:
         while True:
             cands = []
             if self._agenda:
-                cands.append((self._agenda[0].t, 0))
+                cands.append((self._agenda[0][0], 0))
             up = self._up.next_time()
             if up is not None:
                 cands.append((up, 1))
@@ -238,7 +231,7 @@ class VirtualBoard:
             if nt > t:
                 break
             if kind == 0:
-                heapq.heappop(self._agenda).action()
+                heapq.heappop(self._agenda)[2]()
             elif kind == 1:
                 before = self._settings()
                 self.core.receive(self._up.due(nt), self.board_us(nt))

@@ -28,11 +28,12 @@ SETTLE_TICKS = 300
 MIN_TICKS = 1000
 WATCH_TICKS = 500
 """Look-ahead while a stroke's hit is being looked for (see ``FastChain._plan_may_change``)."""
-FIELDS = {"fist": 3, "theta_h": 4, "human_ee": 3, "cmd": 4, "tdot": 4, "phi": 4, "v": 4,
-          "z": 4, "vprev": 4, "robot_ee": 3, "striker": 3, "flags": 0, "inside": 6, "alpha": 0,
-          "row": 23}
-"""Per-tick window fields; ``row`` is the sample row's values (SAMPLE_COLUMNS less flags),
-built once per computed tick so a 200 Hz read is one fancy index."""
+HUMAN_FIELDS = {"striker": 3, "row": 23}
+ROBOT_FIELDS = {**HUMAN_FIELDS, "cmd": 4, "phi": 4, "v": 4, "z": 4, "vprev": 4, "alpha": 0}
+"""Per-tick window fields (with ``inside`` and ``flags``): what is read back, the striker,
+the state a cut restores (robot section) and ``row``, the sample row's values
+(SAMPLE_COLUMNS less flags), filled on the logged ticks only (every 5th, which ``rows``
+reads with one strided slice)."""
 TRIM_TICKS = 4096
 """The window's consumed head is dropped once it is this long (not on every read)."""
 
@@ -83,14 +84,15 @@ class FastChain:
         self.ctx = ctx
         self.rate = RATE_HZ
         self.kw = self.H = ctx.k0
-        self.win = Window({**{k: (n, float) for k, n in FIELDS.items()},
+        self.robot = ctx.section == "robot"
+        fields = ROBOT_FIELDS if self.robot else HUMAN_FIELDS
+        self.win = Window({**{k: (n, float) for k, n in fields.items()},
                            "inside": (6, bool), "flags": (0, np.uint32)})
         self.inside = np.zeros(6, bool)
         self.live: dict[int, int] = {}  # scheduled item id -> tick
         self._ids = 0
         self._wake_at = None
         self._decision = None
-        self.robot = ctx.section == "robot"
         if self.robot:
             rig = ctx.rig
             th0 = ctx.mapping.command(arm.ik_position(ctx.human, tuple(ctx.plan.start),
@@ -117,20 +119,17 @@ class FastChain:
         t = np.arange(ka, kb) / self.rate
         n = len(t)
         fist = ctx.plan.positions(t)
-        if self.robot:
-            th, hee = self._human_ik(fist)
-        else:  # only the logged ticks' arm angles are ever read (no loop runs on them)
-            th, hee = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
-            logged = slice((ctx.k0 + 4 - ka) % 5, None, 5)  # the ticks ``rows`` reads
-            th[logged], hee[logged] = self._human_ik(fist[logged])
-        out = {"fist": fist, "theta_h": th, "human_ee": hee}
+        logged = slice((ctx.k0 + 4 - ka) % 5, None, 5)  # the ticks ``rows`` reads
+        row = np.empty((n, 23))
+        row[logged, 0] = t[logged]
         radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
-        if not self.robot:
-            nan4, nan3 = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
-            out.update(cmd=nan4, tdot=nan4, phi=nan4, v=nan4, z=nan4, vprev=nan4, robot_ee=nan3,
-                       striker=fist, flags=np.zeros(n, np.uint32), alpha=np.ones(n),
-                       inside=fc.inside_targets(ctx.board.positions, radii, fist))
+        if not self.robot:  # no loop runs on the arm angles: only the logged ones are needed
+            row[logged, 1:5], row[logged, 5:8] = self._human_ik(fist[logged])
+            row[logged, 8:] = np.nan
+            inside = fc.inside_targets(ctx.board.positions, radii, fist)
+            out = {"striker": fist, "flags": np.zeros(n, np.uint32), "inside": inside}
         else:
+            th, hee = self._human_ik(fist)
             if self.blend is not None:
                 cmd, alpha, end = self.blend.commands(th)
                 if end < n:
@@ -138,17 +137,14 @@ class FastChain:
             else:
                 cmd, alpha = self.mapping.command_batch(th), np.ones(n)
             r = self.side.run(t, cmd, ctx.board.positions, radii)
-            out.update(cmd=r["cmd"], tdot=r["theta_dot"], phi=r["phi"], v=r["v"], z=r["z"],
-                       vprev=r["vprev"], robot_ee=r["robot_ee"], striker=r["robot_ee"],
-                       flags=r["flags"], alpha=alpha, inside=r["inside"])
-        inside = out["inside"]
-        row = np.empty((n, 23))
-        row[:, 0] = t
-        col = 1
-        for key in ("theta_h", "human_ee", "cmd", "tdot", "phi", "robot_ee"):
-            a = out[key]
-            row[:, col:col + a.shape[1]] = a
-            col += a.shape[1]
+            inside = r["inside"]
+            out = {"cmd": r["cmd"], "phi": r["phi"], "v": r["v"], "z": r["z"],
+                   "vprev": r["vprev"], "striker": r["robot_ee"], "flags": r["flags"],
+                   "alpha": alpha, "inside": inside}
+            col = 1
+            for a in (th, hee, r["cmd"], r["theta_dot"], r["phi"], r["robot_ee"]):
+                row[logged, col:col + a.shape[1]] = a[logged]
+                col += a.shape[1]
         out["row"] = row
         self._edges(ka, inside)
         self.win.append(out)
