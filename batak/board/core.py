@@ -219,19 +219,26 @@ class BoardCore:
     # ---------------------------------------------------------------------- time
     def next_deadline(self) -> int | None:
         """The next board time at which ``step`` has something to do."""
-        times = []
-        if self.pending:
-            times.append(self.pending[1])
-        if self.ready and self.heartbeat_us:
-            times.append(self.next_heartbeat_us)
-        if self.ready and self.watchdog_us and not self._awaiting_host:
-            times.append(self.last_host_us + self.watchdog_us)
+        best = self.pending[1] if self.pending else None  # the earliest of these (hot path)
+        if self.ready:
+            if self.heartbeat_us and (best is None or self.next_heartbeat_us < best):
+                best = self.next_heartbeat_us
+            if self.watchdog_us and not self._awaiting_host:
+                due = self.last_host_us + self.watchdog_us
+                if best is None or due < best:
+                    best = due
         for t in self.targets:
-            if t.closed and not t.stuck:
-                times.append(min(t.closed.values()) + STUCK_US)
-            elif t.in_hit and not t.closed:
-                times.append(t.open_since + DEBOUNCE_US)
-        return min(times) if times else None
+            if t.closed:
+                if t.stuck:
+                    continue
+                due = min(t.closed.values()) + STUCK_US
+            elif t.in_hit:
+                due = t.open_since + DEBOUNCE_US
+            else:
+                continue
+            if best is None or due < best:
+                best = due
+        return best
 
     def step(self, now_us: int) -> None:
         """Do what is due up to ``now_us``, each thing stamped at the time it was due."""

@@ -216,19 +216,20 @@ class VirtualBoard:
     def advance_to(self, t: float) -> None:
         """Do everything the world holds up to host time ``t``, in time order."""
         while True:
-            cands = []
+            # the earliest of: the agenda (0), a frame from the host (1), the board's own
+            # deadline (2); a tie goes to the lower kind
+            kind, nt = -1, 0.0
             if self._agenda:
-                cands.append((self._agenda[0][0], 0))
+                kind, nt = 0, self._agenda[0][0]
             up = self._up.next_time()
-            if up is not None:
-                cands.append((up, 1))
+            if up is not None and (kind < 0 or up < nt):
+                kind, nt = 1, up
             due = self.core.next_deadline()
             if due is not None:
-                cands.append((self.host_t(due), 2))
-            if not cands:
-                break
-            nt, kind = min(cands)
-            if nt > t:
+                at = self.host_t(due)
+                if kind < 0 or at < nt:
+                    kind, nt = 2, at
+            if kind < 0 or nt > t:
                 break
             if kind == 0:
                 heapq.heappop(self._agenda)[2]()

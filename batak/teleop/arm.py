@@ -384,7 +384,8 @@ def ik_position_batch(geom: ArmGeometry, W, swivel, branch=1.0, yaw_hint=0.0):
     W = np.ascontiguousarray(W, dtype=float).reshape(-1, 3)
     n = len(W)
     # fresh writable arrays: a read-only view would be a second compiled signature
-    sw, br, yh = (np.array(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+    sw, br, yh = (np.full(n, float(a)) if np.ndim(a) == 0
+                  else np.array(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
                   for a in (swivel, branch, yaw_hint))
     return _ik_position_rows(geom.L1, geom.upper, geom.forearm, geom.reach_min,
                              geom.reach_max, W, sw, br, yh)
