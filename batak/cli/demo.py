@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import typer
@@ -33,18 +34,26 @@ def demo(
 
     if db is None:
         DEMO_DB.parent.mkdir(parents=True, exist_ok=True)
-        for suffix in ("", "-wal", "-shm"):
+        for suffix in ("", "-wal", "-shm", "-lock"):
             Path(f"{DEMO_DB}{suffix}").unlink(missing_ok=True)
         db = str(DEMO_DB)
     elif Path(db).exists() and open_store(db).study() is not None:
         raise StoreError(f"{db} already holds a study; give the demo another --db")
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn())
-    with Progress(*columns, console=console) as bar:
+    # refreshed by the callback, not by a thread of its own: the demo's workers are forked
+    # from this process when it runs a single thread (see sim.demo.worker_context)
+    with Progress(*columns, console=console, auto_refresh=False) as bar:
         task = bar.add_task("simulating", total=None)
+        shown = [0.0]
 
         def progress(done: int, total: int, label: str) -> None:
-            bar.update(task, completed=done, total=total, description=f"simulating {label:12}")
+            now = time.monotonic()
+            due = now - shown[0] >= 0.1 or done >= total  # ten frames a second at most
+            bar.update(task, completed=done, total=total, description=f"simulating {label:12}",
+                       refresh=due)
+            if due:
+                shown[0] = now
 
         result = run_demo(db, protocol, subjects, seed, progress,
                           workers=workers or os.cpu_count() or 1)

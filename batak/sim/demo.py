@@ -13,8 +13,11 @@ not recovered; a real session flushes every commit).
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import multiprocessing
+import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
@@ -177,10 +180,10 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
     Subjects are independent (each has its own seeded generator and its own sessions), so
     with ``workers > 1`` they run in that many processes at once (at most one per
     subject), each writing to the same database; the hits do not depend on ``workers``
-    (allocation slots are claimed in subject order first). Workers start as with
-    ``spawn``, so a script that calls this with ``workers > 1`` needs the
-    ``if __name__ == "__main__":`` guard, as for any ``multiprocessing`` program;
-    ``batak demo`` and ``batak bench sim`` use one per core."""
+    (allocation slots are claimed in subject order first). Workers may start as with
+    ``spawn`` (``worker_context``), so a script that calls this with ``workers > 1``
+    needs the ``if __name__ == "__main__":`` guard, as for any ``multiprocessing``
+    program; ``batak demo`` and ``batak bench sim`` use one per core."""
     params = load_subjects(subjects_dir)
     if not 1 <= n_subjects <= len(params):
         raise ValueError(f"n_subjects must be 1..{len(params)}, got {n_subjects}")
@@ -215,7 +218,9 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
                                                          str(subjects_dir), tick))
         else:
             jobs = [(db, i, seed, mode, str(subjects_dir)) for i in range(n_subjects)]
+            store.close()  # no open connection goes into a forked worker
             result.sessions.extend(_run_parallel(jobs, workers, tick))
+            store = open_store(db, durable=False)
         result.summary = stable_means(store)
         return result
     finally:
@@ -260,20 +265,40 @@ def _queue_trials(db: str, i: int, seed: int, mode: str,
     return _run_subject(db, i, seed, mode, subjects_dir, on_trial=_WORKER["trials"].put)
 
 
+def worker_context() -> multiprocessing.context.BaseContext:
+    """How workers start: forked from this process where that is safe (Linux, and this
+    process runs one thread: nothing else can hold a lock at the fork; it holds no
+    database connection then, and batak is imported already, so a worker starts at once);
+    else forked from a fresh single-threaded server that imports batak first (about a
+    second), or spawned where there is no fork."""
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    if "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["batak.sim.demo"])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
 def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
                   ) -> list[SessionStats]:
-    """Subjects in worker processes, forked from a fresh single-threaded server that has
-    imported batak (no inherited connections or threads, no import per worker); trial ends
-    come back on a pipe for the progress bar (a ``SimpleQueue``: a put is written before
-    it returns, so once a subject's future is done its trial ends can all be read). A
-    failing subject stops the demo."""
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["batak.sim.demo"])
+    """Subjects in worker processes (see ``worker_context``); trial ends come back on a
+    pipe for the progress bar (a ``SimpleQueue``: a put is written before it returns, so
+    once a subject's future is done its trial ends can all be read). A failing subject
+    stops the demo."""
+    ctx = worker_context()
     queue = ctx.SimpleQueue()
     try:
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
                                  initargs=(queue,)) as pool:
-            futures = [pool.submit(_queue_trials, *job) for job in jobs]
+            # the objects this process has now are never collected in a fork (gc.freeze):
+            # a collection there would touch, and so copy, every page it shares with this one
+            gc.freeze()
+            try:
+                futures = [pool.submit(_queue_trials, *job) for job in jobs]
+            finally:
+                gc.unfreeze()
             pending = set(futures)
             try:
                 while pending:

@@ -156,3 +156,23 @@ def test_samples_belong_to_the_part_their_trial_is_in(short2):
                       suffixes=("", "_trial"))
     assert len(m) > 1000
     assert (m["part"].astype(float) == m["part_trial"].astype(float)).all()
+
+
+def test_workers_are_forked_only_from_a_single_threaded_process():
+    """A fork copies only the forking thread: with another thread running (it could hold
+    a lock the fork would keep forever), workers come from the fork server instead."""
+    import sys
+    import threading
+
+    from batak.sim.demo import worker_context
+
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert worker_context().get_start_method() in ("forkserver", "spawn")
+    finally:
+        release.set()
+        other.join()
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        assert worker_context().get_start_method() == "fork"
