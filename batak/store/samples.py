@@ -62,12 +62,20 @@ def _sections(n: int, layout: str) -> tuple[tuple[int, int], ...]:
 
 
 def _shuffle(raw: np.ndarray, n: int, layout: str, inverse: bool = False) -> bytes:
+    """Byte planes of each section (or, ``inverse``, the elements back from their planes:
+    one strided copy per plane, several times faster than a transposed copy of bytes)."""
     out, at = [], 0
     for size, width in _sections(n, layout):
         part = raw[at:at + size]
         at += size
-        planes = part.reshape(width, -1).T if inverse else part.reshape(-1, width).T
-        out.append(np.ascontiguousarray(planes).tobytes())
+        if inverse:
+            planes = part.reshape(width, -1)
+            elements = np.empty((planes.shape[1], width), np.uint8)
+            for j in range(width):
+                elements[:, j] = planes[j]
+            out.append(elements.tobytes())
+        else:
+            out.append(np.ascontiguousarray(part.reshape(-1, width).T).tobytes())
     return b"".join(out)
 
 
