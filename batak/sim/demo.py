@@ -292,15 +292,16 @@ def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
     try:
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
                                  initargs=(queue,)) as pool:
-            # the objects this process has now are never collected in a fork (gc.freeze):
-            # a collection there would touch, and so copy, every page it shares with this one
-            gc.freeze()
             try:
-                futures = [pool.submit(_queue_trials, *job) for job in jobs]
-            finally:
-                gc.unfreeze()
-            pending = set(futures)
-            try:
+                # the objects this process has now are never collected in a fork
+                # (gc.freeze): a collection there would touch, and so copy, every page it
+                # shares with this one
+                gc.freeze()
+                try:
+                    futures = [pool.submit(_queue_trials, *job) for job in jobs]
+                finally:
+                    gc.unfreeze()
+                pending = set(futures)
                 while pending:
                     finished, pending = wait(pending, timeout=0.1, return_when=FIRST_EXCEPTION)
                     while not queue.empty():

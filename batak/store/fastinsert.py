@@ -27,11 +27,12 @@ class SqliteInserter:
         self._engine = engine
         self._lock = lock
         self._fairy: Any = None
-        self._pid = -1
+        self._pid = os.getpid()  # the process the engine (and its pool) belongs to
         self._plans: dict[tuple[str, tuple[str, ...]], tuple[str, list[Callable | None]]] = {}
 
     def _connection(self) -> sqlite3.Connection:
-        if self._pid != os.getpid():  # never a connection inherited across a fork
+        if self._pid != os.getpid():  # a forked child: never a connection of the parent's
+            self._engine.dispose(close=False)  # (SQLAlchemy's recipe: a pool of its own)
             self._fairy, self._pid = None, os.getpid()
         if self._fairy is None:
             self._fairy = self._engine.raw_connection()

@@ -39,13 +39,14 @@ class WriteLock:
     """
 
     def __init__(self, db_file: Path, timeout_s: float) -> None:
+        self.db_file = db_file
         self.path = lock_path(db_file)
         self.timeout_s = timeout_s
         self._thread = threading.RLock()
         self._depth = 0
         self._fd: int | None = None
         self._pid = -1
-        self._usable = fcntl is not None and not os.environ.get("XX_NOLOCK")
+        self._usable = fcntl is not None
 
     def _file(self) -> int | None:
         if self._pid != os.getpid():  # a forked child must not share its parent's lock
@@ -55,13 +56,28 @@ class WriteLock:
                 self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
             except OSError:
                 self._usable = False  # e.g. a read-only folder: SQLite's locking alone
+                return None
+            try:  # whoever may write the database may take the lock
+                os.fchmod(self._fd, os.stat(self.db_file).st_mode & 0o666)
+            except OSError:
+                pass
         return self._fd
 
     def acquire(self) -> None:
+        """Take the lock; past ``timeout_s`` without it, go on under SQLite's own busy
+        timeout (which then words the "database locked" error)."""
         self._thread.acquire()
         self._depth += 1
         if self._depth > 1:
             return
+        try:
+            self._take_file_lock()
+        except BaseException:  # e.g. Ctrl-C while waiting: not held, by anyone
+            self._depth -= 1
+            self._thread.release()
+            raise
+
+    def _take_file_lock(self) -> None:
         fd = self._file()
         if fd is None:
             return
@@ -73,7 +89,7 @@ class WriteLock:
                 return
             except BlockingIOError:
                 if time.monotonic() >= deadline:
-                    return  # let SQLite's busy timeout decide, and word the error
+                    return
                 time.sleep(pause)
                 pause = min(pause * 2, POLL_MAX_S)
             except OSError:

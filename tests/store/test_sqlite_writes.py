@@ -121,3 +121,64 @@ def test_a_failed_thin_insert_leaves_nothing_and_the_store_usable(study):
     study.add_hit(trial, 1, "TM", "button", 3, 4, None)
     hits = study.hits()
     assert sorted(hits["target"]) == ["TL", "TM"]
+
+
+def test_a_ctrl_c_while_waiting_for_the_lock_leaves_it_free(tmp_path):
+    """An interrupt during the wait must not leave the lock held by a half-entered caller."""
+    import fcntl
+    import os
+    import signal
+    import threading
+
+    lock = WriteLock(tmp_path / "x.sqlite", timeout_s=5)
+    holder = os.open(lock.path, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(holder, fcntl.LOCK_EX)  # another process's hold, as far as flock can tell
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.05)
+        with pytest.raises(KeyboardInterrupt):
+            lock.acquire()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    fcntl.flock(holder, fcntl.LOCK_UN)
+    os.close(holder)
+    got = []
+    other = threading.Thread(target=lambda: (lock.acquire(), got.append(_lock_state(lock.path)),
+                                             lock.release()))
+    other.start()
+    other.join(5)
+    assert got == ["held"]  # another thread takes it, and really holds the file lock
+    lock.close()
+
+
+def test_a_forked_child_writes_on_connections_of_its_own(sqlite_path):
+    import os
+
+    store = open_store(sqlite_path, create=True)
+    try:
+        make_study(store)
+        session_id, _ = make_test(store)
+        store.add_event(session_id, "note", {"who": "parent"})
+        inherited = store._rows._connection()  # kept alive: identity is reliable
+        parents_pool = store.engine.pool  # its idle connections are the parent's too
+        pid = os.fork()
+        if pid == 0:  # the child: exit code 0 only if it wrote on a fresh connection
+            ok = 1
+            try:
+                store.add_event(session_id, "note", {"who": "child"})
+                own = store._rows._connection() is not inherited \
+                    and store.engine.pool is not parents_pool
+                ok = 0 if own else 3
+            finally:
+                os._exit(ok)
+        _, status = os.waitpid(pid, 0)
+        assert os.waitstatus_to_exitcode(status) == 0
+        notes = store.events(session_id)
+        assert sorted(notes["detail"].str.contains("child")) == [False, True]
+    finally:
+        store.close()
