@@ -20,7 +20,7 @@ from pathlib import Path
 import numba
 
 _PACKAGE = Path(__file__).resolve().parent
-SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py")
+SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py", "analysis/csvkernel.py")
 """Every module with compiled functions, or whose names they compile in."""
 
 
@@ -62,18 +62,25 @@ def cache_dir() -> str | None:
 _CACHE_DIR = cache_dir()
 
 
-def jit(fn):
+def jit(fn=None, *, inline: bool = False):
     """``numba.njit(nogil=True)``, cached in ``cache_dir()`` (IEEE arithmetic in source
-    order: no fast-math, so the compiled code gives the Python code's results)."""
+    order: no fast-math, so the compiled code gives the Python code's results).
+
+    ``@jit(inline=True)``: a small helper compiled into each caller (numba's
+    ``inline="always"``), not called across a function boundary in a hot loop.
+    """
+    if fn is None:
+        return lambda f: jit(f, inline=inline)
+    options = {"nogil": True, "inline": "always" if inline else "never"}
     if _CACHE_DIR == "":
-        return numba.njit(nogil=True)(fn)
+        return numba.njit(**options)(fn)
     old = numba.config.CACHE_DIR
     try:
         if _CACHE_DIR is not None:
             numba.config.CACHE_DIR = _CACHE_DIR  # read once, when the cache is set up
-        return numba.njit(cache=True, nogil=True)(fn)
+        return numba.njit(cache=True, **options)(fn)
     except RuntimeError:  # numba found no place to cache after all
-        return numba.njit(nogil=True)(fn)
+        return numba.njit(**options)(fn)
     finally:
         numba.config.CACHE_DIR = old
 

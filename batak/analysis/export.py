@@ -7,10 +7,12 @@ parquet and the top-level ``meta`` object for JSON. ``read_table`` reads any of 
 back with the table's column types, so the formats compare equal.
 
 ``StudyTables`` builds each table once per run (export_all, the bench, a report). CSV text
-comes from Arrow's CSV writer, in row pieces formatted on worker threads; the millions of
-sample rows make float formatting the cost of a CSV export, so runs of repeated values are
-formatted once (``float_text``). ``export_all`` writes the samples table on a thread of its
-own while it does the other tables and the BIDS tree (``frame_writer``).
+is Arrow's CSV writer's, in row pieces formatted on worker threads; the millions of sample
+rows make float formatting the cost of a CSV export, so a piece is written by a compiled
+kernel that gives the same bytes several times faster (``csvkernel``), and by Arrow where
+the kernel declines it (runs of repeated values formatted once: ``float_text``).
+``export_all`` writes the samples table on a thread of its own while it does the other
+tables and the BIDS tree (``frame_writer``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import pyarrow.parquet as pq
 import batak
 from batak.analysis import tables as T
 from batak.analysis.bids import write_bids
+from batak.analysis.csvkernel import piece_csv
 from batak.analysis.files import umask
 from batak.analysis.load import StudyData, load_samples, load_study
 from batak.analysis.schema import (
@@ -205,8 +208,13 @@ def float_text(col: pa.Array | pa.ChunkedArray) -> pa.Array:
     return runs.take(pa.array(np.cumsum(head, dtype=np.int32) - 1))
 
 
-def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer:
-    """Some rows as CSV text by Arrow's writer, float columns formatted run by run."""
+def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer | memoryview:
+    """Some rows as CSV text: by the compiled kernel (``csvkernel``, the same text)
+    where it can, else by Arrow's writer with float columns formatted run by run."""
+    if quoting == "none":
+        text = piece_csv(table)
+        if text is not None:
+            return text
     for i, field in enumerate(table.schema):
         if pa.types.is_floating(field.type):
             table = table.set_column(i, field.name, float_text(table.column(i)))

@@ -331,16 +331,38 @@ def _runs(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _text(labels: list, codes: np.ndarray) -> pd.api.extensions.ExtensionArray:
     """``labels[codes]`` as a string array (code -1, or a label None, is missing).
 
-    Arrow's ``take`` of the few labels: the text is copied per row in C++, no Python
-    object per row.
+    Built from the runs of equal codes (samples come in blocks of one session, part or
+    trial): each run's text is its label's bytes tiled, straight into the Arrow buffers,
+    so the cost is a copy of the text, not a lookup per row.
     """
     codes = np.asarray(codes)
     if codes.dtype.kind not in "iu":
         codes = codes.astype(np.int64)
-    text = pa.array([None if v is None else str(v) for v in labels], type=pa.large_string())
-    missing = codes < 0
-    index = pa.array(codes, mask=missing) if missing.any() else pa.array(codes)
-    out = pd.arrays.ArrowStringArray(text.take(index))
+    n = len(codes)
+    encoded = [np.frombuffer(str(v).encode("utf-8"), dtype=np.uint8) if v is not None
+               else None for v in labels]
+    sizes = np.array([0 if e is None else len(e) for e in encoded] + [0], dtype=np.int64)
+    valid = np.array([e is not None for e in encoded] + [False])
+    starts, run_codes = _runs(codes)
+    run_codes = np.where(run_codes < 0, len(encoded), run_codes)  # -1: the missing slot
+    counts = np.diff(np.append(starts, n)).astype(np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.repeat(sizes[run_codes], counts), out=offsets[1:])
+    data = np.empty(int(offsets[-1]), dtype=np.uint8)
+    for at, code, count in zip(offsets[starts].tolist(), run_codes.tolist(), counts.tolist(),
+                               strict=True):
+        size = int(sizes[code])
+        if size:
+            data[at:at + size * count] = np.tile(encoded[code], count)
+    run_valid = valid[run_codes]
+    bitmap, nulls = None, 0
+    if not run_valid.all():
+        mask = np.repeat(run_valid, counts)
+        nulls = int(n - mask.sum())
+        bitmap = pa.py_buffer(np.packbits(mask, bitorder="little"))
+    text = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data),
+                                            bitmap, nulls)
+    out = pd.arrays.ArrowStringArray(text)
     return out if out.dtype == DTYPES["str"] else out.astype(DTYPES["str"])
 
 

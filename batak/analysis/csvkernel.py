@@ -1,0 +1,494 @@
+"""CSV rows of a big table in compiled code, byte for byte the text Arrow's writer gives.
+
+A samples export is millions of rows of float32 values, and Arrow spends most of a CSV
+export turning floats into text (about 70 ns a value). This module writes the same bytes
+several times faster. A float becomes the shortest decimal that reads back to it, found
+by trying digit counts in float64 arithmetic; a candidate counts only when it provably
+reads back, whichever way the reader rounds (straight to float32, or through float64 as
+pandas and numpy do), and a decimal exactly halfway between two floats counts when the
+float's significand is even (ties round to even). That is the rule Arrow's shortest
+formatting follows, so the digits agree; the layout is Arrow's too (positional for
+decimal exponents -6..9, else ``1.5e+10``; ``-0``, ``inf``, ``nan``; an empty cell for a
+missing value).
+
+Values the kernel cannot prove (a float64 that needs 16 or 17 digits, say) make it
+decline its piece of rows, which then goes to Arrow: a file is Arrow's text throughout.
+``piece_csv`` takes an Arrow table of floats, integers and strings and returns the rows'
+text, or None for Arrow to do. The kernels release the GIL: pieces format in parallel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from batak.jit import jit
+
+F32, F64, INT, STR = 0, 1, 2, 3
+P10 = np.array([10.0 ** k for k in range(23)])  # exact in float64
+INV_P10 = np.array([float(f"1e-{k}") for k in range(23)])  # correctly rounded
+P10_ALL = np.array([float(f"1e{k}") for k in range(-330, 311)])  # correctly rounded
+P10_ALL_LO = -330
+POW10_I = np.array([10 ** k for k in range(19)], dtype=np.int64)
+DIGIT_PAIRS = np.frombuffer(b"".join(b"%02d" % i for i in range(100)), dtype=np.uint8).copy()
+ULP_F32 = np.array([math.ldexp(1.0, max(e, 1) - 150) for e in range(256)])  # by exponent field
+SAFE_DIGITS_F32 = 9  # 9 significant digits always read back to the float32
+MAX_EXACT_DIGITS_F64 = 15  # d < 2**53: d * 10**q is one correctly rounded operation
+TWO_53 = 9007199254740992.0
+_STRUCTURAL = np.array([ord(","), ord('"'), ord("\n"), ord("\r")], dtype=np.uint8)
+
+
+@jit(inline=True)
+def _scale(x: float, k: int) -> float:
+    """x * 10**k in float64 (correctly rounded when |k| <= 22, else a few roundings)."""
+    while k > 22:
+        x *= 1e22
+        k -= 22
+    while k < -22:
+        x /= 1e22
+        k += 22
+    return x * P10[k] if k >= 0 else x / P10[-k]
+
+
+@jit(inline=True)
+def _nearest(s: float) -> float:
+    """s rounded to an integer, ties to even."""
+    d = math.floor(s + 0.5)
+    if d - s == 0.5 and d % 2 == 1:
+        d -= 1
+    return float(d)
+
+
+@jit(inline=True)
+def _decimal_exponent(ax: float, e2: int) -> int:
+    """floor(log10(ax)) for ax = m * 2**e2, 0.5 <= m < 1 (from the binary exponent)."""
+    e10 = ((e2 - 1) * 78913) >> 18  # floor(log10(2**(e2-1))), exact for |e2| < 1650
+    return e10 + np.int64(ax >= P10_ALL[e10 + 1 - P10_ALL_LO])  # (no branch on the data)
+
+
+@jit(inline=True)
+def _reads_back(d: float, k: int, lo: float, hi: float, even: bool) -> bool:
+    """Whether the decimal d * 10**-k reads back to the float32 between the midpoints lo
+    and hi: inside them by a few float64 ulps (so however its text is rounded on reading,
+    and though y below is off by up to 1.5 ulps), or exactly on one when the float32's
+    significand is even (a tie rounds to even)."""
+    y = d * INV_P10[k] if 0 <= k <= 22 else _scale(d, -k)
+    margin = y * 8.9e-16  # 4 ulps
+    if lo + margin < y < hi - margin:
+        return True
+    if not even:
+        return False
+    if k >= 0:  # lo, hi have 25 significant bits: times 10**k (k <= 12) is exact
+        return k <= 12 and (lo * P10[k] == d or hi * P10[k] == d)
+    if -k > 22:
+        return False
+    v = d * P10[-k]
+    return v <= TWO_53 and (v == lo or v == hi)  # noqa: PLR1714 (compiled: no tuple)
+
+
+@jit(inline=True)
+def _candidate(ax: float, k: int) -> tuple[float, float]:
+    """ax * 10**k (correctly rounded for 0 <= k <= 22) and the integer nearest it."""
+    s = ax * P10[k] if 0 <= k <= 22 else _scale(ax, k)
+    return s, _nearest(s)
+
+
+@jit
+def _shortest_f32_exact(bits: int) -> tuple[int, int]:
+    """(d, q): the fewest digits d * 10**q that read back to the finite float32 > 0 with
+    these bits (sign cleared), for every float32 (ties, powers of two, tiny and huge).
+
+    The gap to the lower neighbour sets ``p_safe``, the digits at which decimals are
+    closer together than that gap, so the nearest one reads back; one digit fewer
+    may or may not, two fewer rarely: about two checks a value."""
+    field = bits >> 23
+    frac = bits & 0x7FFFFF
+    ulp = ULP_F32[field]
+    sig = frac | 0x800000 if field else frac
+    ax = sig * ulp  # exact
+    halved = frac == 0 and field > 1  # a power of two: the gap below is half
+    gap_lo = ulp * 0.5 if halved else ulp
+    lo = ax - gap_lo * 0.5  # the midpoints to the neighbours (exact in float64)
+    hi = ax + ulp * 0.5
+    even = sig % 2 == 0
+    e10 = _decimal_exponent(ax, field - 126 if field else math.frexp(ax)[1])
+    g = max(field, 1) - 150 - (1 if halved else 0)  # gap_lo = 2**g
+    t = (g * 78913) >> 18  # floor(log10(gap_lo)); spacing 10**t must be below it
+    if g == 0:
+        t = -1
+    p_safe = min(e10 + 1 - t, SAFE_DIGITS_F32)
+    p = p_safe - 1
+    best_d, best_q = -1, 0
+    while p >= 1:  # fewer digits, while they still read back
+        k = p - 1 - e10
+        s, d = _candidate(ax, k)
+        if not _reads_back(d, k, lo, hi, even):
+            # the other neighbour is farther: inside only on the wider side of a power
+            # of two (the gap above is twice the gap below)
+            if not (halved and s > d and _reads_back(d + 1.0, k, lo, hi, even)):
+                break
+            d += 1.0
+        best_d, best_q = int(d), -k
+        p -= 1
+    if best_d >= 0:
+        return best_d, best_q
+    k = p_safe - 1 - e10
+    s, d = _candidate(ax, k)
+    if p_safe < SAFE_DIGITS_F32 and not _reads_back(d, k, lo, hi, even):
+        k = SAFE_DIGITS_F32 - 1 - e10  # (not seen: the nearest at p_safe reads back)
+        s, d = _candidate(ax, k)
+    return int(d), -k
+
+
+@jit(inline=True)
+def _nearest_inside(ax: float, k: int, lo: float, hi: float) -> tuple[float, bool]:
+    """The integer d nearest ax * 10**k, and whether d * 10**-k lies inside (lo, hi) by
+    the reading margin (|k| <= 22; both scalings in one correctly rounded step)."""
+    s = ax * P10[k] if k >= 0 else ax / P10[-k]
+    d = _nearest(s)
+    y = d * INV_P10[k] if k >= 0 else d * P10[-k]
+    margin = y * 8.9e-16  # 4 ulps: y is off by at most 1 here
+    return d, (lo + margin < y) & (y < hi - margin)
+
+
+FAST_FIELDS = (81, 148)  # float32 exponent fields of 2**-46 <= x < 2**21
+
+
+@jit
+def _shortest_f32(bits: int) -> tuple[int, int, int]:
+    """(d, q, n): the fewest digits d * 10**q (n of them, no trailing zero) that read
+    back to the finite float32 > 0 with these bits (sign cleared).
+
+    For the values logs hold (2**-46 <= x < 2**21, not a power of two: no ties, no
+    asymmetric gap, scalings in one step) the candidates at p_safe - 2, - 1 and p_safe
+    digits are all computed and one is picked, without a branch on the data; a value
+    that reads back with fewer digits still, or any other, takes the exact search."""
+    field = bits >> 23
+    frac = bits & 0x7FFFFF
+    if field < FAST_FIELDS[0] or field >= FAST_FIELDS[1] or frac == 0:
+        d, q = _shortest_f32_exact(bits)
+    else:
+        ulp = ULP_F32[field]
+        ax = (frac | 0x800000) * ulp
+        lo = ax - ulp * 0.5
+        hi = ax + ulp * 0.5
+        e10 = _decimal_exponent(ax, field - 126)
+        t = ((field - 150) * 78913) >> 18  # floor(log10(ulp))
+        if field == 150:
+            t = -1
+        p_safe = min(e10 + 1 - t, SAFE_DIGITS_F32)  # 8 or 9 for a float32
+        k = p_safe - 1 - e10
+        d0, ok0 = _nearest_inside(ax, k, lo, hi)
+        d1, ok1 = _nearest_inside(ax, k - 1, lo, hi)
+        _, ok2 = _nearest_inside(ax, k - 2, lo, hi)
+        if ok2 or not (ok0 or ok1) or p_safe < 3:
+            d, q = _shortest_f32_exact(bits)
+        else:
+            n = p_safe - 1 if ok1 else p_safe
+            d = d1 if ok1 else d0
+            q = 1 - k if ok1 else -k
+            di = int(d)
+            if di != POW10_I[n]:
+                return di, q, n
+            return 1, q + n, 1  # rounded up to 10**n
+    di = int(d)
+    while di % 10 == 0:
+        di //= 10
+        q += 1
+    return di, q, _ndigits(di)
+
+
+@jit
+def _shortest_f64(ax: float) -> tuple[int, int]:
+    """(d, q) with d * 10**q reading back to ax > 0 exactly, the fewest digits; d = -1
+    when that takes over 15 digits or an inexact scaling (then Arrow formats it)."""
+    e10 = _decimal_exponent(ax, math.frexp(ax)[1])
+    lo_p, hi_p = 1, MAX_EXACT_DIGITS_F64  # holding is monotone in the digits: bisect
+    best_d, best_q = -1, 0
+    while lo_p <= hi_p:
+        p = (lo_p + hi_p) // 2
+        k = p - 1 - e10
+        ok = False
+        if -22 <= k <= 22:
+            s = ax * P10[k] if k >= 0 else ax / P10[-k]
+            d = _nearest(s)
+            for _ in range(2):  # the nearest, then the other neighbour
+                if 0 < d < TWO_53 and (d / P10[k] if k >= 0 else d * P10[-k]) == ax:
+                    ok = True
+                    break
+                d = d + 1.0 if s > d else d - 1.0
+        if ok:
+            best_d, best_q = int(d), -k
+            hi_p = p - 1
+        else:
+            lo_p = p + 1
+    return best_d, best_q
+
+
+@jit(inline=True)
+def _ndigits(v: int) -> int:
+    n = 1
+    while n < 19 and v >= POW10_I[n]:
+        n += 1
+    return n
+
+
+@jit(inline=True)
+def _put_fixed(v: int, width: int, out: np.ndarray, end: int) -> None:
+    """Exactly ``width`` decimal digits of v >= 0 (zero-padded), ending before out[end]."""
+    i = end
+    while width >= 2:
+        r = v % 100
+        v //= 100
+        out[i - 1] = DIGIT_PAIRS[2 * r + 1]
+        out[i - 2] = DIGIT_PAIRS[2 * r]
+        i -= 2
+        width -= 2
+    if width:
+        out[i - 1] = 48 + v % 10
+
+
+@jit
+def _put_decimal(neg: bool, d: int, q: int, nd: int, out: np.ndarray, pos: int) -> int:
+    """d * 10**q as Arrow writes it (d > 0: nd digits, the last not 0); returns the
+    position after the text. The digits are written once, by pairs, then a point or
+    the integer digit before it is moved in (no division by a variable)."""
+    e10 = q + nd - 1
+    if neg:
+        out[pos] = 45
+        pos += 1
+    if -6 <= e10 <= 9:
+        if q >= 0:  # an integer: its digits, then zeros
+            _put_fixed(d, nd, out, pos + nd)
+            pos += nd
+            for _ in range(q):
+                out[pos] = 48
+                pos += 1
+            return pos
+        if e10 >= 0:  # a point among the digits: d.ddd with the first e10 + 1 moved
+            end = pos + nd + 1
+            _put_fixed(d, nd, out, end)
+            for i in range(pos, pos + e10 + 1):
+                out[i] = out[i + 1]
+            out[pos + e10 + 1] = 46
+            return end
+        zeros = -e10 - 1  # 0.000ddd
+        out[pos] = 48
+        out[pos + 1] = 46
+        for i in range(zeros):
+            out[pos + 2 + i] = 48
+        end = pos + 2 + zeros + nd
+        _put_fixed(d, nd, out, end)
+        return end
+    end = pos + nd + (1 if nd > 1 else 0)  # d.ddde+x
+    _put_fixed(d, nd, out, end)
+    if nd > 1:
+        out[pos] = out[pos + 1]
+        out[pos + 1] = 46
+    out[end] = 101
+    out[end + 1] = 43 if e10 > 0 else 45
+    a = abs(e10)
+    width = 1 if a < 10 else 2 if a < 100 else 3
+    _put_fixed(a, width, out, end + 2 + width)
+    return end + 2 + width
+
+
+@jit(inline=True)
+def _put_word(word: bytes, out: np.ndarray, pos: int) -> int:
+    for ch in word:
+        out[pos] = ch
+        pos += 1
+    return pos
+
+
+@jit
+def _put_f32(raw: int, out: np.ndarray, pos: int) -> int:
+    neg = (raw >> 31) == 1
+    bits = np.int64(raw & 0x7FFFFFFF)
+    if bits >= 0x7F800000:  # inf, nan
+        if bits > 0x7F800000:
+            return _put_word(b"nan", out, pos)
+        return _put_word(b"-inf" if neg else b"inf", out, pos)
+    if bits == 0:
+        return _put_word(b"-0" if neg else b"0", out, pos)
+    d, q, nd = _shortest_f32(bits)
+    return _put_decimal(neg, d, q, nd, out, pos)
+
+
+@jit
+def _put_f64(x: float, out: np.ndarray, pos: int) -> int:
+    """-1 if x needs Arrow."""
+    if math.isnan(x):
+        return _put_word(b"nan", out, pos)
+    neg = math.copysign(1.0, x) < 0
+    if math.isinf(x):
+        return _put_word(b"-inf" if neg else b"inf", out, pos)
+    if x == 0:
+        return _put_word(b"-0" if neg else b"0", out, pos)
+    d, q = _shortest_f64(abs(x))
+    if d < 0:
+        return -1
+    while d % 10 == 0:
+        d //= 10
+        q += 1
+    return _put_decimal(neg, d, q, _ndigits(d), out, pos)
+
+
+@jit
+def _put_int(v: int, out: np.ndarray, pos: int) -> int:
+    if v < 0:
+        if v == -9223372036854775807 - 1:
+            return _put_word(b"-9223372036854775808", out, pos)
+        out[pos] = 45
+        pos += 1
+        v = -v
+    n = _ndigits(v)
+    _put_fixed(v, n, out, pos + n)
+    return pos + n
+
+
+@jit(inline=True)
+def _copy(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
+    for i in range(a, b):
+        out[pos] = src[i]
+        pos += 1
+    return pos
+
+
+@jit
+def csv_rows(kinds, cols, f32, f32_ok, f64, f64_bits, f64_ok, ints, ints_ok, str_start,
+             str_end, str_data, n_rows, out) -> int:
+    """The rows as CSV text into ``out``; returns the bytes written, or -1 if a value
+    needs Arrow. Column c is ``kinds[c]`` (F32, F64, INT, STR), column ``cols[c]`` of
+    that kind's 2-D arrays ([row, column]: a row's cells side by side): float32 as their
+    bits, float64 as values and bits, ``*_ok`` validity (False: an empty cell), strings
+    ``str_data[str_start:str_end]``. A float with the bits of the one above it copies
+    that one's text."""
+    n_cols = len(kinds)
+    prev_bits = np.zeros(n_cols, dtype=np.uint64)
+    prev_start = np.zeros(n_cols, dtype=np.int64)
+    prev_end = np.full(n_cols, -1, dtype=np.int64)  # -1: no text above to copy
+    pos = 0
+    for r in range(n_rows):
+        for c in range(n_cols):
+            if c:
+                out[pos] = 44
+                pos += 1
+            kind = kinds[c]
+            j = cols[c]
+            if kind == INT:
+                if ints_ok[r, j]:
+                    pos = _put_int(ints[r, j], out, pos)
+                continue
+            if kind == STR:
+                pos = _copy(str_data, str_start[r, j], str_end[r, j], out, pos)
+                continue
+            if not (f32_ok[r, j] if kind == F32 else f64_ok[r, j]):
+                prev_end[c] = -1
+                continue
+            bits = np.uint64(f32[r, j]) if kind == F32 else f64_bits[r, j]
+            if prev_end[c] >= 0 and bits == prev_bits[c]:
+                start = pos
+                pos = _copy(out, prev_start[c], prev_end[c], out, pos)
+            else:
+                start = pos
+                pos = _put_f32(f32[r, j], out, pos) if kind == F32 \
+                    else _put_f64(f64[r, j], out, pos)
+                if pos < 0:
+                    return -1
+                prev_bits[c] = bits
+            prev_start[c] = start
+            prev_end[c] = pos
+        out[pos] = 10
+        pos += 1
+    return pos
+
+
+CELL_BYTES = {F32: 16, F64: 25, INT: 21}  # the longest text of a value, with its comma
+
+
+def _valid(arr: pa.Array) -> np.ndarray:
+    if arr.null_count == 0:
+        return np.ones(len(arr), dtype=bool)
+    return arr.is_valid().to_numpy(zero_copy_only=False)
+
+
+def _slots(arr: pa.Array, dtype) -> np.ndarray:
+    """The value slots of a fixed-width array, nulls included (whatever they hold)."""
+    return np.frombuffer(arr.buffers()[1], dtype=dtype, count=arr.offset + len(arr))[arr.offset:]
+
+
+def _kind(t: pa.DataType) -> int | None:
+    if pa.types.is_float32(t):
+        return F32
+    if pa.types.is_float64(t):
+        return F64
+    if pa.types.is_integer(t):
+        return INT
+    if pa.types.is_string(t) or pa.types.is_large_string(t):
+        return STR
+    return None
+
+
+def _stack(items: list, dtype) -> tuple[np.ndarray, np.ndarray]:
+    if not items:
+        return np.zeros((0, 0), dtype=dtype), np.zeros((0, 0), dtype=bool)
+    return np.stack([a for a, _ in items], axis=1).astype(dtype, copy=False), \
+        np.stack([b for _, b in items], axis=1)
+
+
+def piece_csv(table: pa.Table) -> memoryview | None:
+    """The rows of ``table`` as CSV text (no header; Arrow's text, unquoted), or None when
+    Arrow must write them: a column of another type, a string with a comma, quote or line
+    break (Arrow quotes, or refuses), or a value this kernel cannot prove."""
+    n = table.num_rows
+    kinds = [_kind(f.type) for f in table.schema]
+    if not n or any(k is None for k in kinds):
+        return None
+    groups: dict[int, list] = {F32: [], F64: [], INT: [], STR: []}
+    cols = np.empty(len(kinds), dtype=np.int64)
+    per_row = 1  # the longest text a row can have: cells, commas and the newline
+    texts = []
+    text_len = 0
+    for c, kind in enumerate(kinds):
+        arr = table.column(c).combine_chunks()
+        cols[c] = len(groups[kind])
+        if kind == STR:
+            wide = pa.types.is_large_string(arr.type)
+            bufs = arr.buffers()
+            offsets = np.frombuffer(bufs[1], dtype=np.int64 if wide else np.int32,
+                                    count=arr.offset + n + 1)[arr.offset:].astype(np.int64)
+            first, last = int(offsets[0]), int(offsets[-1])
+            data = np.frombuffer(bufs[2], dtype=np.uint8, count=last)[first:] \
+                if last > first else np.zeros(0, dtype=np.uint8)
+            if np.isin(data, _STRUCTURAL).any():
+                return None
+            starts = offsets[:-1] + (text_len - first)
+            ends = np.where(_valid(arr), offsets[1:] + (text_len - first), starts)
+            groups[STR].append((starts, ends))
+            texts.append(data)
+            text_len += last - first
+            per_row += int((ends - starts).max()) + 1
+            continue
+        if kind == F32:
+            values = _slots(arr, np.uint32)
+        elif kind == F64:
+            values = _slots(arr, np.float64)
+        else:
+            values = _slots(arr, np.int64) if pa.types.is_int64(arr.type) \
+                else pc.cast(arr, pa.int64()).fill_null(0).to_numpy()
+        groups[kind].append((values, _valid(arr)))
+        per_row += CELL_BYTES[kind]
+    f32, f32_ok = _stack(groups[F32], np.uint32)
+    f64, f64_ok = _stack(groups[F64], np.float64)
+    ints, ints_ok = _stack(groups[INT], np.int64)
+    str_start, str_end = _stack(groups[STR], np.int64)
+    text = np.concatenate(texts) if texts else np.zeros(0, dtype=np.uint8)
+    out = np.empty(per_row * n, dtype=np.uint8)
+    used = csv_rows(np.array(kinds, dtype=np.int64), cols, f32, f32_ok, f64,
+                    f64.view(np.uint64), f64_ok, ints, ints_ok, str_start,
+                    str_end.astype(np.int64, copy=False), text, n, out)
+    return None if used < 0 else memoryview(out)[:used]

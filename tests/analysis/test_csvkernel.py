@@ -1,0 +1,134 @@
+"""The compiled CSV kernel writes Arrow's text byte for byte, or declines the piece."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pcsv
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from batak.analysis.csvkernel import piece_csv
+from batak.analysis.export import csv_arrow_table, write_csv
+from batak.analysis.tables import _text
+
+
+def arrow_text(table: pa.Table) -> bytes:
+    sink = pa.BufferOutputStream()
+    pcsv.write_csv(table, sink, pcsv.WriteOptions(include_header=False, quoting_style="none"))
+    return sink.getvalue().to_pybytes()
+
+
+def kernel_text(table: pa.Table) -> bytes:
+    text = piece_csv(table)
+    assert text is not None, "the kernel declined a table it should write"
+    return bytes(text)
+
+
+def f32_from_bits(bits: np.ndarray) -> np.ndarray:
+    return bits.astype(np.uint32).view(np.float32)
+
+
+def float32_samples(rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+    """Every kind of float32: any bits, logged magnitudes, powers of two (the uneven gap),
+    large integers (decimals exactly halfway between two floats), subnormals, specials."""
+    return {
+        "bits": f32_from_bits(rng.integers(0, 2 ** 32, n, dtype=np.uint64)),
+        "logged": (rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)).astype(np.float32),
+        "pow2": (np.ldexp(1.0, rng.integers(-149, 128, n)) *
+                 rng.choice([-1.0, 1.0], n)).astype(np.float32),
+        "ties": rng.integers(2 ** 22, 2 ** 31, n).astype(np.float32),
+        "subnormal": f32_from_bits(rng.integers(1, 2 ** 23, n, dtype=np.uint64)),
+        "specials": np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1.0, -1.0, 0.1, 1e-7,
+                              1e-6, 1e10, 3.4028235e38, 1.4e-45] * (n // 13 + 1),
+                             dtype=np.float32)[:n],
+    }
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_float32_text_is_arrows_for_every_kind_of_value(seed):
+    rng = np.random.default_rng(seed)
+    for name, values in float32_samples(rng, 100_000).items():
+        table = pa.table({"x": pa.array(values, from_pandas=False)})
+        assert kernel_text(table) == arrow_text(table), name
+
+
+def test_float32_text_reads_back_to_the_same_value():
+    values = float32_samples(np.random.default_rng(7), 50_000)["bits"]
+    values = values[np.isfinite(values)]
+    lines = kernel_text(pa.table({"x": pa.array(values)})).decode().splitlines()
+    through_double = np.array([float(s) for s in lines]).astype(np.float32)
+    assert np.array_equal(through_double.view(np.uint32), values.view(np.uint32))
+    again = pd.read_csv(io.StringIO("x\n" + "\n".join(lines)), dtype={"x": "float32"})["x"]
+    assert np.array_equal(again.to_numpy().view(np.uint32), values.view(np.uint32))
+
+
+def test_float64_text_is_arrows_and_a_17_digit_value_goes_to_arrow():
+    rng = np.random.default_rng(3)
+    short = np.round(rng.uniform(0, 5000, 50_000), 3)  # times in seconds, as logged
+    table = pa.table({"t": pa.array(short)})
+    assert kernel_text(table) == arrow_text(table)
+    assert piece_csv(pa.table({"t": pa.array([0.5, 0.1 + 0.2])})) is None  # 0.30000000000000004
+
+
+def test_integers_strings_and_missing_cells():
+    table = pa.table({
+        "i": pa.array([0, -1, None, 2 ** 63 - 1, -2 ** 63], pa.int64()),
+        "j": pa.array([1, 2, 3, None, 5], pa.int32()),
+        "s": pa.array(["S01", "", None, "ünïcode", "TL"], pa.large_string()),
+        "u": pa.array(["a", "b", "c", "d", None], pa.string()),
+        "f": pa.array([1.5, None, float("nan"), -0.0, 2.0], pa.float32()),
+    })
+    assert kernel_text(table) == arrow_text(table)
+    sliced = table.slice(1, 3)  # offsets into shared buffers
+    assert kernel_text(sliced) == arrow_text(sliced)
+
+
+@pytest.mark.parametrize("text", ["a,b", 'say "x"', "two\nlines", "cr\r"])
+def test_a_string_arrow_would_quote_is_left_to_arrow(text):
+    assert piece_csv(pa.table({"s": pa.array(["ok", text])})) is None
+
+
+def test_other_column_types_are_left_to_arrow():
+    assert piece_csv(pa.table({"b": pa.array([True, False])})) is None
+    assert piece_csv(pa.table({"x": pa.array([1.0])}).slice(0, 0)) is None
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(width=32, allow_nan=True, allow_infinity=True), min_size=1,
+                max_size=50))
+def test_any_float32_list(values):
+    table = pa.table({"x": pa.array(np.array(values, dtype=np.float32), from_pandas=False),
+                      "y": pa.array(np.array(values[::-1], dtype=np.float32))})
+    assert kernel_text(table) == arrow_text(table)
+
+
+def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path):
+    """Pieces by the kernel and pieces Arrow had to write join into Arrow's file."""
+    rng = np.random.default_rng(5)
+    n = 250_000  # above the threaded size: pieces on worker threads
+    t = np.round(np.arange(n) * 0.005, 3)
+    t[123_456] = 0.1 + 0.2  # this piece needs Arrow's 17 digits
+    df = pd.DataFrame({
+        "subject": pd.array(np.where(np.arange(n) < n // 2, "S01", "S02"), dtype="string"),
+        "trial": pd.array(np.where(rng.random(n) < 0.1, None, np.arange(n) // 400),
+                          dtype="Int64"),
+        "t_s": t,
+        "x": np.repeat(rng.standard_normal(n // 5), 5).astype(np.float32),
+        "ok": pd.array(rng.random(n) < 0.5, dtype="boolean"),
+    })
+    write_csv(df, tmp_path / "x.csv")
+    expected = b"subject,trial,t_s,x,ok\n" + arrow_text(csv_arrow_table(df))
+    assert (tmp_path / "x.csv").read_bytes() == expected
+
+
+def test_labels_spread_over_runs_of_codes():
+    codes = np.array([0, 0, -1, 1, 2, 2, 0, -1])
+    out = _text(["S01", None, "ü"], codes)
+    assert list(out.astype(object)) == ["S01", "S01", pd.NA, pd.NA, "ü", "ü", "S01", pd.NA]
+    assert list(_text([], np.array([-1, -1])).astype(object)) == [pd.NA, pd.NA]
+    assert len(_text(["a"], np.array([], dtype=np.int64))) == 0
