@@ -1,17 +1,19 @@
 """CSV rows of a big table in compiled code, byte for byte the text Arrow's writer gives.
 
 A samples export is millions of rows of float32 values, and Arrow spends most of a CSV
-export turning floats into text (about 70 ns a value). This module writes the same bytes
-several times faster. A float becomes the shortest decimal that reads back to it, found
-by trying digit counts in float64 arithmetic; a candidate counts only when it provably
-reads back, whichever way the reader rounds (straight to float32, or through float64 as
-pandas and numpy do), and a decimal exactly halfway between two floats counts when the
-float's significand is even (ties round to even). That is the rule Arrow's shortest
-formatting follows, so the digits agree; the layout is Arrow's too (positional for
-decimal exponents -6..9, else ``1.5e+10``; ``-0``, ``inf``, ``nan``; an empty cell for a
-missing value).
+export turning floats into text (about 70 ns a value); this kernel writes the same bytes
+in about half the time. A float becomes the shortest decimal that reads back to it:
+whichever way the reader rounds (straight to float32, or through float64 as pandas and
+numpy do), and a decimal exactly halfway between two floats when the float's
+significand is even (ties round to even). That is the rule of Arrow's shortest
+formatting, so the digits agree; the layout is Arrow's too (positional for decimal
+exponents -6..9, else ``1.5e+10``; ``-0``, ``inf``, ``nan``; an empty cell for a missing
+value).
 
-Values the kernel cannot prove (a float64 that needs 16 or 17 digits, say) make it
+Logged float32 values (2**-27 <= |x| < 2**23) get their digits in exact integer
+arithmetic, a whole piece at a time in a vectorised loop (``f32_digits``); the rest by a
+scalar search in float64 that keeps a candidate only when it provably reads back. A
+value the kernel cannot prove (a float64 that needs 16 or 17 digits, say) makes it
 decline its piece of rows, which then goes to Arrow: a file is Arrow's text throughout.
 ``piece_csv`` takes an Arrow table of floats, integers and strings and returns the rows'
 text, or None for Arrow to do. The kernels release the GIL: pieces format in parallel.
@@ -20,6 +22,7 @@ text, or None for Arrow to do. The kernels release the GIL: pieces format in par
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pyarrow as pa
@@ -358,13 +361,89 @@ def _copy(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
     return pos
 
 
+def _field_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per float32 exponent field f (x = sig * 2**(f - 150), 2**23 <= sig < 2**24), by
+    exact rational arithmetic: floor(log10) of the field's smallest value, the smallest
+    sig at which that grows by one, and the largest t with 10**t < the ulp."""
+    e10_lo = np.zeros(256, dtype=np.int64)
+    sig_up = np.zeros(256, dtype=np.int64)
+    ulp_log = np.zeros(256, dtype=np.int64)
+    for f in range(1, 255):
+        smallest = Fraction(2) ** (f - 127)
+        e = math.floor((f - 127) * math.log10(2))
+        while Fraction(10) ** (e + 1) <= smallest:
+            e += 1
+        while Fraction(10) ** e > smallest:
+            e -= 1
+        e10_lo[f] = e
+        sig_up[f] = min(math.ceil(Fraction(10) ** (e + 1) * Fraction(2) ** (150 - f)), 2 ** 40)
+        ulp = Fraction(2) ** (f - 150)
+        t = math.floor((f - 150) * math.log10(2))
+        while Fraction(10) ** (t + 1) < ulp:
+            t += 1
+        while Fraction(10) ** t >= ulp:
+            t -= 1
+        ulp_log[f] = t
+    return e10_lo, sig_up, ulp_log
+
+
+E10_LO, SIG_UP, ULP_LOG = _field_tables()
+VECTOR_FIELDS = (100, 149)  # 2**-27 <= x < 2**23: integer arithmetic stays in int64
+
+
+@jit(inline=True)
+def _exact_candidate(sig: int, s: int, k: int, even: bool) -> tuple[int, bool]:
+    """The integer nearest sig * 2**-s * 10**k (ties to even) and whether it reads back:
+    within half an ulp of the float, exactly, in int64 (sig * 10**k < 2**63 for k <= 11)."""
+    n = sig * POW10_I[k]
+    floor = n >> s
+    rem = n & ((np.int64(1) << s) - 1)
+    half = np.int64(1) << (s - 1)
+    up = (rem > half) | ((rem == half) & ((floor & 1) == 1))
+    dist2 = 2 * (((np.int64(1) << s) - rem) if up else rem)  # 2 |d * 2**s - n|
+    return floor + np.int64(up), (dist2 < POW10_I[k]) | ((dist2 == POW10_I[k]) & even)
+
+
 @jit
-def csv_rows(kinds, cols, f32, f32_ok, f64, f64_bits, f64_ok, ints, ints_ok, str_start,
-             str_end, str_data, n_rows, out) -> int:
+def f32_digits(bits, digits, exponent, width) -> None:
+    """For each float32 (by its bits): its shortest digits, ``digits * 10**exponent``
+    with ``width`` of them; width 0 where the scalar search must do it (a value outside
+    2**-27..2**23, a power of two, a special, or fewer digits than p_safe - 1).
+    Branch-free integer arithmetic, each value independent of the last: the compiler
+    vectorises the loop."""
+    for i in range(len(bits)):
+        b = np.int64(bits[i]) & 0x7FFFFFFF
+        field = b >> 23
+        frac = b & 0x7FFFFF
+        f = min(max(field, VECTOR_FIELDS[0]), VECTOR_FIELDS[1])
+        sig = frac | 0x800000
+        s = 150 - f
+        e10 = E10_LO[f] + np.int64(sig >= SIG_UP[f])
+        p_safe = min(e10 + 1 - ULP_LOG[f], SAFE_DIGITS_F32)
+        k = p_safe - 1 - e10
+        even = (sig & 1) == 0
+        d0, ok0 = _exact_candidate(sig, s, min(max(k, 0), 11), even)
+        d1, ok1 = _exact_candidate(sig, s, min(max(k - 1, 0), 11), even)
+        _, ok2 = _exact_candidate(sig, s, min(max(k - 2, 0), 11), even)
+        fast = (field >= VECTOR_FIELDS[0]) & (field <= VECTOR_FIELDS[1]) & (frac != 0) & \
+            (k >= 2) & (k <= 11) & ok0 & ~ok2
+        d = d1 if ok1 else d0
+        p = p_safe - 1 if ok1 else p_safe
+        q = 1 - k if ok1 else -k
+        over = d == POW10_I[p]  # rounded up to 10**p: one digit
+        digits[i] = 1 if over else d
+        exponent[i] = q + p if over else q
+        width[i] = 0 if not fast else 1 if over else p
+
+
+@jit
+def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64_bits,
+             f64_ok, ints, ints_ok, str_start, str_end, str_data, n_rows, out) -> int:
     """The rows as CSV text into ``out``; returns the bytes written, or -1 if a value
     needs Arrow. Column c is ``kinds[c]`` (F32, F64, INT, STR), column ``cols[c]`` of
     that kind's 2-D arrays ([row, column]: a row's cells side by side): float32 as their
-    bits, float64 as values and bits, ``*_ok`` validity (False: an empty cell), strings
+    bits with their ``f32_digits`` (width 0: for the scalar search), float64 as values
+    and bits, ``*_ok`` validity (False: an empty cell), strings
     ``str_data[str_start:str_end]``. A float with the bits of the one above it copies
     that one's text."""
     n_cols = len(kinds)
@@ -390,15 +469,20 @@ def csv_rows(kinds, cols, f32, f32_ok, f64, f64_bits, f64_ok, ints, ints_ok, str
                 prev_end[c] = -1
                 continue
             bits = np.uint64(f32[r, j]) if kind == F32 else f64_bits[r, j]
+            start = pos
             if prev_end[c] >= 0 and bits == prev_bits[c]:
-                start = pos
                 pos = _copy(out, prev_start[c], prev_end[c], out, pos)
             else:
-                start = pos
-                pos = _put_f32(f32[r, j], out, pos) if kind == F32 \
-                    else _put_f64(f64[r, j], out, pos)
-                if pos < 0:
-                    return -1
+                if kind == F64:
+                    pos = _put_f64(f64[r, j], out, pos)
+                    if pos < 0:
+                        return -1
+                elif f32_width[r, j]:
+                    pos = _put_decimal((f32[r, j] >> 31) == 1, np.int64(f32_digits_[r, j]),
+                                       np.int64(f32_exp[r, j]), np.int64(f32_width[r, j]),
+                                       out, pos)
+                else:
+                    pos = _put_f32(f32[r, j], out, pos)
                 prev_bits[c] = bits
             prev_start[c] = start
             prev_end[c] = pos
@@ -433,11 +517,13 @@ def _kind(t: pa.DataType) -> int | None:
     return None
 
 
-def _stack(items: list, dtype) -> tuple[np.ndarray, np.ndarray]:
+def _stack(items: list, dtype, axis: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(values, validity) of a kind's columns side by side ([row, column]; axis 0:
+    [column, row])."""
     if not items:
         return np.zeros((0, 0), dtype=dtype), np.zeros((0, 0), dtype=bool)
-    return np.stack([a for a, _ in items], axis=1).astype(dtype, copy=False), \
-        np.stack([b for _, b in items], axis=1)
+    return np.stack([a for a, _ in items], axis=axis).astype(dtype, copy=False), \
+        np.stack([b for _, b in items], axis=axis)
 
 
 def piece_csv(table: pa.Table) -> memoryview | None:
@@ -483,12 +569,16 @@ def piece_csv(table: pa.Table) -> memoryview | None:
         groups[kind].append((values, _valid(arr)))
         per_row += CELL_BYTES[kind]
     f32, f32_ok = _stack(groups[F32], np.uint32)
+    f32_d = np.empty(f32.shape, dtype=np.int32)
+    f32_e = np.empty(f32.shape, dtype=np.int8)
+    f32_w = np.empty(f32.shape, dtype=np.int8)
+    f32_digits(f32.reshape(-1), f32_d.reshape(-1), f32_e.reshape(-1), f32_w.reshape(-1))
     f64, f64_ok = _stack(groups[F64], np.float64)
     ints, ints_ok = _stack(groups[INT], np.int64)
     str_start, str_end = _stack(groups[STR], np.int64)
     text = np.concatenate(texts) if texts else np.zeros(0, dtype=np.uint8)
     out = np.empty(per_row * n, dtype=np.uint8)
-    used = csv_rows(np.array(kinds, dtype=np.int64), cols, f32, f32_ok, f64,
-                    f64.view(np.uint64), f64_ok, ints, ints_ok, str_start,
+    used = csv_rows(np.array(kinds, dtype=np.int64), cols, f32, f32_ok, f32_d, f32_e, f32_w,
+                    f64, f64.view(np.uint64), f64_ok, ints, ints_ok, str_start,
                     str_end.astype(np.int64, copy=False), text, n, out)
     return None if used < 0 else memoryview(out)[:used]

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from batak.analysis.csvkernel import piece_csv
+from batak.analysis.csvkernel import _shortest_f32, f32_digits, piece_csv
 from batak.analysis.export import csv_arrow_table, write_csv
 from batak.analysis.tables import _text
 
@@ -132,3 +132,17 @@ def test_labels_spread_over_runs_of_codes():
     assert list(out.astype(object)) == ["S01", "S01", pd.NA, pd.NA, "ü", "ü", "S01", pd.NA]
     assert list(_text([], np.array([-1, -1])).astype(object)) == [pd.NA, pd.NA]
     assert len(_text(["a"], np.array([], dtype=np.int64))) == 0
+
+
+def test_the_vectorised_digits_are_the_scalar_searchs_and_cover_logged_values():
+    rng = np.random.default_rng(11)
+    values = rng.standard_normal(200_000) * 10.0 ** rng.integers(-2, 5, 200_000)  # logged sizes
+    bits = values.astype(np.float32).view(np.uint32)
+    digits = np.empty(len(bits), dtype=np.int32)
+    exponent = np.empty(len(bits), dtype=np.int8)
+    width = np.empty(len(bits), dtype=np.int8)
+    f32_digits(bits, digits, exponent, width)
+    done = np.flatnonzero(width > 0)
+    assert len(done) > 0.9 * len(bits)  # the fast path is the one logged values take
+    for i in done[::7]:
+        assert (digits[i], exponent[i], width[i]) == _shortest_f32(int(bits[i]) & 0x7FFFFFFF)
