@@ -146,62 +146,14 @@ def _shortest_f32_exact(bits: int) -> tuple[int, int]:
     return int(d), -k
 
 
-@jit(inline=True)
-def _nearest_inside(ax: float, k: int, lo: float, hi: float) -> tuple[float, bool]:
-    """The integer d nearest ax * 10**k, and whether d * 10**-k lies inside (lo, hi) by
-    the reading margin (|k| <= 22; both scalings in one correctly rounded step)."""
-    s = ax * P10[k] if k >= 0 else ax / P10[-k]
-    d = _nearest(s)
-    y = d * INV_P10[k] if k >= 0 else d * P10[-k]
-    margin = y * 8.9e-16  # 4 ulps: y is off by at most 1 here
-    return d, (lo + margin < y) & (y < hi - margin)
-
-
-FAST_FIELDS = (81, 148)  # float32 exponent fields of 2**-46 <= x < 2**21
-
-
 @jit
 def _shortest_f32(bits: int) -> tuple[int, int, int]:
-    """(d, q, n): the fewest digits d * 10**q (n of them, no trailing zero) that read
-    back to the finite float32 > 0 with these bits (sign cleared).
-
-    For the values logs hold (2**-46 <= x < 2**21, not a power of two: no ties, no
-    asymmetric gap, scalings in one step) the candidates at p_safe - 2, - 1 and p_safe
-    digits are all computed and one is picked, without a branch on the data; a value
-    that reads back with fewer digits still, or any other, takes the exact search."""
-    field = bits >> 23
-    frac = bits & 0x7FFFFF
-    if field < FAST_FIELDS[0] or field >= FAST_FIELDS[1] or frac == 0:
-        d, q = _shortest_f32_exact(bits)
-    else:
-        ulp = ULP_F32[field]
-        ax = (frac | 0x800000) * ulp
-        lo = ax - ulp * 0.5
-        hi = ax + ulp * 0.5
-        e10 = _decimal_exponent(ax, field - 126)
-        t = ((field - 150) * 78913) >> 18  # floor(log10(ulp))
-        if field == 150:
-            t = -1
-        p_safe = min(e10 + 1 - t, SAFE_DIGITS_F32)  # 8 or 9 for a float32
-        k = p_safe - 1 - e10
-        d0, ok0 = _nearest_inside(ax, k, lo, hi)
-        d1, ok1 = _nearest_inside(ax, k - 1, lo, hi)
-        _, ok2 = _nearest_inside(ax, k - 2, lo, hi)
-        if ok2 or not (ok0 or ok1) or p_safe < 3:
-            d, q = _shortest_f32_exact(bits)
-        else:
-            n = p_safe - 1 if ok1 else p_safe
-            d = d1 if ok1 else d0
-            q = 1 - k if ok1 else -k
-            di = int(d)
-            if di != POW10_I[n]:
-                return di, q, n
-            return 1, q + n, 1  # rounded up to 10**n
-    di = int(d)
-    while di % 10 == 0:
-        di //= 10
+    """(d, q, n): ``_shortest_f32_exact``'s digits, n of them, no trailing zero."""
+    d, q = _shortest_f32_exact(bits)
+    while d % 10 == 0:
+        d //= 10
         q += 1
-    return di, q, _ndigits(di)
+    return d, q, _ndigits(d)
 
 
 @jit
