@@ -291,8 +291,10 @@ def write_frame(df: pd.DataFrame, out: Path, fmt: str, meta: dict) -> list[Path]
 def frame_writer(df: pd.DataFrame, out: Path, fmt: str,
                  meta: dict) -> Callable[[], list[Path]]:
     """``write_frame`` in two steps. This call does what holds the GIL throughout (the frame
-    to Arrow); the returned one writes, in Arrow's writers that mostly release it, so
-    another thread can do that part without waiting on this one (``export_all``)."""
+    to Arrow); for CSV and parquet the returned one writes, in code that mostly releases
+    it (the CSV kernel, Arrow's writers), so another thread can do that part without
+    waiting on this one (``export_all``). JSON is Python's ``json`` throughout: its
+    second step holds the GIL too."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if fmt == "csv":
