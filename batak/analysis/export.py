@@ -159,6 +159,7 @@ def _json_value(v):
 _CSV_SPECIAL = (",", '"', "\n", "\r")
 CSV_CHUNK_ROWS = 50_000  # rows per piece of text one thread formats
 CSV_THREADED_ROWS = 200_000  # below this, one thread
+CSV_KERNEL_ROWS = 200_000  # below this, Arrow alone (the kernel's first use compiles it)
 JSON_CHUNK_ROWS = 20_000  # rows turned into dicts at a time
 
 
@@ -208,10 +209,10 @@ def float_text(col: pa.Array | pa.ChunkedArray) -> pa.Array:
     return runs.take(pa.array(np.cumsum(head, dtype=np.int32) - 1))
 
 
-def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer | memoryview:
-    """Some rows as CSV text: by the compiled kernel (``csvkernel``, the same text)
-    where it can, else by Arrow's writer with float columns formatted run by run."""
-    if quoting == "none":
+def _csv_piece(table: pa.Table, quoting: str, kernel: bool = False) -> pa.Buffer | memoryview:
+    """Some rows as CSV text: by the compiled kernel (``csvkernel``, the same text) when
+    asked and it can, else by Arrow's writer with float columns formatted run by run."""
+    if kernel and quoting == "none":
         text = piece_csv(table)
         if text is not None:
             return text
@@ -226,18 +227,21 @@ def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer | memoryview:
 
 def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
     """Rows of ``table`` as CSV text, in pieces of ``CSV_CHUNK_ROWS`` formatted on worker
-    threads (Arrow's writer releases the GIL), written in order."""
+    threads (the kernel and Arrow's writer release the GIL), written in order. Tables of
+    ``CSV_KERNEL_ROWS`` or more go through the compiled kernel; a small one is quick in
+    Arrow and spares a one-off export the kernel's compilation."""
     n = table.num_rows
+    kernel = n >= CSV_KERNEL_ROWS
     pieces = (table.slice(lo, CSV_CHUNK_ROWS) for lo in range(0, n, CSV_CHUNK_ROWS))
     workers = min(os.cpu_count() or 1, 8)
     if workers < 2 or n < CSV_THREADED_ROWS:
         for piece in pieces:
-            fh.write(_csv_piece(piece, quoting))
+            fh.write(_csv_piece(piece, quoting, kernel))
         return
     with ThreadPoolExecutor(workers) as pool:
         pending: deque = deque()
         for piece in pieces:
-            pending.append(pool.submit(_csv_piece, piece, quoting))
+            pending.append(pool.submit(_csv_piece, piece, quoting, kernel))
             if len(pending) >= 2 * workers:
                 fh.write(pending.popleft().result())
         while pending:

@@ -156,11 +156,14 @@ def _read(path) -> pd.DataFrame:
 
 def test_csv_threaded_pieces_write_the_same_file(tmp_path, monkeypatch):
     df = _frame(5003)
-    write_csv(df, tmp_path / "one.csv")
+    write_csv(df, tmp_path / "one.csv")  # one thread, Arrow alone
     monkeypatch.setattr(E, "CSV_THREADED_ROWS", 10)
     monkeypatch.setattr(E, "CSV_CHUNK_ROWS", 333)
     write_csv(df, tmp_path / "many.csv")
+    monkeypatch.setattr(E, "CSV_KERNEL_ROWS", 10)
+    write_csv(df, tmp_path / "kernel.csv")  # threads and the compiled kernel
     assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "many.csv").read_bytes()
+    assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "kernel.csv").read_bytes()
     pd.testing.assert_frame_equal(_read(tmp_path / "many.csv"), df)
     assert (tmp_path / "one.csv").read_text().splitlines()[0] == "s,i,f,g,b"
 

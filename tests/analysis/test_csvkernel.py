@@ -107,8 +107,18 @@ def test_any_float32_list(values):
     assert kernel_text(table) == arrow_text(table)
 
 
-def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path):
+def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path, monkeypatch):
     """Pieces by the kernel and pieces Arrow had to write join into Arrow's file."""
+    import batak.analysis.export as E
+
+    written = []
+
+    def counting(table):
+        text = piece_csv(table)
+        written.append(text is not None)
+        return text
+
+    monkeypatch.setattr(E, "piece_csv", counting)
     rng = np.random.default_rng(5)
     n = 250_000  # above the threaded size: pieces on worker threads
     t = np.round(np.arange(n) * 0.005, 3)
@@ -124,6 +134,7 @@ def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path):
     write_csv(df, tmp_path / "x.csv")
     expected = b"subject,trial,t_s,x,ok\n" + arrow_text(csv_arrow_table(df))
     assert (tmp_path / "x.csv").read_bytes() == expected
+    assert sorted(written) == [False] + [True] * (len(written) - 1)  # one piece for Arrow
 
 
 def test_labels_spread_over_runs_of_codes():
