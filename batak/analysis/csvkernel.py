@@ -146,14 +146,20 @@ def _shortest_f32_exact(bits: int) -> tuple[int, int]:
     return int(d), -k
 
 
-@jit
-def _shortest_f32(bits: int) -> tuple[int, int, int]:
-    """(d, q, n): ``_shortest_f32_exact``'s digits, n of them, no trailing zero."""
-    d, q = _shortest_f32_exact(bits)
+@jit(inline=True)
+def _normalised(d: int, q: int) -> tuple[int, int, int]:
+    """d * 10**q (d > 0) as (d, q, n): no trailing zero in d's n digits."""
     while d % 10 == 0:
         d //= 10
         q += 1
     return d, q, _ndigits(d)
+
+
+@jit
+def _shortest_f32(bits: int) -> tuple[int, int, int]:
+    """(d, q, n): ``_shortest_f32_exact``'s digits, n of them, no trailing zero."""
+    d, q = _shortest_f32_exact(bits)
+    return _normalised(d, q)
 
 
 @jit
@@ -286,10 +292,8 @@ def _put_f64(x: float, out: np.ndarray, pos: int) -> int:
     d, q = _shortest_f64(abs(x))
     if d < 0:
         return -1
-    while d % 10 == 0:
-        d //= 10
-        q += 1
-    return _put_decimal(neg, d, q, _ndigits(d), out, pos)
+    d, q, nd = _normalised(d, q)
+    return _put_decimal(neg, d, q, nd, out, pos)
 
 
 @jit
@@ -469,13 +473,12 @@ def _kind(t: pa.DataType) -> int | None:
     return None
 
 
-def _stack(items: list, dtype, axis: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """(values, validity) of a kind's columns side by side ([row, column]; axis 0:
-    [column, row])."""
+def _stack(items: list, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """(values, validity) of a kind's columns side by side: [row, column]."""
     if not items:
         return np.zeros((0, 0), dtype=dtype), np.zeros((0, 0), dtype=bool)
-    return np.stack([a for a, _ in items], axis=axis).astype(dtype, copy=False), \
-        np.stack([b for _, b in items], axis=axis)
+    return np.stack([a for a, _ in items], axis=1).astype(dtype, copy=False), \
+        np.stack([b for _, b in items], axis=1)
 
 
 def piece_csv(table: pa.Table) -> memoryview | None:
@@ -532,5 +535,5 @@ def piece_csv(table: pa.Table) -> memoryview | None:
     out = np.empty(per_row * n, dtype=np.uint8)
     used = csv_rows(np.array(kinds, dtype=np.int64), cols, f32, f32_ok, f32_d, f32_e, f32_w,
                     f64, f64.view(np.uint64), f64_ok, ints, ints_ok, str_start,
-                    str_end.astype(np.int64, copy=False), text, n, out)
+                    str_end, text, n, out)
     return None if used < 0 else memoryview(out)[:used]

@@ -8,9 +8,10 @@ back with the table's column types, so the formats compare equal.
 
 ``StudyTables`` builds each table once per run (export_all, the bench, a report). CSV text
 is Arrow's CSV writer's, in row pieces formatted on worker threads; the millions of sample
-rows make float formatting the cost of a CSV export, so a piece is written by a compiled
-kernel that gives the same bytes several times faster (``csvkernel``), and by Arrow where
-the kernel declines it (runs of repeated values formatted once: ``float_text``).
+rows make float formatting the cost of a CSV export, so a big table's piece is written by
+a compiled kernel that gives the same bytes in about half the time (``csvkernel``), and
+by Arrow where the kernel declines it (runs of repeated values formatted once:
+``float_text``).
 ``export_all`` writes the samples table on a thread of its own while it does the other
 tables and the BIDS tree (``frame_writer``).
 """
