@@ -15,8 +15,10 @@ arithmetic, a whole piece at a time in a vectorised loop (``f32_digits``); the r
 scalar search in float64 that keeps a candidate only when it provably reads back. A
 value the kernel cannot prove (a float64 that needs 16 or 17 digits, say) makes it
 decline its piece of rows, which then goes to Arrow: a file is Arrow's text throughout.
-``piece_csv`` takes an Arrow table of floats, integers and strings and returns the rows'
-text, or None for Arrow to do. The kernels release the GIL: pieces format in parallel.
+``KernelTable`` reads an Arrow table of floats, integers and strings out once; its
+``piece`` gives some rows' text, or None for Arrow to do. Digits are made and cells
+copied a word at a time (``words``). The kernels release the GIL: pieces format in
+parallel.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from batak.analysis.words import load8, store8
 from batak.jit import jit
 
 F32, F64, INT, STR = 0, 1, 2, 3
@@ -41,7 +44,8 @@ ULP_F32 = np.array([math.ldexp(1.0, max(e, 1) - 150) for e in range(256)])  # by
 SAFE_DIGITS_F32 = 9  # 9 significant digits always read back to the float32
 MAX_EXACT_DIGITS_F64 = 15  # d < 2**53: d * 10**q is one correctly rounded operation
 TWO_53 = 9007199254740992.0
-_STRUCTURAL = np.array([ord(","), ord('"'), ord("\n"), ord("\r")], dtype=np.uint8)
+STRUCTURAL = np.zeros(256, dtype=np.bool_)  # bytes a cell written unquoted must not hold
+STRUCTURAL[[ord(","), ord('"'), ord("\n"), ord("\r")]] = True
 
 
 @jit(inline=True)
@@ -212,42 +216,91 @@ def _put_fixed(v: int, width: int, out: np.ndarray, end: int) -> None:
         out[i - 1] = 48 + v % 10
 
 
+U8, U10, U16, U19, U32, U64 = (np.uint64(k) for k in (8, 10, 16, 19, 32, 64))
+U100, U103, U5243, U1E4, U1E8 = (np.uint64(k) for k in (100, 103, 5243, 10_000, 10 ** 8))
+LANES_7F = np.uint64(0x0000007F0000007F)
+LANES_0F = np.uint64(0x000F000F000F000F)
+ZEROS8 = np.uint64(0x3030303030303030)  # "00000000"
+POINT_ZEROS8 = np.uint64(0x3030303030302E30)  # "0.000000"
+POINT = np.uint64(46)
+LOW_BYTES = np.array([(1 << (8 * k)) - 1 for k in range(8)], dtype=np.uint64)
+
+
+@jit(inline=True)
+def _ascii8(v: np.uint64) -> np.uint64:
+    """v < 10**8 as its 8 digits (zero-padded) in ASCII, the first in the lowest byte:
+    split into halves, quarters and digits side by side in one word (division by a
+    constant as multiply and shift, exact in these ranges)."""
+    x = (v // U1E4) | ((v % U1E4) << U32)
+    q = ((x * U5243) >> U19) & LANES_7F
+    y = ((x - q * U100) << U16) | q
+    r = ((y * U103) >> U10) & LANES_0F
+    return (((y - r * U10) << U8) | r) + ZEROS8
+
+
+@jit(inline=True)
+def _put_digits(d: int, nd: int, out: np.ndarray, pos: int) -> int:
+    """The nd digits of 0 <= d < 10**nd (nd <= 16) at out[pos:], in one or two word
+    stores (up to 16 bytes written: the ones past the digits are written over later)."""
+    u = np.uint64(d)
+    lo = _ascii8(u % U1E8)
+    z = 16 - nd  # leading zeros of the 16-digit form
+    if z >= 8:
+        store8(out, pos, lo >> np.uint64(8 * (z - 8)))
+    elif z == 0:
+        store8(out, pos, _ascii8(u // U1E8))
+        store8(out, pos + 8, lo)
+    else:
+        s = np.uint64(8 * z)
+        store8(out, pos, (_ascii8(u // U1E8) >> s) | (lo << (U64 - s)))
+        store8(out, pos + 8, lo >> s)
+    return pos + nd
+
+
+@jit(inline=True)
+def _copy16(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
+    """src[a:b] (at most 16 bytes, ending at or before out[pos]) to out[pos:]: both words
+    are read before either is written, so the copy is right even when they overlap."""
+    w0 = load8(src, a)
+    w1 = load8(src, a + 8)
+    store8(out, pos, w0)
+    store8(out, pos + 8, w1)
+    return pos + b - a
+
+
 @jit
 def _put_decimal(neg: bool, d: int, q: int, nd: int, out: np.ndarray, pos: int) -> int:
-    """d * 10**q as Arrow writes it (d > 0: nd digits, the last not 0); returns the
-    position after the text. The digits are written once, by pairs, then a point or
-    the integer digit before it is moved in (no division by a variable)."""
+    """d * 10**q as Arrow writes it (d > 0: nd <= 16 digits, the last not 0); returns the
+    position after the text. The digits are written once, a word at a time, then a point
+    or the integer digit before it is moved in (no division by a variable)."""
     e10 = q + nd - 1
     if neg:
         out[pos] = 45
         pos += 1
     if -6 <= e10 <= 9:
-        if q >= 0:  # an integer: its digits, then zeros
-            _put_fixed(d, nd, out, pos + nd)
-            pos += nd
-            for _ in range(q):
-                out[pos] = 48
-                pos += 1
-            return pos
-        if e10 >= 0:  # a point among the digits: d.ddd with the first e10 + 1 moved
-            end = pos + nd + 1
-            _put_fixed(d, nd, out, end)
-            for i in range(pos, pos + e10 + 1):
-                out[i] = out[i + 1]
-            out[pos + e10 + 1] = 46
-            return end
-        zeros = -e10 - 1  # 0.000ddd
-        out[pos] = 48
-        out[pos + 1] = 46
-        for i in range(zeros):
-            out[pos + 2 + i] = 48
-        end = pos + 2 + zeros + nd
-        _put_fixed(d, nd, out, end)
-        return end
+        if q >= 0:  # an integer: its digits, then zeros (q <= 9)
+            pos = _put_digits(d, nd, out, pos)
+            store8(out, pos, ZEROS8)
+            store8(out, pos + 8, ZEROS8)
+            return pos + q
+        if e10 >= 0:  # a point among the digits: d.ddd with the first k moved left
+            k = e10 + 1
+            _put_digits(d, nd, out, pos + 1)
+            if k < 8:  # in one word: k digits moved, the point, the rest as they are
+                moved = load8(out, pos + 1) & LOW_BYTES[k]
+                rest = load8(out, pos) & ~(LOW_BYTES[k] | (np.uint64(255) << np.uint64(8 * k)))
+                store8(out, pos, moved | (POINT << np.uint64(8 * k)) | rest)
+            else:
+                for i in range(pos, pos + k):
+                    out[i] = out[i + 1]
+                out[pos + k] = 46
+            return pos + nd + 1
+        store8(out, pos, POINT_ZEROS8)  # 0.000ddd: "0." and -e10 - 1 zeros, then the digits
+        return _put_digits(d, nd, out, pos + 1 - e10)
     end = pos + nd + (1 if nd > 1 else 0)  # d.ddde+x
-    _put_fixed(d, nd, out, end)
+    _put_digits(d, nd, out, pos + 1)
+    out[pos] = out[pos + 1]
     if nd > 1:
-        out[pos] = out[pos + 1]
         out[pos + 1] = 46
     out[end] = 101
     out[end + 1] = 43 if e10 > 0 else 45
@@ -305,6 +358,8 @@ def _put_int(v: int, out: np.ndarray, pos: int) -> int:
         pos += 1
         v = -v
     n = _ndigits(v)
+    if n <= 16:
+        return _put_digits(v, n, out, pos)
     _put_fixed(v, n, out, pos + n)
     return pos + n
 
@@ -400,7 +455,8 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     that kind's 2-D arrays ([row, column]: a row's cells side by side): float32 as their
     bits with their ``f32_digits`` (width 0: for the scalar search), float64 as values
     and bits, ``*_ok`` validity (False: an empty cell), strings
-    ``str_data[str_start:str_end]``. A float with the bits of the one above it copies
+    ``str_data[str_start:str_end]`` (-1 for one with a comma, quote or line break, which
+    Arrow quotes or refuses). A float with the bits of the one above it copies
     that one's text."""
     n_cols = len(kinds)
     prev_bits = np.zeros(n_cols, dtype=np.uint64)
@@ -419,7 +475,12 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
                     pos = _put_int(ints[r, j], out, pos)
                 continue
             if kind == STR:
-                pos = _copy(str_data, str_start[r, j], str_end[r, j], out, pos)
+                for i in range(str_start[r, j], str_end[r, j]):
+                    ch = str_data[i]
+                    if STRUCTURAL[ch]:
+                        return -1
+                    out[pos] = ch
+                    pos += 1
                 continue
             if not (f32_ok[r, j] if kind == F32 else f64_ok[r, j]):
                 prev_end[c] = -1
@@ -427,7 +488,10 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
             bits = np.uint64(f32[r, j]) if kind == F32 else f64_bits[r, j]
             start = pos
             if prev_end[c] >= 0 and bits == prev_bits[c]:
-                pos = _copy(out, prev_start[c], prev_end[c], out, pos)
+                if prev_end[c] - prev_start[c] <= 16:
+                    pos = _copy16(out, prev_start[c], prev_end[c], out, pos)
+                else:
+                    pos = _copy(out, prev_start[c], prev_end[c], out, pos)
             else:
                 if kind == F64:
                     pos = _put_f64(f64[r, j], out, pos)
@@ -448,12 +512,24 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
 
 
 CELL_BYTES = {F32: 16, F64: 25, INT: 21}  # the longest text of a value, with its comma
+SLACK = 32  # bytes past the longest text: word stores write up to 16 beyond a cell
 
 
-def _valid(arr: pa.Array) -> np.ndarray:
+def _bitmap(arr: pa.Array) -> tuple[np.ndarray, int] | None:
+    """An array's validity bitmap and its first bit, as Arrow holds it (None: no nulls)."""
     if arr.null_count == 0:
-        return np.ones(len(arr), dtype=bool)
-    return arr.is_valid().to_numpy(zero_copy_only=False)
+        return None
+    bits = arr.buffers()[0]
+    return np.frombuffer(bits, dtype=np.uint8), arr.offset
+
+
+def _valid_rows(bitmap: tuple[np.ndarray, int], lo: int, hi: int) -> np.ndarray:
+    """Rows lo..hi of a validity bitmap as booleans."""
+    bits, first = bitmap
+    a, b = first + lo, first + hi
+    skip = a % 8
+    return np.unpackbits(bits[a // 8:(b + 7) // 8], bitorder="little")[skip:skip + hi - lo] \
+        .view(np.bool_)
 
 
 def _slots(arr: pa.Array, dtype) -> np.ndarray:
@@ -473,67 +549,130 @@ def _kind(t: pa.DataType) -> int | None:
     return None
 
 
-def _stack(items: list, dtype) -> tuple[np.ndarray, np.ndarray]:
-    """(values, validity) of a kind's columns side by side: [row, column]."""
-    if not items:
-        return np.zeros((0, 0), dtype=dtype), np.zeros((0, 0), dtype=bool)
-    return np.stack([a for a, _ in items], axis=1).astype(dtype, copy=False), \
-        np.stack([b for _, b in items], axis=1)
+@jit
+def _longest(offsets) -> int:
+    """The longest string by its offsets (no array of lengths)."""
+    most = 0
+    for i in range(len(offsets) - 1):
+        most = max(most, offsets[i + 1] - offsets[i])
+    return int(most)
+
+
+@jit
+def _transpose(src, dst) -> None:
+    """dst[r, j] = src[j, r], a block of rows at a time (numpy's strided copy is a cache
+    miss a value)."""
+    n_cols, n_rows = src.shape
+    for b in range(0, n_rows, 64):
+        e = min(b + 64, n_rows)
+        for j in range(n_cols):
+            for r in range(b, e):
+                dst[r, j] = src[j, r]
+
+
+def _side_by_side(columns: list[np.ndarray], lo: int, hi: int, dtype) -> np.ndarray:
+    """Rows lo..hi of the columns as [row, column]."""
+    if not columns:
+        return np.zeros((hi - lo, 0), dtype=dtype)
+    by_column = np.stack([c[lo:hi] for c in columns]).astype(dtype, copy=False)
+    out = np.empty((hi - lo, len(columns)), dtype=by_column.dtype)
+    _transpose(by_column, out)
+    return out
+
+
+class KernelTable:
+    """A table's columns read out of Arrow once (value slots, validity, string offsets),
+    so each piece of rows only stacks its slices side by side for ``csv_rows``: pieces
+    format on threads with little of their time under the GIL.
+
+    ``prepare`` gives None when Arrow must write the table (a column of another type);
+    ``piece`` gives None when its rows need Arrow (a value the kernel cannot prove, a
+    string Arrow would quote)."""
+
+    def __init__(self, kinds: list[int], n: int) -> None:
+        self.kinds = np.array(kinds, dtype=np.int64)
+        self.cols = np.empty(len(kinds), dtype=np.int64)
+        self.n = n
+        self.values: dict[int, list[np.ndarray]] = {F32: [], F64: [], INT: []}
+        self.valid: dict[int, list[tuple[np.ndarray, int] | None]] = {F32: [], F64: [], INT: []}
+        self.strings: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.per_row = 1  # the longest text a row can have: cells, commas and the newline
+
+    @classmethod
+    def prepare(cls, table: pa.Table) -> KernelTable | None:
+        n = table.num_rows
+        kinds = [_kind(f.type) for f in table.schema]
+        if not n or any(k is None for k in kinds):
+            return None
+        self = cls(kinds, n)
+        for c, kind in enumerate(kinds):
+            col = table.column(c)  # one chunk as it is: combining copies even that
+            arr = col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+            if kind == STR:
+                self.cols[c] = len(self.strings)
+                wide = pa.types.is_large_string(arr.type)
+                bufs = arr.buffers()
+                offsets = np.frombuffer(bufs[1], dtype=np.int64 if wide else np.int32,
+                                        count=arr.offset + n + 1)[arr.offset:]
+                data = np.frombuffer(bufs[2], dtype=np.uint8, count=int(offsets[-1])) \
+                    if offsets[-1] > 0 else np.zeros(0, dtype=np.uint8)
+                self.strings.append((offsets, data, _bitmap(arr)))
+                self.per_row += _longest(offsets) + 1
+                continue
+            self.cols[c] = len(self.values[kind])
+            if kind == F32:
+                values = _slots(arr, np.uint32)
+            elif kind == F64:
+                values = _slots(arr, np.float64)
+            else:
+                values = _slots(arr, np.int64) if pa.types.is_int64(arr.type) \
+                    else pc.cast(arr, pa.int64()).fill_null(0).to_numpy()
+            self.values[kind].append(values)
+            self.valid[kind].append(_bitmap(arr))
+            self.per_row += CELL_BYTES[kind]
+        return self
+
+    def _validity(self, kind: int, lo: int, hi: int) -> np.ndarray:
+        ones = np.ones(hi - lo, dtype=bool)
+        return _side_by_side([ones if v is None else _valid_rows(v, lo, hi)
+                              for v in self.valid[kind]], 0, hi - lo, np.bool_)
+
+    def piece(self, lo: int, hi: int) -> memoryview | None:
+        """Rows lo..hi as CSV text (no header; Arrow's text, unquoted), or None."""
+        m = hi - lo
+        f32 = _side_by_side(self.values[F32], lo, hi, np.uint32)
+        f32_d = np.empty(f32.shape, dtype=np.int32)
+        f32_e = np.empty(f32.shape, dtype=np.int8)
+        f32_w = np.empty(f32.shape, dtype=np.int8)
+        f32_digits(f32.reshape(-1), f32_d.reshape(-1), f32_e.reshape(-1), f32_w.reshape(-1))
+        f64 = _side_by_side(self.values[F64], lo, hi, np.float64)
+        starts, ends, texts = [], [], []
+        text_len = 0
+        for offsets, data, valid in self.strings:
+            first, last = int(offsets[lo]), int(offsets[hi])
+            shift = text_len - first
+            starts.append(offsets[lo:hi] + shift)
+            ends.append(offsets[lo + 1:hi + 1] + shift if valid is None else
+                        np.where(_valid_rows(valid, lo, hi), offsets[lo + 1:hi + 1] + shift,
+                                 starts[-1]))
+            texts.append(data[first:last])
+            text_len += last - first
+        out = np.empty(self.per_row * m + SLACK, dtype=np.uint8)
+        used = csv_rows(self.kinds, self.cols, f32,
+                        self._validity(F32, lo, hi), f32_d, f32_e, f32_w,
+                        f64, f64.view(np.uint64),
+                        self._validity(F64, lo, hi),
+                        _side_by_side(self.values[INT], lo, hi, np.int64),
+                        self._validity(INT, lo, hi),
+                        _side_by_side(starts, 0, m, np.int64),
+                        _side_by_side(ends, 0, m, np.int64),
+                        np.concatenate(texts) if texts else np.zeros(0, dtype=np.uint8),
+                        m, out)
+        return None if used < 0 else memoryview(out)[:used]
 
 
 def piece_csv(table: pa.Table) -> memoryview | None:
     """The rows of ``table`` as CSV text (no header; Arrow's text, unquoted), or None when
-    Arrow must write them: a column of another type, a string with a comma, quote or line
-    break (Arrow quotes, or refuses), or a value this kernel cannot prove."""
-    n = table.num_rows
-    kinds = [_kind(f.type) for f in table.schema]
-    if not n or any(k is None for k in kinds):
-        return None
-    groups: dict[int, list] = {F32: [], F64: [], INT: [], STR: []}
-    cols = np.empty(len(kinds), dtype=np.int64)
-    per_row = 1  # the longest text a row can have: cells, commas and the newline
-    texts = []
-    text_len = 0
-    for c, kind in enumerate(kinds):
-        arr = table.column(c).combine_chunks()
-        cols[c] = len(groups[kind])
-        if kind == STR:
-            wide = pa.types.is_large_string(arr.type)
-            bufs = arr.buffers()
-            offsets = np.frombuffer(bufs[1], dtype=np.int64 if wide else np.int32,
-                                    count=arr.offset + n + 1)[arr.offset:].astype(np.int64)
-            first, last = int(offsets[0]), int(offsets[-1])
-            data = np.frombuffer(bufs[2], dtype=np.uint8, count=last)[first:] \
-                if last > first else np.zeros(0, dtype=np.uint8)
-            if np.isin(data, _STRUCTURAL).any():
-                return None
-            starts = offsets[:-1] + (text_len - first)
-            ends = np.where(_valid(arr), offsets[1:] + (text_len - first), starts)
-            groups[STR].append((starts, ends))
-            texts.append(data)
-            text_len += last - first
-            per_row += int((ends - starts).max()) + 1
-            continue
-        if kind == F32:
-            values = _slots(arr, np.uint32)
-        elif kind == F64:
-            values = _slots(arr, np.float64)
-        else:
-            values = _slots(arr, np.int64) if pa.types.is_int64(arr.type) \
-                else pc.cast(arr, pa.int64()).fill_null(0).to_numpy()
-        groups[kind].append((values, _valid(arr)))
-        per_row += CELL_BYTES[kind]
-    f32, f32_ok = _stack(groups[F32], np.uint32)
-    f32_d = np.empty(f32.shape, dtype=np.int32)
-    f32_e = np.empty(f32.shape, dtype=np.int8)
-    f32_w = np.empty(f32.shape, dtype=np.int8)
-    f32_digits(f32.reshape(-1), f32_d.reshape(-1), f32_e.reshape(-1), f32_w.reshape(-1))
-    f64, f64_ok = _stack(groups[F64], np.float64)
-    ints, ints_ok = _stack(groups[INT], np.int64)
-    str_start, str_end = _stack(groups[STR], np.int64)
-    text = np.concatenate(texts) if texts else np.zeros(0, dtype=np.uint8)
-    out = np.empty(per_row * n, dtype=np.uint8)
-    used = csv_rows(np.array(kinds, dtype=np.int64), cols, f32, f32_ok, f32_d, f32_e, f32_w,
-                    f64, f64.view(np.uint64), f64_ok, ints, ints_ok, str_start,
-                    str_end, text, n, out)
-    return None if used < 0 else memoryview(out)[:used]
+    Arrow must write them (see ``KernelTable``)."""
+    kernel = KernelTable.prepare(table)
+    return None if kernel is None else kernel.piece(0, kernel.n)

@@ -12,6 +12,7 @@ rows make float formatting the cost of a CSV export, so a big table's piece is w
 a compiled kernel that gives the same bytes in about half the time (``csvkernel``), and
 by Arrow where the kernel declines it (runs of repeated values formatted once:
 ``float_text``).
+A big table's file is written past the page cache (``directio``).
 ``export_all`` writes the samples table on a thread of its own while it does the other
 tables and the BIDS tree (``frame_writer``).
 """
@@ -28,6 +29,7 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +42,8 @@ import pyarrow.parquet as pq
 import batak
 from batak.analysis import tables as T
 from batak.analysis.bids import write_bids
-from batak.analysis.csvkernel import piece_csv
+from batak.analysis.csvkernel import KernelTable
+from batak.analysis.directio import DirectWriter
 from batak.analysis.files import umask
 from batak.analysis.load import StudyData, load_samples, load_study
 from batak.analysis.schema import (
@@ -210,13 +213,8 @@ def float_text(col: pa.Array | pa.ChunkedArray) -> pa.Array:
     return runs.take(pa.array(np.cumsum(head, dtype=np.int32) - 1))
 
 
-def _csv_piece(table: pa.Table, quoting: str, kernel: bool = False) -> pa.Buffer | memoryview:
-    """Some rows as CSV text: by the compiled kernel (``csvkernel``, the same text) when
-    asked and it can, else by Arrow's writer with float columns formatted run by run."""
-    if kernel and quoting == "none":
-        text = piece_csv(table)
-        if text is not None:
-            return text
+def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer:
+    """Some rows as CSV text by Arrow's writer, float columns formatted run by run."""
     for i, field in enumerate(table.schema):
         if pa.types.is_floating(field.type):
             table = table.set_column(i, field.name, float_text(table.column(i)))
@@ -226,23 +224,33 @@ def _csv_piece(table: pa.Table, quoting: str, kernel: bool = False) -> pa.Buffer
     return sink.getvalue()
 
 
+def _piece(table: pa.Table, kernel: KernelTable | None, lo: int,
+           quoting: str) -> pa.Buffer | memoryview:
+    """Rows lo.. (a piece) as CSV text: by the compiled kernel (the same text) when it can,
+    else by Arrow."""
+    hi = min(lo + CSV_CHUNK_ROWS, table.num_rows)
+    text = kernel.piece(lo, hi) if kernel is not None else None
+    return text if text is not None else _csv_piece(table.slice(lo, hi - lo), quoting)
+
+
 def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
     """Rows of ``table`` as CSV text, in pieces of ``CSV_CHUNK_ROWS`` formatted on worker
     threads (the kernel and Arrow's writer release the GIL), written in order. Tables of
-    ``CSV_KERNEL_ROWS`` or more go through the compiled kernel; a small one is quick in
-    Arrow and spares a one-off export the kernel's compilation."""
+    ``CSV_KERNEL_ROWS`` or more go through the compiled kernel, read out for it once; a
+    small one is quick in Arrow and spares a one-off export the kernel's compilation."""
     n = table.num_rows
-    kernel = n >= CSV_KERNEL_ROWS
-    pieces = (table.slice(lo, CSV_CHUNK_ROWS) for lo in range(0, n, CSV_CHUNK_ROWS))
+    kernel = KernelTable.prepare(table) if n >= CSV_KERNEL_ROWS and quoting == "none" \
+        else None
+    starts = range(0, n, CSV_CHUNK_ROWS)
     workers = min(os.cpu_count() or 1, 8)
     if workers < 2 or n < CSV_THREADED_ROWS:
-        for piece in pieces:
-            fh.write(_csv_piece(piece, quoting, kernel))
+        for lo in starts:
+            fh.write(_piece(table, kernel, lo, quoting))
         return
     with ThreadPoolExecutor(workers) as pool:
         pending: deque = deque()
-        for piece in pieces:
-            pending.append(pool.submit(_csv_piece, piece, quoting, kernel))
+        for lo in starts:
+            pending.append(pool.submit(_piece, table, kernel, lo, quoting))
             if len(pending) >= 2 * workers:
                 fh.write(pending.popleft().result())
         while pending:
@@ -275,13 +283,16 @@ def csv_writer(df: pd.DataFrame) -> Callable[[Path], None]:
         return by_pandas
     header = (",".join(cols) + "\n").encode("utf-8")
 
+    # a big table goes past the page cache: copying it in would take a formatting core
+    opener = DirectWriter if table.num_rows >= CSV_THREADED_ROWS else partial(open, mode="wb")
+
     def by_arrow(path: Path) -> None:
         try:
-            with open(path, "wb") as fh:
+            with opener(path) as fh:
                 fh.write(header)
                 _write_csv_body(table, fh, "none")
         except pa.ArrowInvalid:  # a cell holds a comma, quote or line break: quote those
-            with open(path, "wb") as fh:
+            with opener(path) as fh:
                 fh.write(header)
                 _write_csv_body(table, fh, "needed")
 

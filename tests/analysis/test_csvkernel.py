@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from batak.analysis.csvkernel import _shortest_f32, f32_digits, piece_csv
+from batak.analysis.csvkernel import KernelTable, _shortest_f32, f32_digits, piece_csv
 from batak.analysis.export import csv_arrow_table, write_csv
 from batak.analysis.tables import _text
 
@@ -112,13 +112,14 @@ def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path, monkeypatch):
     import batak.analysis.export as E
 
     written = []
+    piece = E.KernelTable.piece
 
-    def counting(table):
-        text = piece_csv(table)
+    def counting(self, lo, hi):
+        text = piece(self, lo, hi)
         written.append(text is not None)
         return text
 
-    monkeypatch.setattr(E, "piece_csv", counting)
+    monkeypatch.setattr(E.KernelTable, "piece", counting)
     rng = np.random.default_rng(5)
     n = 250_000  # above the threaded size: pieces on worker threads
     t = np.round(np.arange(n) * 0.005, 3)
@@ -135,6 +136,23 @@ def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path, monkeypatch):
     expected = b"subject,trial,t_s,x,ok\n" + arrow_text(csv_arrow_table(df))
     assert (tmp_path / "x.csv").read_bytes() == expected
     assert sorted(written) == [False] + [True] * (len(written) - 1)  # one piece for Arrow
+
+
+def test_any_rows_of_a_table_with_nulls_are_arrows_text():
+    """A piece may start at any row of a (sliced) table: validity bits and string offsets
+    are read from there."""
+    rng = np.random.default_rng(7)
+    n = 3_000
+    x = rng.standard_normal(n).astype(np.float32)
+    table = pa.table({
+        "s": pa.array(np.where(rng.random(n) < 0.2, None, rng.choice(["a", "bc", ""], n))),
+        "x": pa.array(x, mask=rng.random(n) < 0.3),
+        "t": pa.array(np.arange(n) * 0.25, mask=rng.random(n) < 0.1),
+        "k": pa.array(np.arange(n), mask=rng.random(n) < 0.1),
+    }).slice(13, n - 20)
+    kernel = KernelTable.prepare(table)
+    for lo, hi in [(0, 1), (1, 9), (5, 700), (699, 2_900), (0, table.num_rows)]:
+        assert bytes(kernel.piece(lo, hi)) == arrow_text(table.slice(lo, hi - lo))
 
 
 def test_labels_spread_over_runs_of_codes():
