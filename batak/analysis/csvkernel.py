@@ -453,12 +453,13 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     """The rows as CSV text into ``out``; returns the bytes written, or -1 if a value
     needs Arrow. Column c is ``kinds[c]`` (F32, F64, INT, STR), column ``cols[c]`` of
     that kind's 2-D arrays ([row, column]: a row's cells side by side): float32 as their
-    bits with their ``f32_digits`` (width 0: for the scalar search), float64 as values
-    and bits, ``*_ok`` validity (False: an empty cell), strings
+    bits, float64 as values and bits, ``*_ok`` validity (False: an empty cell), strings
     ``str_data[str_start:str_end]`` (-1 for one with a comma, quote or line break, which
-    Arrow quotes or refuses). A float with the bits of the one above it copies
-    that one's text."""
+    Arrow quotes or refuses). A float with the bits of the one above it copies that
+    one's text; the float32 values formatted are, in row order, the ones ``_to_format``
+    picked, with their ``f32_digits`` (width 0: for the scalar search)."""
     n_cols = len(kinds)
+    k = 0  # the next float32 value's digits
     prev_bits = np.zeros(n_cols, dtype=np.uint64)
     prev_start = np.zeros(n_cols, dtype=np.int64)
     prev_end = np.full(n_cols, -1, dtype=np.int64)  # -1: no text above to copy
@@ -497,12 +498,14 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
                     pos = _put_f64(f64[r, j], out, pos)
                     if pos < 0:
                         return -1
-                elif f32_width[r, j]:
-                    pos = _put_decimal((f32[r, j] >> 31) == 1, np.int64(f32_digits_[r, j]),
-                                       np.int64(f32_exp[r, j]), np.int64(f32_width[r, j]),
-                                       out, pos)
                 else:
-                    pos = _put_f32(f32[r, j], out, pos)
+                    if f32_width[k]:
+                        pos = _put_decimal((f32[r, j] >> 31) == 1, np.int64(f32_digits_[k]),
+                                           np.int64(f32_exp[k]), np.int64(f32_width[k]),
+                                           out, pos)
+                    else:
+                        pos = _put_f32(f32[r, j], out, pos)
+                    k += 1
                 prev_bits[c] = bits
             prev_start[c] = start
             prev_end[c] = pos
@@ -515,21 +518,11 @@ CELL_BYTES = {F32: 16, F64: 25, INT: 21}  # the longest text of a value, with it
 SLACK = 32  # bytes past the longest text: word stores write up to 16 beyond a cell
 
 
-def _bitmap(arr: pa.Array) -> tuple[np.ndarray, int] | None:
-    """An array's validity bitmap and its first bit, as Arrow holds it (None: no nulls)."""
+def _bitmap(arr: pa.Array) -> tuple[np.ndarray, int]:
+    """An array's validity bitmap and its first bit, as Arrow holds it (empty: no nulls)."""
     if arr.null_count == 0:
-        return None
-    bits = arr.buffers()[0]
-    return np.frombuffer(bits, dtype=np.uint8), arr.offset
-
-
-def _valid_rows(bitmap: tuple[np.ndarray, int], lo: int, hi: int) -> np.ndarray:
-    """Rows lo..hi of a validity bitmap as booleans."""
-    bits, first = bitmap
-    a, b = first + lo, first + hi
-    skip = a % 8
-    return np.unpackbits(bits[a // 8:(b + 7) // 8], bitorder="little")[skip:skip + hi - lo] \
-        .view(np.bool_)
+        return _frozen(np.zeros(0, dtype=np.uint8)), 0
+    return _frozen(np.frombuffer(arr.buffers()[0], dtype=np.uint8)), arr.offset
 
 
 def _slots(arr: pa.Array, dtype) -> np.ndarray:
@@ -558,32 +551,104 @@ def _longest(offsets) -> int:
     return int(most)
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only view: the compiled code takes a kind's columns as one tuple type, and
+    most of them are Arrow's read-only buffers."""
+    a = a.view()
+    a.flags.writeable = False
+    return a
+
+
 @jit
-def _transpose(src, dst) -> None:
-    """dst[r, j] = src[j, r], a block of rows at a time (numpy's strided copy is a cache
-    miss a value)."""
-    n_cols, n_rows = src.shape
-    for b in range(0, n_rows, 64):
-        e = min(b + 64, n_rows)
+def _gather(columns, bitmaps, first_bits, lo, values, ok) -> None:
+    """Rows lo.. of the columns (a tuple of arrays) side by side, values[r, j], with
+    ok[r, j] from the columns' validity bitmaps (empty: no nulls); a block of rows at a
+    time, so the writes stay in cache. Only the first ``values.shape[1]`` columns are
+    read (a kind with none has a dummy)."""
+    m, n_cols = values.shape
+    for b in range(0, m, 64):
+        e = min(b + 64, m)
         for j in range(n_cols):
+            col = columns[j]
+            bits = bitmaps[j]
             for r in range(b, e):
-                dst[r, j] = src[j, r]
+                values[r, j] = col[lo + r]
+            if len(bits) == 0:
+                for r in range(b, e):
+                    ok[r, j] = True
+            else:
+                first = first_bits[j] + lo
+                for r in range(b, e):
+                    i = first + r
+                    ok[r, j] = ((bits[i >> 3] >> (i & 7)) & 1) == 1
 
 
-def _side_by_side(columns: list[np.ndarray], lo: int, hi: int, dtype) -> np.ndarray:
-    """Rows lo..hi of the columns as [row, column]."""
-    if not columns:
-        return np.zeros((hi - lo, 0), dtype=dtype)
-    by_column = np.stack([c[lo:hi] for c in columns]).astype(dtype, copy=False)
-    out = np.empty((hi - lo, len(columns)), dtype=by_column.dtype)
-    _transpose(by_column, out)
-    return out
+@jit
+def _to_format(f32, ok, todo) -> int:
+    """The float32 values ``csv_rows`` formats rather than copies (present, and not the
+    bits of the one above), in row order, into ``todo``; returns how many."""
+    n = 0
+    m, n_cols = f32.shape
+    for r in range(m):
+        for j in range(n_cols):
+            if ok[r, j] and not (r > 0 and ok[r - 1, j] and f32[r, j] == f32[r - 1, j]):
+                todo[n] = f32[r, j]
+                n += 1
+    return n
+
+
+@jit
+def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f64_bitmaps,
+               f64_first, n_f64, int_cols, int_bitmaps, int_first, n_int, str_offsets,
+               str_data, str_bitmaps, str_first, n_str, lo, hi, out) -> int:
+    """Rows lo..hi of a table (its columns by kind as tuples: see ``KernelTable``) as CSV
+    text into ``out``, in one call: gathered side by side, the float32 digits made for the
+    values formatted, then ``csv_rows``."""
+    m = hi - lo
+    f32 = np.empty((m, n_f32), dtype=np.uint32)
+    f32_ok = np.empty((m, n_f32), dtype=np.bool_)
+    _gather(f32_cols, f32_bitmaps, f32_first, lo, f32, f32_ok)
+    todo = np.empty(m * n_f32, dtype=np.uint32)
+    n = _to_format(f32, f32_ok, todo)
+    digits = np.empty(n, dtype=np.int32)
+    exponent = np.empty(n, dtype=np.int8)
+    width = np.empty(n, dtype=np.int8)
+    f32_digits(todo[:n], digits, exponent, width)
+    f64 = np.empty((m, n_f64), dtype=np.float64)
+    f64_ok = np.empty((m, n_f64), dtype=np.bool_)
+    _gather(f64_cols, f64_bitmaps, f64_first, lo, f64, f64_ok)
+    ints = np.empty((m, n_int), dtype=np.int64)
+    ints_ok = np.empty((m, n_int), dtype=np.bool_)
+    _gather(int_cols, int_bitmaps, int_first, lo, ints, ints_ok)
+    str_start = np.empty((m, n_str), dtype=np.int64)
+    str_end = np.empty((m, n_str), dtype=np.int64)
+    text_len = 0
+    for j in range(n_str):
+        offsets = str_offsets[j]
+        text_len += offsets[hi] - offsets[lo]
+    text = np.empty(text_len, dtype=np.uint8)
+    at = 0
+    for j in range(n_str):
+        offsets = str_offsets[j]
+        data = str_data[j]
+        bits = str_bitmaps[j]
+        first = str_first[j] + lo
+        base = offsets[lo]
+        for i in range(base, offsets[hi]):
+            text[at + i - base] = data[i]
+        for r in range(m):
+            str_start[r, j] = at + offsets[lo + r] - base
+            valid = len(bits) == 0 or ((bits[(first + r) >> 3] >> ((first + r) & 7)) & 1) == 1
+            str_end[r, j] = at + offsets[lo + r + 1] - base if valid else str_start[r, j]
+        at += offsets[hi] - base
+    return csv_rows(kinds, cols, f32, f32_ok, digits, exponent, width, f64, f64.view(np.uint64),
+                    f64_ok, ints, ints_ok, str_start, str_end, text, m, out)
 
 
 class KernelTable:
-    """A table's columns read out of Arrow once (value slots, validity, string offsets),
-    so each piece of rows only stacks its slices side by side for ``csv_rows``: pieces
-    format on threads with little of their time under the GIL.
+    """A table's columns read out of Arrow once (value slots, validity bitmaps, string
+    offsets and bytes, no copies), so a piece of rows is one compiled call
+    (``piece_text``) that holds no GIL: pieces format on threads in parallel.
 
     ``prepare`` gives None when Arrow must write the table (a column of another type);
     ``piece`` gives None when its rows need Arrow (a value the kernel cannot prove, a
@@ -593,10 +658,9 @@ class KernelTable:
         self.kinds = np.array(kinds, dtype=np.int64)
         self.cols = np.empty(len(kinds), dtype=np.int64)
         self.n = n
-        self.values: dict[int, list[np.ndarray]] = {F32: [], F64: [], INT: []}
-        self.valid: dict[int, list[tuple[np.ndarray, int] | None]] = {F32: [], F64: [], INT: []}
-        self.strings: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.per_row = 1  # the longest text a row can have: cells, commas and the newline
+        self._columns: dict[int, list] = {F32: [], F64: [], INT: [], STR: []}
+        self._args: tuple = ()
 
     @classmethod
     def prepare(cls, table: pa.Table) -> KernelTable | None:
@@ -605,21 +669,22 @@ class KernelTable:
         if not n or any(k is None for k in kinds):
             return None
         self = cls(kinds, n)
+        columns = self._columns
         for c, kind in enumerate(kinds):
             col = table.column(c)  # one chunk as it is: combining copies even that
             arr = col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+            self.cols[c] = len(columns[kind])
             if kind == STR:
-                self.cols[c] = len(self.strings)
                 wide = pa.types.is_large_string(arr.type)
                 bufs = arr.buffers()
                 offsets = np.frombuffer(bufs[1], dtype=np.int64 if wide else np.int32,
                                         count=arr.offset + n + 1)[arr.offset:]
                 data = np.frombuffer(bufs[2], dtype=np.uint8, count=int(offsets[-1])) \
                     if offsets[-1] > 0 else np.zeros(0, dtype=np.uint8)
-                self.strings.append((offsets, data, _bitmap(arr)))
+                columns[STR].append((_frozen(offsets.astype(np.int64, copy=False)),
+                                     _frozen(data), *_bitmap(arr)))
                 self.per_row += _longest(offsets) + 1
                 continue
-            self.cols[c] = len(self.values[kind])
             if kind == F32:
                 values = _slots(arr, np.uint32)
             elif kind == F64:
@@ -627,47 +692,25 @@ class KernelTable:
             else:
                 values = _slots(arr, np.int64) if pa.types.is_int64(arr.type) \
                     else pc.cast(arr, pa.int64()).fill_null(0).to_numpy()
-            self.values[kind].append(values)
-            self.valid[kind].append(_bitmap(arr))
+            columns[kind].append((_frozen(values), *_bitmap(arr)))
             self.per_row += CELL_BYTES[kind]
+        args = []
+        for kind, dtype in ((F32, np.uint32), (F64, np.float64), (INT, np.int64)):
+            cols = columns[kind] or [(_frozen(np.zeros(0, dtype=dtype)), *_bitmap(pa.array([])))]
+            args += [tuple(v for v, _, _ in cols), tuple(b for _, b, _ in cols),
+                     np.array([f for _, _, f in cols], dtype=np.int64), len(columns[kind])]
+        text = columns[STR] or [(_frozen(np.zeros(1, dtype=np.int64)),
+                                 _frozen(np.zeros(0, dtype=np.uint8)), *_bitmap(pa.array([])))]
+        args += [tuple(o for o, _, _, _ in text), tuple(d for _, d, _, _ in text),
+                 tuple(b for _, _, b, _ in text),
+                 np.array([f for _, _, _, f in text], dtype=np.int64), len(columns[STR])]
+        self._args = tuple(args)
         return self
-
-    def _validity(self, kind: int, lo: int, hi: int) -> np.ndarray:
-        ones = np.ones(hi - lo, dtype=bool)
-        return _side_by_side([ones if v is None else _valid_rows(v, lo, hi)
-                              for v in self.valid[kind]], 0, hi - lo, np.bool_)
 
     def piece(self, lo: int, hi: int) -> memoryview | None:
         """Rows lo..hi as CSV text (no header; Arrow's text, unquoted), or None."""
-        m = hi - lo
-        f32 = _side_by_side(self.values[F32], lo, hi, np.uint32)
-        f32_d = np.empty(f32.shape, dtype=np.int32)
-        f32_e = np.empty(f32.shape, dtype=np.int8)
-        f32_w = np.empty(f32.shape, dtype=np.int8)
-        f32_digits(f32.reshape(-1), f32_d.reshape(-1), f32_e.reshape(-1), f32_w.reshape(-1))
-        f64 = _side_by_side(self.values[F64], lo, hi, np.float64)
-        starts, ends, texts = [], [], []
-        text_len = 0
-        for offsets, data, valid in self.strings:
-            first, last = int(offsets[lo]), int(offsets[hi])
-            shift = text_len - first
-            starts.append(offsets[lo:hi] + shift)
-            ends.append(offsets[lo + 1:hi + 1] + shift if valid is None else
-                        np.where(_valid_rows(valid, lo, hi), offsets[lo + 1:hi + 1] + shift,
-                                 starts[-1]))
-            texts.append(data[first:last])
-            text_len += last - first
-        out = np.empty(self.per_row * m + SLACK, dtype=np.uint8)
-        used = csv_rows(self.kinds, self.cols, f32,
-                        self._validity(F32, lo, hi), f32_d, f32_e, f32_w,
-                        f64, f64.view(np.uint64),
-                        self._validity(F64, lo, hi),
-                        _side_by_side(self.values[INT], lo, hi, np.int64),
-                        self._validity(INT, lo, hi),
-                        _side_by_side(starts, 0, m, np.int64),
-                        _side_by_side(ends, 0, m, np.int64),
-                        np.concatenate(texts) if texts else np.zeros(0, dtype=np.uint8),
-                        m, out)
+        out = np.empty(self.per_row * (hi - lo) + SLACK, dtype=np.uint8)
+        used = piece_text(self.kinds, self.cols, *self._args, lo, hi, out)
         return None if used < 0 else memoryview(out)[:used]
 
 
