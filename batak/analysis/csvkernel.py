@@ -418,10 +418,12 @@ def _exact_candidate(sig: int, s: int, k: int, even: bool) -> tuple[int, bool]:
 @jit
 def f32_digits(bits, digits, exponent, width) -> None:
     """For each float32 (by its bits): its shortest digits, ``digits * 10**exponent``
-    with ``width`` of them; width 0 where the scalar search must do it (a value outside
-    2**-27..2**23, a power of two, a special, or fewer digits than p_safe - 1).
-    Branch-free integer arithmetic, each value independent of the last: the compiler
-    vectorises the loop."""
+    with ``width`` of them; width -1 where the digits carry trailing zeros to strip (a
+    value shorter than p_safe - 1 digits: rounded to p_safe - 2 digits it is its
+    shortest decimal, padded, as decimals that far apart leave only one within half an
+    ulp); width 0 where the scalar search must do it (a value outside 2**-27..2**23, a
+    power of two, a special). Branch-free integer arithmetic, each value independent of
+    the last: the compiler vectorises the loop."""
     for i in range(len(bits)):
         b = np.int64(bits[i]) & 0x7FFFFFFF
         field = b >> 23
@@ -435,16 +437,16 @@ def f32_digits(bits, digits, exponent, width) -> None:
         even = (sig & 1) == 0
         d0, ok0 = _exact_candidate(sig, s, min(max(k, 0), 11), even)
         d1, ok1 = _exact_candidate(sig, s, min(max(k - 1, 0), 11), even)
-        _, ok2 = _exact_candidate(sig, s, min(max(k - 2, 0), 11), even)
+        d2, ok2 = _exact_candidate(sig, s, min(max(k - 2, 0), 11), even)
         fast = (field >= VECTOR_FIELDS[0]) & (field <= VECTOR_FIELDS[1]) & (frac != 0) & \
-            (k >= 2) & (k <= 11) & ok0 & ~ok2
+            (k >= 2) & (k <= 11) & ok0
         d = d1 if ok1 else d0
         p = p_safe - 1 if ok1 else p_safe
         q = 1 - k if ok1 else -k
         over = d == POW10_I[p]  # rounded up to 10**p: one digit
-        digits[i] = 1 if over else d
-        exponent[i] = q + p if over else q
-        width[i] = 0 if not fast else 1 if over else p
+        digits[i] = d2 if ok2 else 1 if over else d
+        exponent[i] = 2 - k if ok2 else q + p if over else q
+        width[i] = 0 if not fast else -1 if ok2 else 1 if over else p
 
 
 @jit
@@ -499,12 +501,14 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
                     if pos < 0:
                         return -1
                 else:
-                    if f32_width[k]:
-                        pos = _put_decimal((f32[r, j] >> 31) == 1, np.int64(f32_digits_[k]),
-                                           np.int64(f32_exp[k]), np.int64(f32_width[k]),
-                                           out, pos)
-                    else:
+                    w = f32_width[k]
+                    if w == 0:
                         pos = _put_f32(f32[r, j], out, pos)
+                    else:
+                        d, q, nd = np.int64(f32_digits_[k]), np.int64(f32_exp[k]), np.int64(w)
+                        if w < 0:
+                            d, q, nd = _normalised(d, q)
+                        pos = _put_decimal((f32[r, j] >> 31) == 1, d, q, nd, out, pos)
                     k += 1
                 prev_bits[c] = bits
             prev_start[c] = start

@@ -107,6 +107,7 @@ class DirectWriter:
         self.direct = False
 
     def close(self) -> None:
+        """Write what is buffered and close (once; later calls do nothing)."""
         if self._fd < 0:
             return
         try:
@@ -122,16 +123,22 @@ class DirectWriter:
                 self._fill = 0
             self._drain()
         finally:
-            os.close(self._fd)
-            self._fd = -1
-            self._view.release()
-            self._buf.close()
+            self._release()
+
+    def _release(self) -> None:
+        os.close(self._fd)
+        self._fd = -1
+        self._view.release()
+        self._buf.close()
 
     def __enter__(self) -> DirectWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        elif self._fd >= 0:  # the file is being given up: no tail to write, no new error
+            self._release()
 
 
 __all__ = ["BLOCK", "DirectWriter"]

@@ -175,3 +175,24 @@ def test_the_vectorised_digits_are_the_scalar_searchs_and_cover_logged_values():
     assert len(done) > 0.9 * len(bits)  # the fast path is the one logged values take
     for i in done[::7]:
         assert (digits[i], exponent[i], width[i]) == _shortest_f32(int(bits[i]) & 0x7FFFFFFF)
+
+
+def test_short_values_get_their_digits_padded_from_the_vectorised_loop():
+    """A value of few digits (a pose at rest: 0.35, -0.27225) is its rounding to
+    p_safe - 2 digits with the zeros stripped: the scalar search's digits."""
+    rng = np.random.default_rng(12)
+    short = [round(float(v), int(k)) for v, k in
+             zip(rng.standard_normal(50_000), rng.integers(1, 7, 50_000), strict=True)]
+    values = np.concatenate([short, [0.35, -0.45, 0.21175, -0.27225, 1e-4, 123.5, 1e6]])
+    bits = values.astype(np.float32).view(np.uint32)
+    digits = np.empty(len(bits), dtype=np.int32)
+    exponent = np.empty(len(bits), dtype=np.int8)
+    width = np.empty(len(bits), dtype=np.int8)
+    f32_digits(bits, digits, exponent, width)
+    padded = np.flatnonzero(width < 0)
+    assert len(padded) > 0.5 * len(bits)
+    for i in padded:
+        d, q = int(digits[i]), int(exponent[i])
+        while d % 10 == 0:
+            d, q = d // 10, q + 1
+        assert (d, q, len(str(d))) == _shortest_f32(int(bits[i]) & 0x7FFFFFFF)

@@ -85,3 +85,13 @@ def test_past_the_page_cache_where_the_file_system_allows(tmp_path):
     assert path.read_bytes() == b"y" * 20_000
     if not still_direct:
         pytest.skip("this file system refuses O_DIRECT")
+
+
+def test_an_error_inside_leaves_the_buffer_unwritten(tmp_path):
+    """Leaving on an error closes the file without writing the buffered tail (the export
+    around it deletes the file), and the error is the one raised inside."""
+    path = tmp_path / "out.bin"
+    with pytest.raises(KeyError), DirectWriter(path) as fh:
+        fh.write(b"z" * 100)
+        raise KeyError("inside")
+    assert path.read_bytes() == b""
