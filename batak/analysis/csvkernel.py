@@ -456,8 +456,8 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     needs Arrow. Column c is ``kinds[c]`` (F32, F64, INT, STR), column ``cols[c]`` of
     that kind's 2-D arrays ([row, column]: a row's cells side by side): float32 as their
     bits, float64 as values and bits, ``*_ok`` validity (False: an empty cell), strings
-    ``str_data[str_start:str_end]`` (-1 for one with a comma, quote or line break, which
-    Arrow quotes or refuses). A float with the bits of the one above it copies that
+    ``str_data[str_start:str_end]`` (checked for commas, quotes and line breaks before).
+    A float with the bits of the one above it copies that
     one's text; the float32 values formatted are, in row order, the ones ``_to_format``
     picked, with their ``f32_digits`` (width 0: for the scalar search)."""
     n_cols = len(kinds)
@@ -477,13 +477,12 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
                 if ints_ok[r, j]:
                     pos = _put_int(ints[r, j], out, pos)
                 continue
-            if kind == STR:
-                for i in range(str_start[r, j], str_end[r, j]):
-                    ch = str_data[i]
-                    if STRUCTURAL[ch]:
-                        return -1
-                    out[pos] = ch
-                    pos += 1
+            if kind == STR:  # a word at a time (str_data has 8 bytes of slack)
+                a = str_start[r, j]
+                b = str_end[r, j]
+                for i in range(a, b, 8):
+                    store8(out, pos + i - a, load8(str_data, i))
+                pos += b - a
                 continue
             if not (f32_ok[r, j] if kind == F32 else f64_ok[r, j]):
                 prev_end[c] = -1
@@ -630,7 +629,7 @@ def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f
     for j in range(n_str):
         offsets = str_offsets[j]
         text_len += offsets[hi] - offsets[lo]
-    text = np.empty(text_len, dtype=np.uint8)
+    text = np.empty(text_len + 8, dtype=np.uint8)  # slack for word copies
     at = 0
     for j in range(n_str):
         offsets = str_offsets[j]
@@ -639,7 +638,10 @@ def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f
         first = str_first[j] + lo
         base = offsets[lo]
         for i in range(base, offsets[hi]):
-            text[at + i - base] = data[i]
+            ch = data[i]
+            if STRUCTURAL[ch]:  # Arrow quotes it, or refuses
+                return -1
+            text[at + i - base] = ch
         for r in range(m):
             str_start[r, j] = at + offsets[lo + r] - base
             valid = len(bits) == 0 or ((bits[(first + r) >> 3] >> ((first + r) & 7)) & 1) == 1
