@@ -21,7 +21,7 @@ import numba
 
 _PACKAGE = Path(__file__).resolve().parent
 SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py", "analysis/csvkernel.py",
-           "analysis/words.py")
+           "analysis/shortest.py", "analysis/words.py")
 """Every module with compiled functions, or whose names they compile in."""
 
 

@@ -12,8 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from batak.analysis.csvkernel import KernelTable, _shortest_f32, f32_digits, piece_csv
+from batak.analysis.csvkernel import KernelTable, piece_csv
 from batak.analysis.export import csv_arrow_table, write_csv
+from batak.analysis.shortest import f32_digits, shortest_f32
 from batak.analysis.tables import _text
 
 
@@ -174,7 +175,7 @@ def test_the_vectorised_digits_are_the_scalar_searchs_and_cover_logged_values():
     done = np.flatnonzero(width > 0)
     assert len(done) > 0.9 * len(bits)  # the fast path is the one logged values take
     for i in done[::7]:
-        assert (digits[i], exponent[i], width[i]) == _shortest_f32(int(bits[i]) & 0x7FFFFFFF)
+        assert (digits[i], exponent[i], width[i]) == shortest_f32(int(bits[i]) & 0x7FFFFFFF)
 
 
 def test_short_values_get_their_digits_padded_from_the_vectorised_loop():
@@ -195,4 +196,4 @@ def test_short_values_get_their_digits_padded_from_the_vectorised_loop():
         d, q = int(digits[i]), int(exponent[i])
         while d % 10 == 0:
             d, q = d // 10, q + 1
-        assert (d, q, len(str(d))) == _shortest_f32(int(bits[i]) & 0x7FFFFFFF)
+        assert (d, q, len(str(d))) == shortest_f32(int(bits[i]) & 0x7FFFFFFF)
