@@ -46,13 +46,22 @@ def label(text: str) -> str:
 
 def events_frame(hits: pd.DataFrame) -> pd.DataFrame:
     """BIDS events for the hits of one session (all tests), onsets from its first board event."""
+    return session_events(hits).drop(columns="session_id")
+
+
+def session_events(hits: pd.DataFrame) -> pd.DataFrame:
+    """``events_frame`` of every session in ``hits`` at once, with a ``session_id`` column:
+    sorted by session, then as ``events_frame`` sorts (one pass instead of one per session,
+    the same values: per-session onsets and per-trial carries are keyed by the session)."""
+    sessions = hits["session_id"]
     board = hits["board_us"].astype("Float64")
     onset_b = hits["onset_board_us"].astype("Float64")
-    t0 = float(np.nanmin(pd.concat([board, onset_b]).astype(float).to_numpy()))
+    first = np.fmin(board.astype(float).to_numpy(), onset_b.astype(float).to_numpy())
+    t0 = pd.Series(first, index=hits.index).groupby(sessions).transform("min")
     # When the target became due in Seq: the previous valid strike of the same trial.
     valid_b = board.where(hits["valid"].fillna(False).astype(bool))
     # (per trial: the last valid strike before each row = shift by one, then carry forward)
-    keys = [hits["part"], hits["test"], hits["trial"]]
+    keys = [sessions, hits["part"], hits["test"], hits["trial"]]
     prev = valid_b.groupby(keys).shift(1).groupby(keys).ffill()
     due = onset_b.fillna(prev.where(hits["test"] == "Seq")).fillna(board)
     rt = hits["rt_ms"].astype(float) / 1000
@@ -65,14 +74,61 @@ def events_frame(hits: pd.DataFrame) -> pd.DataFrame:
         "test": hits["test"], "mapping": hits["mapping"], "part": hits["part"],
         "trial": hits["trial"], "hit": hits["hit"], "target": hits["target"],
         "source": hits["source"], "delay": hits["delay_ms"] / 1000,
+        "session_id": sessions,
     })
-    return out[out["onset"].notna()].sort_values(["onset", "part", "trial", "hit"],
+    return out[out["onset"].notna()].sort_values(["session_id", "onset", "part", "trial", "hit"],
                                                  kind="stable").reset_index(drop=True)
 
 
+FIXED6 = ("onset", "duration", "response_time", "delay")  # seconds, to the microsecond
+_NEEDS_QUOTES = re.compile('[\t"\n\r]')
+
+
 def write_tsv(df: pd.DataFrame, path: Path) -> None:
+    """A BIDS TSV: n/a for a missing value, seconds with six decimals; lines joined here, by
+    pandas when a cell needs quoting."""
+    lines = tsv_lines(df)
+    if lines is None:
+        _write_tsv_pandas(df, path)
+    else:
+        _write_lines(tsv_header(df), lines, path)
+
+
+def tsv_header(df: pd.DataFrame) -> str:
+    return "\t".join(str(c) for c in df.columns)
+
+
+def tsv_lines(df: pd.DataFrame) -> list[str] | None:
+    """Each row as the line pandas' ``to_csv`` writes for it (cells as ``write_tsv`` turns
+    them into text), joined here, or None when a cell or name would need quotes (then only
+    pandas' writer gives the same text)."""
+    if len(df.columns) < 2 or any(_NEEDS_QUOTES.search(str(c)) for c in df.columns):
+        return None
+    cells = [_cells(df[c], c in FIXED6) for c in df.columns]
+    if any(_NEEDS_QUOTES.search("".join(col)) for col in cells):
+        return None
+    return ["\t".join(row) for row in zip(*cells, strict=True)]
+
+
+def _cells(col: pd.Series, fixed6: bool) -> list[str]:
+    """One column's cell text: n/a for a missing value, seconds with six decimals, else
+    ``str`` of the value (what the csv module writes of an object cell)."""
+    if fixed6:
+        text = list(map("{:.6f}".format, col.to_numpy(dtype=float, na_value=np.nan).tolist()))
+    else:
+        text = list(map(str, col.to_numpy(dtype=object, na_value=None).tolist()))
+    for i in np.flatnonzero(col.isna().to_numpy(dtype=bool)).tolist():
+        text[i] = NA
+    return text
+
+
+def _write_lines(header: str, lines: list[str], path: Path) -> None:
+    path.write_bytes(("\n".join([header, *lines]) + "\n").encode("utf-8"))
+
+
+def _write_tsv_pandas(df: pd.DataFrame, path: Path) -> None:
     text = df.astype(object).where(df.notna(), NA)
-    for col in ("onset", "duration", "response_time", "delay"):
+    for col in FIXED6:
         if col in text:
             text[col] = [v if v == NA else f"{float(v):.6f}" for v in text[col]]
     text.to_csv(path, sep="\t", index=False, lineterminator="\n")
@@ -125,23 +181,43 @@ def _write_tree(data: StudyData, root: Path, hits: pd.DataFrame | None = None) -
         c: {"Description": d, "Units": "m"} for c, d in
         (("upper_arm_m", "upper-arm length"), ("forearm_m", "forearm length to the fist"),
          ("arm_length_m", "arm length L = upper arm + forearm"))}, indent=2) + "\n")
-    hits = hits_table(data) if hits is None else hits
+    _write_events(data, root, hits_table(data) if hits is None else hits)
+
+
+def _write_events(data: StudyData, root: Path, hits: pd.DataFrame) -> None:
+    """Every session's events files and sidecars: the events of all sessions built and
+    turned into lines at once, each file then its rows' lines."""
+    events = session_events(hits)
+    files = events.drop(columns=["test", "session_id"])
+    lines, header = tsv_lines(files), tsv_header(files)
+    rows = events.groupby(["session_id", "test"], sort=True).indices
+    sidecars: dict[str, str] = {}
+    with_hits = set(hits["session_id"].dropna())
     sessions = data.sessions.sort_values("started_at")
     for (subject, section), ses in sessions.groupby(["subject", "section"], sort=True):
         for run, sid in enumerate(ses["session_id"], start=1):
-            h = hits[hits["session_id"] == sid]
-            if not len(h):
+            if sid not in with_hits:
                 continue
-            events = events_frame(h)
             beh = root / f"sub-{label(subject)}" / f"ses-{label(section)}" / "beh"
             beh.mkdir(parents=True, exist_ok=True)
             run_part = f"_run-{run}" if len(ses) > 1 else ""
-            for test, e in events.groupby("test", sort=True):
+            for test in sorted(t for s, t in rows if s == sid):
                 stem = f"sub-{label(subject)}_ses-{label(section)}_task-{label(test)}{run_part}"
-                write_tsv(e.drop(columns="test"), beh / f"{stem}_events.tsv")
-                side = events_sidecar(data, test)
-                side.pop("test")
-                (beh / f"{stem}_events.json").write_text(json.dumps(side, indent=2) + "\n")
+                at = rows[(sid, test)]
+                if lines is None:
+                    _write_tsv_pandas(files.iloc[at], beh / f"{stem}_events.tsv")
+                else:
+                    _write_lines(header, [lines[i] for i in at], beh / f"{stem}_events.tsv")
+                if test not in sidecars:
+                    sidecars[test] = json.dumps(_events_sidecar_of(data, test), indent=2) + "\n"
+                (beh / f"{stem}_events.json").write_text(sidecars[test])
+
+
+def _events_sidecar_of(data: StudyData, test: str) -> dict:
+    """The sidecar of one test's events file (the file has no test column)."""
+    side = events_sidecar(data, test)
+    side.pop("test")
+    return side
 
 
 def write_bids(data: StudyData, out_dir: Path, hits: pd.DataFrame | None = None) -> Path:

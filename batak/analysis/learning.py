@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import optimize
@@ -88,6 +89,46 @@ def _linear_part(g: np.ndarray, y: np.ndarray, b_max: float):
     return best_a, best_b, best_rss
 
 
+_DOT = "...i,...i->..."
+
+
+def _linear_at(g: np.ndarray, y: np.ndarray, b_max: float) -> tuple[float, float, float]:
+    """``_linear_part`` for one rate (``g`` 1-D): the same floating-point steps in the same
+    order, on Python floats where it has 0-d arrays, so the same bits at a fraction of the
+    cost (the bounded search calls it about 14 times a fit). The four candidates' residuals
+    are one (4, n) array, each row reduced as a 1-D one is."""
+    n = y.shape[-1]
+    gm = float(np.add.reduce(g)) / n  # g.mean(): the pairwise sum, then / n
+    ym = float(np.add.reduce(y)) / n
+    gc = g - gm
+    sgg = float(np.einsum(_DOT, gc, gc))
+    sgy = float(gc @ (y - ym))
+    b0 = 0.0 if sgg <= 1e-12 * n else sgy / sgg
+    gg = float(np.einsum(_DOT, g, g))
+    a = [ym - b0 * gm, 0.0, _maximum(0.0, ym - b_max * gm), _maximum(0.0, ym + b_max * gm)]
+    b = [b0, _clip(float(g @ y) / _maximum(gg, 1e-300), -b_max, b_max), b_max, -b_max]
+    resid = y - np.array(a)[:, None] - np.array(b)[:, None] * g
+    best = None
+    for ai, bi, rss in zip(a, b, np.einsum(_DOT, resid, resid).tolist(), strict=True):
+        rss = rss if ai >= 0 and abs(bi) <= b_max else math.inf  # outside the box
+        if best is None or rss < best[2]:
+            best = (ai, bi, rss)
+    return best
+
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` on floats: NaN wins, and so does ``b`` a tie (-0.0 against 0.0)."""
+    return a if a > b or math.isnan(a) else b
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` on floats: NaN stays NaN."""
+    if math.isnan(x):
+        return x
+    x = x if x >= lo else lo
+    return x if x <= hi else hi
+
+
 def _fit_model(name: str, k: np.ndarray, y: np.ndarray, b_max: float):
     """Least squares of a + b g_rate(k) over the bounded (a, b, rate) box, by variable projection.
 
@@ -101,7 +142,7 @@ def _fit_model(name: str, k: np.ndarray, y: np.ndarray, b_max: float):
     lo, hi = RATE_GRID[max(i - 1, 0)], RATE_GRID[min(i + 1, len(RATE_GRID) - 1)]
 
     def cost(r: float) -> float:
-        return float(_linear_part(_basis(name, k, r), y, b_max)[2])
+        return _linear_at(_basis(name, k, r), y, b_max)[2]
 
     best_r, best = float(RATE_GRID[i]), float(rss[i])
     if hi > lo:
@@ -109,8 +150,8 @@ def _fit_model(name: str, k: np.ndarray, y: np.ndarray, b_max: float):
                                        options={"xatol": 1e-9 * max(hi, 1e-3)})
         if res.fun < best:
             best_r, best = float(res.x), float(res.fun)
-    a, b, rss = _linear_part(_basis(name, k, best_r), y, b_max)
-    return float(a), float(b), best_r, float(rss)
+    a, b, rss = _linear_at(_basis(name, k, best_r), y, b_max)
+    return a, b, best_r, rss
 
 
 def _aic(rss: float, n: int, p: int) -> float:
@@ -166,13 +207,22 @@ class Adaptation:
         return self.decreasing and self.converged
 
 
+@lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, read-only: every combination of a size asks for the same."""
+    i, j = np.triu_indices(n, 1)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
+
+
 def _theil_sen(k: np.ndarray, y: np.ndarray) -> float:
     """Theil-Sen slope: the median of the slopes between all pairs of points (distinct k)."""
     ok = np.isfinite(y)
     if ok.sum() < 3:
         return math.nan
     k, y = k[ok], y[ok]
-    i, j = np.triu_indices(len(k), 1)
+    i, j = _pairs(len(k))
     dk = k[j] - k[i]
     distinct = dk != 0
     if not distinct.any():

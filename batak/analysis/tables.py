@@ -8,6 +8,8 @@ learning curves use, ranked in the order they were run within their testing comb
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
+from itertools import pairwise
 
 import numpy as np
 import pandas as pd
@@ -47,16 +49,27 @@ def _trial_context(data: StudyData) -> pd.DataFrame:
     return tr
 
 
+def _map_columns(keys: pd.Series, table: pd.DataFrame, columns) -> dict[str, pd.Series]:
+    """``keys.map(table[c])`` for each of ``columns``, the index looked up once when every key
+    is in it (then a map is a take), else by ``Series.map`` itself."""
+    at = table.index.get_indexer(keys)
+    if (at < 0).any():
+        return {c: keys.map(table[c]) for c in columns}
+    return {c: pd.Series(table[c].array.take(at), index=keys.index) for c in columns}
+
+
 def hits_table(data: StudyData) -> pd.DataFrame:
     """One row per recorded hit (misses included), in the order they happened."""
     tr = _trial_context(data).set_index("trial_id")
-    h = data.hits.copy()
-    for col in ("trial", "part", "mapping", "complete"):
-        h[col] = h["trial_id"].map(tr[col])
+    h = data.hits.copy(deep=False)  # copy on write: new columns stay off data.hits
+    for col, values in _map_columns(h["trial_id"], tr, ("trial", "part", "mapping",
+                                                        "complete")).items():
+        h[col] = values
     stim = data.stimuli.set_index("stimulus_id") if len(data.stimuli) else None
     if stim is not None and len(h):
-        h["delay_ms"] = h["stimulus_id"].map(stim["planned_delay_us"]).astype("Float64") / 1000
-        h["onset_board_us"] = h["stimulus_id"].map(stim["onset_board_us"])
+        onset = _map_columns(h["stimulus_id"], stim, ("planned_delay_us", "onset_board_us"))
+        h["delay_ms"] = onset["planned_delay_us"].astype("Float64") / 1000
+        h["onset_board_us"] = onset["onset_board_us"]
     else:
         h["delay_ms"] = np.nan
         h["onset_board_us"] = pd.NA
@@ -105,25 +118,73 @@ def usable_trials(trials: pd.DataFrame) -> pd.DataFrame:
     return ok
 
 
-def _summary(g: pd.DataFrame) -> dict:
+def _combinations(trials: pd.DataFrame) -> list[tuple[dict, dict[str, np.ndarray]]]:
+    """Per testing combination, in key order: its key and its usable trials' trial numbers,
+    means and SDs as arrays, what ``usable_trials(...).groupby(COMBO_KEYS)`` gives without a
+    frame per group. Its rows are contiguous (usable_trials sorts by the keys first); rows
+    with a missing key are left out, as groupby leaves them out."""
+    ok = usable_trials(trials)
+    ok = ok[ok[COMBO_KEYS].notna().all(axis=1).to_numpy()]
+    keys = [ok[c].to_numpy(dtype=object) for c in COMBO_KEYS]
+    cols = {c: ok[c].to_numpy(dtype=float, na_value=np.nan) for c in ("trial", "mean_ms",
+                                                                      "sd_ms")}
+    n = len(ok)
+    head = np.zeros(n, dtype=bool)
+    head[:1] = True
+    for k in keys:
+        head[1:] |= k[1:] != k[:-1]
+    bounds = [*np.flatnonzero(head).tolist(), n]
+    out = []
+    for lo, hi in pairwise(bounds):
+        key = dict(zip(COMBO_KEYS, (k[lo] for k in keys), strict=True))
+        out.append((key, {c: v[lo:hi] for c, v in cols.items()}))
+    return out
+
+
+def _nanmean(x: np.ndarray) -> float:
+    """``Series.mean()`` bit for bit: NaN left out by summing the zero-filled values over the
+    full length and dividing by the count, as pandas does."""
+    missing = np.isnan(x)
+    count = np.float64(len(x) - np.count_nonzero(missing))
+    if not count:
+        return math.nan
+    return float(np.add.reduce(np.where(missing, 0.0, x)) / count)
+
+
+def _nanstd(x: np.ndarray) -> float:
+    """``Series.std(ddof=1)`` bit for bit: pandas' two-pass variance over the zero-filled
+    values, NaN when fewer than two are present."""
+    missing = np.isnan(x)
+    count = np.float64(len(x) - np.count_nonzero(missing))
+    if count <= 1:
+        return math.nan
+    values = np.where(missing, 0.0, x)
+    sqr = (np.add.reduce(values) / count - values) ** 2
+    return float(np.sqrt(np.add.reduce(np.where(missing, 0.0, sqr)) / (count - 1)))
+
+
+def _summary(c: dict[str, np.ndarray]) -> dict:
+    """Trial count, mean of the means, SD of the means, mean of the SDs, first and last trial
+    of some consecutive usable trials of one combination."""
+    means = c["mean_ms"]
     return {
-        "n_trials": len(g),
-        "mean": g["mean_ms"].mean(),
-        "sd_of_means": g["mean_ms"].std(ddof=1) if len(g) > 1 else math.nan,
-        "mean_sd": g["sd_ms"].mean(),
-        "first_trial": int(g["trial"].iloc[0]),
-        "last_trial": int(g["trial"].iloc[-1]),
+        "n_trials": len(means),
+        "mean": _nanmean(means),
+        "sd_of_means": _nanstd(means) if len(means) > 1 else math.nan,
+        "mean_sd": _nanmean(c["sd_ms"]),
+        "first_trial": int(c["trial"][0]),
+        "last_trial": int(c["trial"][-1]),
     }
 
 
 def stable_table(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFrame:
     """Stable means: the last ``n_last`` usable trials of each testing combination."""
     rows = []
-    for key, g in usable_trials(trials).groupby(COMBO_KEYS, sort=True):
-        s = _summary(g.tail(n_last))
+    for key, c in _combinations(trials):
+        s = _summary({name: v[-n_last:] for name, v in c.items()})
         rows.append(
             dict(
-                zip(COMBO_KEYS, key, strict=True),
+                key,
                 n_trials=s["n_trials"],
                 stable_mean_ms=s["mean"],
                 stable_sd_ms=s["sd_of_means"],
@@ -145,14 +206,22 @@ def windows(g: pd.DataFrame, size: int = 10) -> dict[str, pd.DataFrame]:
     return {name: w for name, w in out.items() if len(w)}
 
 
+def _window_slices(n: int, size: int = 10) -> dict[str, slice]:
+    """``windows`` as slices of a combination's ``n`` usable trials."""
+    out = {"first10": slice(0, size), "second10": slice(size, 2 * size),
+           "last10": slice(max(n - size, 0), n)}
+    return {name: w for name, w in out.items() if len(range(n)[w])}
+
+
 def adaptation_table(trials: pd.DataFrame) -> pd.DataFrame:
     """Window means and SDs, plus the combination's learning curve and adaptation verdict."""
     rows = []
-    for key, g in usable_trials(trials).groupby(COMBO_KEYS, sort=True):
-        fit = fit_learning_curve(g["rank"], g["mean_ms"])
-        ad = detect_adaptation(g["mean_ms"], g["sd_ms"])
+    for key, c in _combinations(trials):
+        means = c["mean_ms"]
+        fit = fit_learning_curve(np.arange(1.0, len(means) + 1), means)  # k: the rank
+        ad = detect_adaptation(means, c["sd_ms"])
         common = dict(
-            zip(COMBO_KEYS, key, strict=True),
+            key,
             curve_model=fit.model,
             curve_asymptote_ms=fit.asymptote_ms,
             curve_amplitude_ms=fit.amplitude_ms,
@@ -165,8 +234,8 @@ def adaptation_table(trials: pd.DataFrame) -> pd.DataFrame:
             last10_drift=ad.last10_drift,
             adapted=ad.adapted,
         )
-        for name, w in windows(g).items():
-            s = _summary(w)
+        for name, w in _window_slices(len(means)).items():
+            s = _summary({col: v[w] for col, v in c.items()})
             rows.append(
                 dict(
                     common,
@@ -237,12 +306,29 @@ def samples_table(
 
     ``samples``: as ``load.load_samples`` returns them (or a frame with ``session_id``,
     ``part_id`` and the sample columns). Built column by column from the decoded arrays:
-    context comes per session or part and is spread over their samples; value columns keep
-    the width the store holds them in (float32 for layout v1-f4), the nondimensional ones
-    too (computed in float64, then rounded to it).
+    context comes per run of samples of one session and part (or of one trial window) and
+    is spread over the run, never looked up per sample; value columns keep the width the
+    store holds them in (float32 for layout v1-f4), the nondimensional ones too (computed
+    in float64, then rounded to it). The context text is written on a second thread
+    meanwhile: it is mostly large copies, which numpy makes outside the GIL.
     """
     sc = samples if isinstance(samples, SampleColumns) else columns_from_frame(samples)
-    n = len(sc)
+    with ThreadPoolExecutor(1) as pool:
+        context = pool.submit(_context_columns, sc, data)
+        out = _trial_columns(sc, trial_windows(data) if windows_ is None else windows_)
+        out["t_s"] = sc.t_s
+        for c in VALUE_COLUMNS:
+            out[c] = sc.column(c)
+        out["flags"] = pd.arrays.IntegerArray(sc.flags.astype(np.int64, copy=False),
+                                              np.zeros(len(sc), dtype=bool))
+        out.update(_ndl_columns(sc, data, robot_length_m))
+        out.update(context.result())
+    return conform(pd.DataFrame(out, copy=False), "samples")
+
+
+def _context_columns(sc: SampleColumns, data: StudyData) -> dict[str, object]:
+    """session_id, subject, section, part and mapping, each from the runs of samples."""
+    counts = sc.counts
     sessions = data.sessions.set_index("session_id")
     subjects = sessions["subject"].reindex(list(sc.session_ids))
     sections = sessions["section"].reindex(list(sc.session_ids))
@@ -252,40 +338,37 @@ def samples_table(
         pd.Series([pd.NA] * len(part_ids), dtype=object)
     codes = parts["mapping_code"].reindex(part_ids) if len(parts) else \
         pd.Series([None] * len(part_ids), dtype=object)
-    # the mapping label per (session, part) pair that occurs (pairs come in runs: blocks)
-    pair = sc.session.astype(np.int64) * (len(part_ids) + 1) + (sc.part + 1)
-    starts, run_pair = _runs(pair)
-    pairs, run_code = np.unique(run_pair, return_inverse=True)
-    pair_code = np.repeat(run_code.reshape(-1), np.diff(np.append(starts, n)))
-    labels = []
-    for p in pairs.tolist():
-        sess, part = divmod(p, len(part_ids) + 1)
-        code = codes.iloc[part - 1] if part > 0 else None
-        section = sections.iloc[sess]
-        known = code is not None and not (isinstance(code, float) and math.isnan(code))
-        labels.append(data.label(section, code) if known and section != "human"
-                      else HUMAN_MAPPING)
-    out: dict[str, object] = {
-        "session_id": _text(list(sc.session_ids), sc.session),
-        "subject": _text(_nullable(subjects), sc.session),
-        "section": _text(_nullable(sections), sc.session),
-        "part": _ints(part_index, sc.part),
-        "mapping": _text(labels, pair_code),
+    labels, run_label = _mapping_labels(sc, data, sections, codes)
+    return {
+        "session_id": _text(list(sc.session_ids), sc.run_session, counts),
+        "subject": _text(_nullable(subjects), sc.run_session, counts),
+        "section": _text(_nullable(sections), sc.run_session, counts),
+        "part": _ints(part_index, sc.run_part, counts),
+        "mapping": _text(labels, run_label, counts),
     }
-    win = trial_windows(data) if windows_ is None else windows_
-    test_code, test_labels, trial = _assign_trials(sc, win)
-    out["test"] = _text(test_labels, test_code)
-    out["trial"] = trial
-    out["t_s"] = sc.t_s
-    for c in VALUE_COLUMNS:
-        out[c] = sc.column(c)
-    out["flags"] = pd.arrays.IntegerArray(sc.flags.astype(np.int64), np.zeros(n, dtype=bool))
+
+
+def _trial_columns(sc: SampleColumns, win: pd.DataFrame) -> dict[str, object]:
+    """test and trial of the window each sample falls in (see ``_assign_trials``)."""
+    counts, window, w = _assign_trials(sc, win)
+    test_of_window, tests = pd.factorize(w["test"].astype(object), use_na_sentinel=True)
+    test_code = np.where(window < 0, -1, test_of_window[np.maximum(window, 0)]) \
+        if len(w) else window  # a window without a test: -1
+    return {"test": _text(list(tests), test_code, counts),
+            "trial": _ints(w["trial"], window, counts)}
+
+
+def _ndl_columns(sc: SampleColumns, data: StudyData,
+                 robot_length_m: float) -> dict[str, np.ndarray]:
+    """End-effector columns over the subject's arm length (human) or the robot's."""
+    n = len(sc)
+    subjects = data.sessions.set_index("session_id")["subject"].reindex(list(sc.session_ids))
     arm = data.subjects.set_index("subject")["arm_length_m"]
     arm_by_session = pd.to_numeric(subjects.map(arm), errors="coerce").to_numpy(dtype=float)
     width = sc.values.dtype
-    starts, run_session = _runs(sc.session)
-    ends = np.append(starts[1:], n)[:len(starts)]
-    bounds = list(zip(starts.tolist(), ends.tolist(), run_session.tolist(), strict=True))
+    bounds = list(zip(sc.starts.tolist(), (sc.starts + sc.counts).tolist(),
+                      sc.run_session.tolist(), strict=True))
+    out = {}
     for a in "xyz":
         out[f"human_ee_{a}_ndl"] = human = np.empty(n, dtype=width)
         col = sc.column(f"human_ee_{a}")
@@ -293,7 +376,27 @@ def samples_table(
             _ratio(col[lo:hi], arm_by_session[code], human[lo:hi])
         out[f"robot_ee_{a}_ndl"] = _ratio(sc.column(f"robot_ee_{a}"), robot_length_m,
                                           np.empty(n, dtype=width))
-    return conform(pd.DataFrame(out, copy=False), "samples")
+    return out
+
+
+def _mapping_labels(sc: SampleColumns, data: StudyData, sections: pd.Series,
+                    codes: pd.Series) -> tuple[list[str], np.ndarray]:
+    """The mapping label of each (session, part) pair that occurs, and per run its index
+    into them: none in the human section or outside a part, else ``data.label``."""
+    labels: list[str] = []
+    seen: dict[tuple[int, int], int] = {}
+    run_label = np.empty(len(sc.starts), dtype=np.int64)
+    for i, pair in enumerate(zip(sc.run_session.tolist(), sc.run_part.tolist(), strict=True)):
+        if pair not in seen:
+            sess, part = pair
+            code = codes.iloc[part] if part >= 0 else None
+            section = sections.iloc[sess]
+            known = code is not None and not (isinstance(code, float) and math.isnan(code))
+            seen[pair] = len(labels)
+            labels.append(data.label(section, code) if known and section != "human"
+                          else HUMAN_MAPPING)
+        run_label[i] = seen[pair]
+    return labels, run_label
 
 
 def _ratio(x: np.ndarray, divisor: float, out: np.ndarray) -> np.ndarray:
@@ -309,9 +412,9 @@ def columns_from_frame(df: pd.DataFrame) -> SampleColumns:
         else (np.full(len(df), -1), [])
     values = np.vstack([df[c].to_numpy(dtype=np.float64) for c in VALUE_COLUMNS]) if len(df) \
         else np.empty((len(VALUE_COLUMNS), 0))
-    return SampleColumns(tuple(session_ids), tuple(part_ids), sess.astype(np.int32),
-                         np.asarray(part, dtype=np.int32), df["t_s"].to_numpy(dtype=np.float64),
-                         values, df["flags"].to_numpy(dtype=np.uint32))
+    return SampleColumns.from_codes(session_ids, part_ids, sess, part,
+                                    df["t_s"].to_numpy(dtype=np.float64), values,
+                                    df["flags"].to_numpy(dtype=np.int64))
 
 
 def _nullable(values: pd.Series) -> list:
@@ -328,66 +431,114 @@ def _runs(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return starts, codes[starts]
 
 
-def _text(labels: list, codes: np.ndarray) -> pd.api.extensions.ExtensionArray:
-    """``labels[codes]`` as a string array (code -1, or a label None, is missing).
-
-    Built from the runs of equal codes (samples come in blocks of one session, part or
-    trial): each run's text is its label's bytes tiled, straight into the Arrow buffers,
-    so the cost is a copy of the text, not a lookup per row.
-    """
+def _as_runs(codes: np.ndarray, counts: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(codes, counts) of runs: as given, or the runs of per-row ``codes``."""
     codes = np.asarray(codes)
     if codes.dtype.kind not in "iu":
         codes = codes.astype(np.int64)
-    n = len(codes)
-    encoded = [np.frombuffer(str(v).encode("utf-8"), dtype=np.uint8) if v is not None
-               else None for v in labels]
-    sizes = np.array([0 if e is None else len(e) for e in encoded] + [0], dtype=np.int64)
-    valid = np.array([e is not None for e in encoded] + [False])
+    if counts is not None:
+        return codes, np.asarray(counts, dtype=np.int64)
     starts, run_codes = _runs(codes)
-    run_codes = np.where(run_codes < 0, len(encoded), run_codes)  # -1: the missing slot
-    counts = np.diff(np.append(starts, n)).astype(np.int64)
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.repeat(sizes[run_codes], counts), out=offsets[1:])
-    data = np.empty(int(offsets[-1]), dtype=np.uint8)
-    for at, code, count in zip(offsets[starts].tolist(), run_codes.tolist(), counts.tolist(),
-                               strict=True):
-        size = int(sizes[code])
-        if size:
-            data[at:at + size * count] = np.tile(encoded[code], count)
-    run_valid = valid[run_codes]
+    return run_codes, np.diff(np.append(starts, len(codes)))
+
+
+def _text(labels: list, codes: np.ndarray,
+          counts: np.ndarray | None = None) -> pd.api.extensions.ExtensionArray:
+    """``labels[codes]`` as a string array (code -1, or a label None, is missing); with
+    ``counts``, ``codes`` are per run: ``counts[i]`` rows of ``codes[i]``.
+
+    Samples come in runs of one session, part or trial, so the Arrow buffers are written
+    run by run: offsets as a ramp, text as the label's bytes tiled by doubling copies. The
+    cost is writing the column once, not a lookup per row.
+    """
+    codes, counts = _as_runs(codes, counts)
+    n = int(counts.sum())
+    encoded = [None if v is None else str(v).encode("utf-8") for v in labels] + [None]
+    codes = np.where(codes < 0, len(labels), codes)  # -1: the missing slot
+    sizes = np.array([0 if e is None else len(e) for e in encoded], dtype=np.int64)[codes]
+    offsets = _offsets(sizes, counts, n)
+    text = np.empty(int(offsets[-1]), dtype=np.uint8)
+    at = 0
+    longest: dict[int, tuple[int, int]] = {}  # code -> where its longest text so far is
+    for code, size, count in zip(codes.tolist(), sizes.tolist(), counts.tolist(), strict=True):
+        if size and count:
+            _tile(text, at, size * count, encoded[code], longest.get(code))
+            if size * count > longest.get(code, (0, 0))[1]:
+                longest[code] = (at, size * count)
+        at += size * count
+    valid = np.array([e is not None for e in encoded])[codes]
     bitmap, nulls = None, 0
-    if not run_valid.all():
-        mask = np.repeat(run_valid, counts)
-        nulls = int(n - mask.sum())
+    if not valid.all():
+        mask = np.repeat(valid, counts)
+        nulls = int(n - np.count_nonzero(mask))
         bitmap = pa.py_buffer(np.packbits(mask, bitorder="little"))
-    text = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data),
-                                            bitmap, nulls)
-    out = pd.arrays.ArrowStringArray(text)
+    arrow = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(text),
+                                             bitmap, nulls)
+    out = pd.arrays.ArrowStringArray(arrow)
     return out if out.dtype == DTYPES["str"] else out.astype(DTYPES["str"])
 
 
-def _ints(per_code: pd.Series, codes: np.ndarray) -> pd.api.extensions.ExtensionArray:
-    """``per_code[codes]`` as nullable integers (code -1, or a missing value, is missing)."""
+def _offsets(sizes: np.ndarray, counts: np.ndarray, n: int) -> np.ndarray:
+    """Arrow offsets of ``n`` rows whose byte lengths come in runs (``counts[i]`` rows of
+    ``sizes[i]`` bytes): one ramp when all are alike, else filled run by run and summed in
+    place (no row-length temporaries)."""
+    if len(np.unique(sizes)) <= 1:
+        size = int(sizes[0]) if len(sizes) else 0
+        return np.arange(0, size * (n + 1), size, dtype=np.int64) if size \
+            else np.zeros(n + 1, dtype=np.int64)
+    offsets = np.empty(n + 1, dtype=np.int64)
+    offsets[0] = 0
+    at = 1
+    for size, count in zip(sizes.tolist(), counts.tolist(), strict=True):
+        offsets[at:at + count] = size
+        at += count
+    return np.cumsum(offsets, out=offsets)
+
+
+def _tile(text: np.ndarray, at: int, length: int, label: bytes,
+          earlier: tuple[int, int] | None) -> None:
+    """Fill ``text[at:at + length]`` with copies of ``label``: from the label's longest
+    earlier run (``earlier``: where, how long) or the label itself, then doubling what is
+    written, so a run is a few large copies whatever its length."""
+    out = text[at:at + length]
+    if earlier is None:
+        done = len(label)
+        out[:done] = np.frombuffer(label, dtype=np.uint8)
+    else:
+        done = min(earlier[1], length)
+        out[:done] = text[earlier[0]:earlier[0] + done]
+    while done < length:
+        step = min(done, length - done)
+        out[done:done + step] = out[:step]
+        done += step
+
+
+def _ints(per_code: pd.Series, codes: np.ndarray,
+          counts: np.ndarray | None = None) -> pd.api.extensions.ExtensionArray:
+    """``per_code[codes]`` as nullable integers (code -1, or a missing value, is missing);
+    with ``counts``, ``codes`` are per run as in ``_text``."""
+    codes, counts = _as_runs(codes, counts)
     vals = pd.array(pd.to_numeric(pd.Series(list(per_code), dtype=object), errors="coerce"),
                     dtype="Int64")
     values = np.append(vals.to_numpy(dtype=np.int64, na_value=0), 0)
     missing = np.append(vals.isna(), True)
-    codes = np.where(np.asarray(codes) < 0, len(vals), codes)
-    return pd.arrays.IntegerArray(values[codes], missing[codes])
+    codes = np.where(codes < 0, len(vals), codes)
+    return pd.arrays.IntegerArray(np.repeat(values[codes], counts),
+                                  np.repeat(missing[codes], counts))
 
 
-def _assign_trials(sc: SampleColumns, win: pd.DataFrame) -> tuple[np.ndarray, list, object]:
-    """The trial (and its test) whose [start_s, end_s] holds each sample, else missing.
+def _assign_trials(sc: SampleColumns,
+                   win: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
+    """The trial window whose [start_s, end_s] holds each sample, as runs.
 
-    Returns per-sample codes into a list of test names, and the trial numbers (Int64).
-    Windows are taken in start order within each session, the latest start at or before
-    a sample's time wins if the sample is not past its end.
+    Returns (counts, window, windows): ``counts[i]`` consecutive samples fall in
+    ``windows`` row ``window[i]`` (-1: in none), ``windows`` being ``win``'s session_id,
+    start_s, end_s, test and trial in start order. Within a session the latest start at or
+    before a sample's time wins if the sample is not past its end.
     """
-    n = len(sc)
-    hit = np.full(n, -1, dtype=np.int64)
-    if not n or not len(win):
-        return hit, [], pd.arrays.IntegerArray(np.zeros(n, dtype=np.int64),
-                                               np.ones(n, dtype=bool))
+    if not len(sc) or not len(win):
+        none = pd.Series([], dtype=object)
+        return sc.counts, np.full(len(sc.starts), -1), pd.DataFrame({"test": none, "trial": none})
     w = win.sort_values("start_s", kind="stable")[["session_id", "start_s", "end_s", "test",
                                                     "trial"]].reset_index(drop=True)
     wsess = w["session_id"].astype(object).to_numpy()
@@ -399,23 +550,44 @@ def _assign_trials(sc: SampleColumns, win: pd.DataFrame) -> tuple[np.ndarray, li
         code = rank.get(sid)
         if code is not None:
             by_code[code] = np.flatnonzero(wsess == sid)  # as merge_asof takes them
-    # the rows of each session: runs of one session code (reads come in session order)
-    starts, run_session = _runs(sc.session)
-    ends = np.append(starts[1:], n)
-    for lo, hi, code in zip(starts.tolist(), ends.tolist(), run_session.tolist(), strict=True):
+    counts, window = [], []
+    for lo, count, code in zip(sc.starts.tolist(), sc.counts.tolist(), sc.run_session.tolist(),
+                               strict=True):
         cand = by_code.get(code)
         if cand is None:
+            counts.append(np.array([count]))
+            window.append(np.array([-1]))
             continue
-        t = sc.t_s[lo:hi]
-        k = np.searchsorted(starts_all[cand], t, side="right") - 1
-        ok = k >= 0
-        ok[ok] = t[ok] <= ends_all[cand][k[ok]]
-        hit[lo:hi][ok] = cand[k[ok]]
-    test_of_window, tests = pd.factorize(w["test"].astype(object), use_na_sentinel=True)
-    outside = hit < 0
-    pick = np.maximum(hit, 0)
-    test_code = np.where(outside, -1, test_of_window[pick])  # a window without a test: -1
-    trial_num = pd.array(pd.to_numeric(w["trial"], errors="coerce"), dtype="Int64")
-    trial = pd.arrays.IntegerArray(trial_num.to_numpy(dtype=np.int64, na_value=0)[pick],
-                                   outside | trial_num.isna()[pick])
-    return test_code, list(tests), trial
+        c, k = _windows_of(sc.t_s[lo:lo + count], starts_all[cand], ends_all[cand])
+        counts.append(c)
+        window.append(np.where(k < 0, -1, cand[k]))
+    if not counts:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), w
+    return np.concatenate(counts).astype(np.int64), np.concatenate(window).astype(np.int64), w
+
+
+def _windows_of(t: np.ndarray, starts: np.ndarray,
+                ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Runs of samples at times ``t`` by the window each falls in: (counts, window index,
+    -1 for none), windows by ``starts`` (sorted) and ``ends``.
+
+    Times in order (as logged) are cut at the windows' bounds, found by binary search;
+    otherwise (or with a missing bound) each sample is looked up.
+    """
+    if bool(np.all(t[1:] >= t[:-1])) and not (np.isnan(starts).any() or np.isnan(ends).any()):
+        first = np.searchsorted(t, starts, side="left")  # where window j takes over
+        stop = np.searchsorted(t, ends, side="right")  # past its end
+        stop = np.maximum(first, np.minimum(stop, np.append(first[1:], len(t))))
+        bounds = np.empty(2 * len(starts) + 2, dtype=np.int64)
+        bounds[0], bounds[-1] = 0, len(t)
+        bounds[1:-1:2], bounds[2:-1:2] = first, stop
+        k = np.full(len(bounds) - 1, -1, dtype=np.int64)  # gaps: -1, windows: j
+        k[1::2] = np.arange(len(starts))
+        counts = np.diff(bounds)
+        return counts[counts > 0], k[counts > 0]
+    k = np.searchsorted(starts, t, side="right") - 1
+    ok = k >= 0
+    ok[ok] = t[ok] <= ends[k[ok]]
+    k[~ok] = -1
+    heads, run_k = _runs(k)
+    return np.diff(np.append(heads, len(t))), run_k

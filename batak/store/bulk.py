@@ -19,6 +19,7 @@ from collections import deque
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -41,6 +42,7 @@ N_VALUES = len(VALUE_COLUMNS)
 ID_CHUNK = 500  # ids per IN (...) when only some blocks are read
 THREADED_BYTES = 4 << 20  # inflate in threads only when there is this much to do
 FETCH_ROWS = 256  # blocks fetched (and handed to a decoding thread) at a time
+GROUP_BLOCKS = 16  # bs-zstd blocks inflated and unshuffled together (about 1.6 MB)
 _ZSTD = pa.Codec("zstd")
 LITTLE = sys.byteorder == "little"  # byte planes go straight into native-order columns
 
@@ -49,22 +51,53 @@ LITTLE = sys.byteorder == "little"  # byte planes go straight into native-order 
 class SampleColumns:
     """Decoded samples of many sessions, in session order then block order.
 
-    ``session`` and ``part`` are per-sample indices into ``session_ids`` / ``part_ids``
-    (``part`` is -1 for samples written outside any part). ``values`` is
-    ``(len(VALUE_COLUMNS), n)``: one contiguous row per value column, float32 when every
-    block read is in layout v1-f4, else float64.
+    Samples come in runs of one session and part (blocks are written that way), so they
+    are kept as runs: ``starts`` (each run's first sample), ``run_session`` and
+    ``run_part`` (indices into ``session_ids`` / ``part_ids``; part -1 for samples written
+    outside any part). Context per session or part is then spread over the runs, never
+    looked up per sample; ``session`` and ``part`` give per-sample indices when wanted.
+    ``values`` is ``(len(VALUE_COLUMNS), n)``: one contiguous row per value column, float32
+    when every block read is in layout v1-f4, else float64. ``flags`` holds the uint32 bit
+    fields as int64, the width of the table's integer column (taken without a copy).
     """
 
     session_ids: tuple[str, ...]
     part_ids: tuple[str, ...]
-    session: np.ndarray  # int32
-    part: np.ndarray  # int32, -1 = no part
+    starts: np.ndarray  # int64, first sample of each run
+    run_session: np.ndarray  # int32, per run
+    run_part: np.ndarray  # int32, per run, -1 = no part
     t_s: np.ndarray  # float64
     values: np.ndarray  # (22, n) float32 or float64
-    flags: np.ndarray  # uint32
+    flags: np.ndarray  # int64, 0 .. 2**32-1
+
+    @classmethod
+    def from_codes(cls, session_ids: Sequence[str], part_ids: Sequence[str],
+                   session: np.ndarray, part: np.ndarray, t_s: np.ndarray,
+                   values: np.ndarray, flags: np.ndarray) -> SampleColumns:
+        """From per-sample session and part indices (a run ends where either changes)."""
+        session = np.asarray(session, dtype=np.int32)
+        part = np.asarray(part, dtype=np.int32)
+        first = _run_heads(session, part)
+        return cls(tuple(session_ids), tuple(part_ids), first, session[first], part[first],
+                   t_s, values, np.asarray(flags, dtype=np.int64))
 
     def __len__(self) -> int:
         return len(self.t_s)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Samples in each run."""
+        return np.diff(np.append(self.starts, len(self)))
+
+    @cached_property
+    def session(self) -> np.ndarray:
+        """Per sample: its index into ``session_ids`` (int32)."""
+        return np.repeat(self.run_session, self.counts)
+
+    @cached_property
+    def part(self) -> np.ndarray:
+        """Per sample: its index into ``part_ids`` (int32), -1 for none."""
+        return np.repeat(self.run_part, self.counts)
 
     def column(self, name: str) -> np.ndarray:
         if name == "t_s":
@@ -81,9 +114,19 @@ class SampleColumns:
             "session_id": pd.Series(sessions[self.session], dtype=object)}
         for name in SAMPLE_COLUMNS:
             col = self.column(name)
-            columns[name] = col if name in ("t_s", "flags") else col.astype(np.float64)
+            columns[name] = col if name == "t_s" else col.astype(
+                np.uint32 if name == "flags" else np.float64)
         columns["part_id"] = pd.Series(parts[self.part], dtype=object)  # -1: None
         return pd.DataFrame(columns, copy=False)
+
+
+def _run_heads(session: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """Where a run of equal (session, part) pairs starts (int64 positions)."""
+    if not len(session):
+        return np.zeros(0, dtype=np.int64)
+    change = session[1:] != session[:-1]
+    change |= part[1:] != part[:-1]
+    return np.concatenate([[0], np.flatnonzero(change) + 1]).astype(np.int64)
 
 
 def _block_index(conn: sa.Connection, session_ids: Sequence[str] | None) -> pd.DataFrame:
@@ -156,68 +199,123 @@ class _Decoder:
 
     Each block goes to the samples it owns in index order, so batches can be decoded in
     any order, on any thread; the compressed and inflated bytes of a batch are dropped as
-    soon as it is done, never all held at once.
+    soon as it is done, never all held at once. ``bs-zstd`` blocks that sit side by side
+    in the output with one size are inflated and unshuffled a group at a time: a few
+    numpy calls per group rather than per block, so the decoding threads seldom wait on
+    the GIL for each other.
     """
 
     def __init__(self, index: pd.DataFrame, value_dtype: np.dtype) -> None:
         self.slot = {bid: k for k, bid in enumerate(index["id"].tolist())}
         self.ns = index["n"].to_numpy(dtype=np.int64).tolist()
+        self.t0 = index["t0_s"].to_numpy(dtype=float)  # each block's first and last time
+        self.t1 = index["t1_s"].to_numpy(dtype=float)
         self.codecs = index["codec"].tolist()
         self.layouts = index["layout"].tolist()
         self.firsts = np.concatenate([[0], np.cumsum(self.ns, dtype=np.int64)]).tolist()
         total = self.firsts[-1]
         self.t_s = np.empty(total, dtype=np.float64)
         self.values = np.empty((N_VALUES, total), dtype=value_dtype)
-        self.flags = np.empty(total, dtype=np.uint32)
+        self.flags = np.zeros(total, dtype=np.int64)  # its high bytes stay zero
 
     def decode(self, rows: list[tuple[str, bytes]]) -> int:
         """Decode the indexed blocks among ``rows``; returns how many there were."""
         done = 0
+        for group in self._groups(rows):
+            if len(group) == 1 or not self._decode_group(group):
+                for k, data in group:
+                    self._decode_one(k, data)
+            done += len(group)
+        return done
+
+    def _shuffled(self, k: int) -> bool:
+        """Whether block k's planes go straight into the columns (see ``_unshuffle``)."""
+        return (self.codecs[k] == "bs-zstd" and LAYOUTS[self.layouts[k]] == self.values.dtype
+                and LITTLE)
+
+    def _groups(self, rows: list[tuple[str, bytes]]) -> Iterator[list[tuple[int, bytes]]]:
+        """The indexed rows as (slot, data), in groups of consecutive slots of one size
+        that ``_unshuffle`` takes together; other blocks alone."""
+        group: list[tuple[int, bytes]] = []
         for bid, data in rows:
             k = self.slot.get(bid)
             if k is None:  # written after the index was read
                 continue
-            n, layout, codec = self.ns[k], self.layouts[k], self.codecs[k]
-            lo = self.firsts[k]
-            hi = lo + n
-            if codec == "bs-zstd" and LAYOUTS[layout] == self.values.dtype and LITTLE:
-                self._unshuffle(_zstd_planes(data, n, layout), n, lo, hi)
-            else:
-                raw = inflate(data, n, layout, codec)
-                width = LAYOUTS[layout]
-                self.t_s[lo:hi] = np.frombuffer(raw, "<f8", n)
-                self.values[:, lo:hi] = np.frombuffer(raw, width, N_VALUES * n,
-                                                      8 * n).reshape(N_VALUES, n)
-                self.flags[lo:hi] = np.frombuffer(raw, "<u4", n, len(raw) - 4 * n)
-            done += 1
-        return done
+            if group:
+                last = group[-1][0]
+                if (k != last + 1 or len(group) >= GROUP_BLOCKS or self.ns[k] != self.ns[last]
+                        or not self._shuffled(k) or not self._shuffled(last)):
+                    yield group
+                    group = []
+            group.append((k, data))
+        if group:
+            yield group
 
-    def _unshuffle(self, planes: bytes, n: int, lo: int, hi: int) -> None:
-        """Put a byte-shuffled payload's planes straight into the output columns' bytes:
-        one strided copy per byte plane, no unshuffled payload in between."""
-        src = np.frombuffer(planes, np.uint8)
+    def _decode_one(self, k: int, data: bytes) -> None:
+        n, layout, codec = self.ns[k], self.layouts[k], self.codecs[k]
+        lo = self.firsts[k]
+        hi = lo + n
+        if self._shuffled(k):
+            self._unshuffle(_zstd_planes(data, n, layout), n, lo, 1)
+            return
+        raw = inflate(data, n, layout, codec)
+        width = LAYOUTS[layout]
+        self.t_s[lo:hi] = np.frombuffer(raw, "<f8", n)
+        self.values[:, lo:hi] = np.frombuffer(raw, width, N_VALUES * n,
+                                              8 * n).reshape(N_VALUES, n)
+        self.flags[lo:hi] = np.frombuffer(raw, "<u4", n, len(raw) - 4 * n)
+
+    def _decode_group(self, group: list[tuple[int, bytes]]) -> bool:
+        """Inflate a group's blocks as one zstd stream (frames concatenated) and unshuffle
+        them together; False if that fails, or if a block's first or last time is not
+        the index's (a short block and a long one would add up to the right size): the
+        blocks are then decoded one by one, over what this wrote, to report the one at
+        fault."""
+        k = group[0][0]
+        n = self.ns[k]
+        try:
+            planes = _zstd_planes(b"".join(data for _, data in group), n, self.layouts[k],
+                                  len(group))
+        except StoreError:
+            return False
+        lo = self.firsts[k]
+        self._unshuffle(planes, n, lo, len(group))
+        slots = np.arange(k, k + len(group))
+        heads = lo + n * np.arange(len(group))
+        return bool((self.t_s[heads] == self.t0[slots]).all()
+                    and (self.t_s[heads + n - 1] == self.t1[slots]).all())
+
+    def _unshuffle(self, planes: bytes, n: int, lo: int, blocks: int) -> None:
+        """Put the byte-shuffled payloads of ``blocks`` consecutive blocks of ``n`` samples
+        straight into the output columns' bytes from sample ``lo`` on: one strided copy
+        per byte plane and section, no unshuffled payload in between."""
+        src = np.frombuffer(planes, np.uint8).reshape(blocks, -1)
+        hi = lo + blocks * n
         width = self.values.dtype.itemsize
-        sections = ((self.t_s[lo:hi].view(np.uint8).reshape(1, n, 8), 8),
-                    (self.values[:, lo:hi].view(np.uint8).reshape(N_VALUES, n, width), width),
-                    (self.flags[lo:hi].view(np.uint8).reshape(1, n, 4), 4))
+        sections = (  # (destination bytes: (columns, blocks, n, element bytes), plane count)
+            (self.t_s[lo:hi].view(np.uint8).reshape(1, blocks, n, 8), 8),
+            (self.values[:, lo:hi].view(np.uint8).reshape(N_VALUES, blocks, n, width), width),
+            (self.flags[lo:hi].view(np.uint8).reshape(1, blocks, n, 8), 4),  # low 4 bytes
+        )
         at = 0
         for dest, size in sections:
             count = dest.shape[0] * n
-            plane = src[at:at + size * count].reshape(size, dest.shape[0], n)
+            plane = src[:, at:at + size * count].reshape(blocks, size, dest.shape[0], n)
             for j in range(size):  # plane j: byte j of every element, in element order
-                dest[:, :, j] = plane[j]
+                dest[:, :, :, j] = plane[:, j].transpose(1, 0, 2)
             at += size * count
 
 
-def _zstd_planes(data: bytes, n: int, layout: str) -> bytes:
-    """The byte planes of a ``bs-zstd`` block (see ``samples``), checked for size."""
-    expected = payload_size(n, layout)
+def _zstd_planes(data: bytes, n: int, layout: str, blocks: int = 1) -> bytes:
+    """The byte planes of a ``bs-zstd`` block (see ``samples``), or of ``blocks`` blocks of
+    ``n`` samples each (their frames concatenated), checked for size."""
+    expected = payload_size(n, layout) * blocks
     try:
         planes = _ZSTD.decompress(data, decompressed_size=expected, asbytes=True)
     except (OSError, pa.ArrowException) as err:
         raise StoreError(f"sample block does not decompress (bs-zstd): {err}") from err
     if len(planes) != expected:
-        raise StoreError(f"sample block is {len(planes)} bytes; {n} samples in {layout} "
+        raise StoreError(f"sample block is {len(planes)} bytes; {n * blocks} samples in {layout} "
                          f"need {expected}")
     return planes
 
@@ -275,13 +373,17 @@ def read_sample_columns(conn: sa.Connection, session_ids: Sequence[str] | None =
         raise StoreError(f"{len(index) - done} of {len(index)} sample blocks were deleted "
                          "while they were read")
 
-    session_codes = index["_rank"].to_numpy(dtype=np.int32)
     part_codes, part_ids = pd.factorize(index["part_id"], use_na_sentinel=True)
+    some = ns > 0  # runs are of samples: an empty block starts none
+    session_codes = index["_rank"].to_numpy(dtype=np.int32)[some]
+    part_codes = part_codes.astype(np.int32)[some]
+    heads = _run_heads(session_codes, part_codes)
     return SampleColumns(
         session_ids=tuple(order),
         part_ids=tuple(part_ids),
-        session=np.repeat(session_codes, ns),
-        part=np.repeat(part_codes.astype(np.int32), ns),
+        starts=np.asarray(decoder.firsts[:-1], dtype=np.int64)[some][heads],
+        run_session=session_codes[heads],
+        run_part=part_codes[heads],
         t_s=decoder.t_s, values=decoder.values, flags=decoder.flags)
 
 

@@ -1,0 +1,308 @@
+"""The fast hits/trials/stable/adaptation/BIDS code gives the same bits as the code it replaced.
+
+The references below are the former per-group pandas versions (kept here, trimmed, only to
+compare against): learning-curve fits through ``_linear_part`` at every rate, one pandas
+group per testing combination, one events frame and one ``to_csv`` per BIDS file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import optimize
+
+from batak.analysis import bids as B
+from batak.analysis import learning as L
+from batak.analysis import tables as T
+from batak.analysis.load import load_study
+from batak.analysis.schema import conform
+
+
+def bits(v) -> bytes:
+    """A float's bytes (all NaNs alike), anything else as its repr: equal means identical."""
+    if isinstance(v, float | np.floating):
+        return b"nan" if math.isnan(v) else np.float64(v).tobytes()
+    return repr(v).encode()
+
+
+def assert_frames_identical(new: pd.DataFrame, old: pd.DataFrame) -> None:
+    assert list(new.columns) == list(old.columns)
+    assert new.dtypes.equals(old.dtypes)
+    for c in old.columns:
+        if old[c].dtype == np.float64:
+            a, b = new[c].to_numpy(), old[c].to_numpy()
+            assert [bits(x) for x in a] == [bits(x) for x in b], c
+        else:
+            assert new[c].equals(old[c]), c
+
+
+# -- references: the former code --------------------------------------------------------
+
+
+def old_fit_model(name, k, y, b_max):
+    _, _, rss = L._linear_part(L._basis(name, k, L.RATE_GRID), y, b_max)
+    i = int(np.argmin(rss))
+    lo, hi = L.RATE_GRID[max(i - 1, 0)], L.RATE_GRID[min(i + 1, len(L.RATE_GRID) - 1)]
+
+    def cost(r):
+        return float(L._linear_part(L._basis(name, k, r), y, b_max)[2])
+
+    best_r, best = float(L.RATE_GRID[i]), float(rss[i])
+    if hi > lo:
+        res = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                       options={"xatol": 1e-9 * max(hi, 1e-3)})
+        if res.fun < best:
+            best_r, best = float(res.x), float(res.fun)
+    a, b, rss = L._linear_part(L._basis(name, k, best_r), y, b_max)
+    return float(a), float(b), best_r, float(rss)
+
+
+def old_summary(g: pd.DataFrame) -> dict:
+    return {
+        "n_trials": len(g),
+        "mean": g["mean_ms"].mean(),
+        "sd_of_means": g["mean_ms"].std(ddof=1) if len(g) > 1 else math.nan,
+        "mean_sd": g["sd_ms"].mean(),
+        "first_trial": int(g["trial"].iloc[0]),
+        "last_trial": int(g["trial"].iloc[-1]),
+    }
+
+
+def old_stable(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFrame:
+    rows = []
+    for key, g in T.usable_trials(trials).groupby(T.COMBO_KEYS, sort=True):
+        s = old_summary(g.tail(n_last))
+        rows.append(dict(zip(T.COMBO_KEYS, key, strict=True), n_trials=s["n_trials"],
+                         stable_mean_ms=s["mean"], stable_sd_ms=s["sd_of_means"],
+                         mean_trial_sd_ms=s["mean_sd"], first_trial=s["first_trial"],
+                         last_trial=s["last_trial"]))
+    return conform(T._frame(rows), "stable")
+
+
+def old_adaptation(trials: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for key, g in T.usable_trials(trials).groupby(T.COMBO_KEYS, sort=True):
+        fit = L.fit_learning_curve(g["rank"], g["mean_ms"])
+        ad = L.detect_adaptation(g["mean_ms"], g["sd_ms"])
+        common = dict(zip(T.COMBO_KEYS, key, strict=True), curve_model=fit.model,
+                      curve_asymptote_ms=fit.asymptote_ms, curve_amplitude_ms=fit.amplitude_ms,
+                      curve_rate=fit.rate, curve_trials_to_half=fit.trials_to_half,
+                      curve_rmse_ms=fit.rmse_ms, mean_slope_ms=ad.mean_slope_ms,
+                      sd_slope_ms=ad.sd_slope_ms, last10_cv=ad.last10_cv,
+                      last10_drift=ad.last10_drift, adapted=ad.adapted)
+        for name, w in T.windows(g).items():
+            s = old_summary(w)
+            rows.append(dict(common, window=name, mean_ms=s["mean"], sd_ms=s["mean_sd"],
+                             n_trials=s["n_trials"], first_trial=s["first_trial"],
+                             last_trial=s["last_trial"], sd_of_means_ms=s["sd_of_means"]))
+    return conform(T._frame(rows), "adaptation")
+
+
+def old_events_frame(hits: pd.DataFrame) -> pd.DataFrame:
+    board = hits["board_us"].astype("Float64")
+    onset_b = hits["onset_board_us"].astype("Float64")
+    t0 = float(np.nanmin(pd.concat([board, onset_b]).astype(float).to_numpy()))
+    valid_b = board.where(hits["valid"].fillna(False).astype(bool))
+    keys = [hits["part"], hits["test"], hits["trial"]]
+    prev = valid_b.groupby(keys).shift(1).groupby(keys).ffill()
+    due = onset_b.fillna(prev.where(hits["test"] == "Seq")).fillna(board)
+    rt = hits["rt_ms"].astype(float) / 1000
+    miss = (hits["flag"] == "miss").fillna(False).to_numpy(bool)
+    out = pd.DataFrame({
+        "onset": (due.astype(float) - t0) / 1e6,
+        "duration": rt.where(rt.notna(), np.where(miss, np.nan, 0.0)),
+        "trial_type": hits["flag"].fillna("valid").astype(str),
+        "response_time": rt,
+        "test": hits["test"], "mapping": hits["mapping"], "part": hits["part"],
+        "trial": hits["trial"], "hit": hits["hit"], "target": hits["target"],
+        "source": hits["source"], "delay": hits["delay_ms"] / 1000,
+    })
+    return out[out["onset"].notna()].sort_values(["onset", "part", "trial", "hit"],
+                                                 kind="stable").reset_index(drop=True)
+
+
+def old_write_tsv(df: pd.DataFrame, path: Path) -> None:
+    text = df.astype(object).where(df.notna(), B.NA)
+    for col in ("onset", "duration", "response_time", "delay"):
+        if col in text:
+            text[col] = [v if v == B.NA else f"{float(v):.6f}" for v in text[col]]
+    text.to_csv(path, sep="\t", index=False, lineterminator="\n")
+
+
+def old_events_files(data, root: Path, hits: pd.DataFrame) -> None:
+    """The former tree's events files (the rest of the tree is written by shared code)."""
+    old_write_tsv(B._participants(data), root / "participants.tsv")
+    sessions = data.sessions.sort_values("started_at")
+    for (subject, section), ses in sessions.groupby(["subject", "section"], sort=True):
+        for run, sid in enumerate(ses["session_id"], start=1):
+            h = hits[hits["session_id"] == sid]
+            if not len(h):
+                continue
+            events = old_events_frame(h)
+            beh = root / f"sub-{B.label(subject)}" / f"ses-{B.label(section)}" / "beh"
+            beh.mkdir(parents=True, exist_ok=True)
+            run_part = f"_run-{run}" if len(ses) > 1 else ""
+            for test, e in events.groupby("test", sort=True):
+                stem = (f"sub-{B.label(subject)}_ses-{B.label(section)}_task-{B.label(test)}"
+                        f"{run_part}")
+                old_write_tsv(e.drop(columns="test"), beh / f"{stem}_events.tsv")
+
+
+# -- learning curves --------------------------------------------------------------------
+
+
+def test_numpy_maximum_and_clip_on_floats():
+    special = [0.0, -0.0, 1e-300, 5e-324, -1.0, 1.0, 2.5, -2.5, math.nan, math.inf, -math.inf]
+    for a in special:
+        for b in special:
+            assert bits(L._maximum(a, b)) == bits(np.maximum(np.float64(a), np.float64(b)))
+            if not (math.isnan(a) or math.isnan(b)) and a <= b:
+                for x in special:
+                    assert bits(L._clip(x, a, b)) == bits(np.clip(np.float64(x), a, b))
+
+
+def random_problems(n_problems: int, seed: int = 7):
+    rng = np.random.default_rng(seed)
+    for _ in range(n_problems):
+        n = int(rng.integers(5, 70))
+        k = np.arange(1.0, n + 1)
+        shape = rng.choice(["exp", "power", "rising", "flat", "negative"])
+        if shape == "exp":
+            y = 300 + 400 * np.exp(-rng.uniform(0.01, 2) * (k - 1))
+        elif shape == "power":
+            y = 250 + 300 * k ** -rng.uniform(0.05, 3)
+        elif shape == "rising":
+            y = 300 + 5 * k
+        elif shape == "flat":
+            y = np.full(n, 420.0)
+        else:
+            y = -50 + 10 * np.exp(-0.3 * (k - 1))
+        y = y + rng.normal(0, rng.choice([0.0, 1.0, 30.0]), n)
+        yield k, y, L.AMPLITUDE_SPAN * (float(np.ptp(y)) or 1.0) * rng.choice([1.0, 0.01])
+
+
+def test_linear_at_is_linear_part_at_one_rate():
+    rates = [0.0, 1e-3, 0.05, 0.3, 1.0, 4.0, L.RATE_MAX]
+    for k, y, b_max in random_problems(150):
+        for name in ("exp", "power"):
+            for r in rates:
+                g = L._basis(name, k, r)
+                want = tuple(float(v) for v in L._linear_part(g, y, b_max))
+                assert [bits(v) for v in L._linear_at(g, y, b_max)] == [bits(v) for v in want]
+
+
+def test_fits_are_the_former_fits():
+    for k, y, b_max in random_problems(60, seed=11):
+        for name in ("exp", "power"):
+            got = L._fit_model(name, k, y, b_max)
+            assert [bits(v) for v in got] == [bits(v) for v in old_fit_model(name, k, y, b_max)]
+
+
+# -- stable and adaptation --------------------------------------------------------------
+
+
+def test_nan_mean_and_sd_are_pandas():
+    rng = np.random.default_rng(3)
+    base = rng.normal(500, 80, 200)
+    base[rng.random(200) < 0.2] = np.nan
+    for lo in range(0, 40, 3):
+        for n in (0, 1, 2, 3, 7, 8, 9, 10, 17, 33, 64, 130):
+            x = base[lo:lo + n]
+            assert bits(T._nanmean(x)) == bits(pd.Series(x).mean())
+            assert bits(T._nanstd(x)) == bits(pd.Series(x).std(ddof=1))
+
+
+def synthetic_trials(seed: int = 5) -> pd.DataFrame:
+    """Combinations of 1 to 45 usable trials, some trial SDs missing, unusable trials mixed in,
+    a combination with a missing test (groupby leaves it out)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for s, subject in enumerate(["S01", "S02", "S10"]):
+        for section, mappings in (("human", ["none"]), ("robot", ["A", "B"])):
+            for mapping in mappings:
+                for test in ("Seq", "RxnS", None):
+                    n = int(rng.integers(1, 46))
+                    for trial in range(1, n + 1):
+                        rows.append({
+                            "subject": subject, "section": section, "part": 1 + s % 2,
+                            "mapping": mapping, "test": test, "trial": trial,
+                            "mean_ms": 400 + 300 * np.exp(-0.2 * trial) + rng.normal(0, 20),
+                            "sd_ms": np.nan if rng.random() < 0.15 else rng.uniform(10, 60),
+                            "complete": bool(rng.random() > 0.1),
+                            "excluded": bool(rng.random() < 0.05),
+                        })
+    df = pd.DataFrame(rows).sample(frac=1.0, random_state=seed).reset_index(drop=True)
+    return conform(df, "trials")
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_stable_and_adaptation_are_the_former_tables(seed):
+    trials = synthetic_trials(seed)
+    assert_frames_identical(T.stable_table(trials), old_stable(trials))
+    assert_frames_identical(T.stable_table(trials, n_last=4), old_stable(trials, n_last=4))
+    assert_frames_identical(T.adaptation_table(trials), old_adaptation(trials))
+
+
+def test_tables_of_no_trials_are_the_former_ones():
+    empty = synthetic_trials().iloc[:0]
+    assert_frames_identical(T.stable_table(empty), old_stable(empty))
+    assert_frames_identical(T.adaptation_table(empty), old_adaptation(empty))
+
+
+def test_known_study_tables_are_the_former_ones(known):
+    trials = T.trials_table(load_study(known[0]))
+    assert_frames_identical(T.stable_table(trials), old_stable(trials))
+    assert_frames_identical(T.adaptation_table(trials), old_adaptation(trials))
+
+
+# -- BIDS -------------------------------------------------------------------------------
+
+
+def tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted(root.rglob("*.tsv"))}
+
+
+def assert_events_files_like_before(data, hits, tmp_path: Path) -> None:
+    new, old = tmp_path / "new", tmp_path / "old"
+    B.write_bids(data, new, hits=hits)
+    old.mkdir()
+    old_events_files(data, old, hits)
+    assert tree(new) == tree(old)
+    assert len(tree(new)) > 1
+
+
+def test_bids_events_files_are_the_former_ones(known, tmp_path):
+    data = load_study(known[0])
+    assert_events_files_like_before(data, T.hits_table(data), tmp_path)
+
+
+def test_bids_cells_that_need_quotes_are_written_as_before(known, tmp_path):
+    """A cell with a tab, quote or line break: every file is written by pandas, as before;
+    participants with a missing length and a non-ASCII code."""
+    data = load_study(known[0])
+    hits = T.hits_table(data)
+    hits["target"] = hits["target"].mask(hits.index % 7 == 0, 'T"L\tx')
+    subjects = data.subjects.copy()
+    subjects.loc[0, "arm_length_m"] = np.nan
+    subjects["subject"] = subjects["subject"].astype(object)
+    subjects.loc[1, "subject"] = "Sø2"
+    data = dataclasses.replace(data, subjects=subjects)
+    assert B.tsv_lines(B.session_events(hits).drop(columns=["test", "session_id"])) is None
+    assert_events_files_like_before(data, hits, tmp_path)
+
+
+def test_session_events_are_the_former_per_session_frames(known):
+    data = load_study(known[0])
+    hits = T.hits_table(data)
+    events = B.session_events(hits)
+    for sid, h in hits.groupby("session_id", sort=True):
+        got = events[events["session_id"] == sid].drop(columns="session_id")
+        want = old_events_frame(h)
+        pd.testing.assert_frame_equal(got.reset_index(drop=True), want, check_exact=True)
+        pd.testing.assert_frame_equal(B.events_frame(h), want, check_exact=True)
