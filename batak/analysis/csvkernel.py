@@ -363,33 +363,32 @@ def _to_format(f32, ok, todo) -> int:
 @jit
 def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f64_bitmaps,
                f64_first, n_f64, int_cols, int_bitmaps, int_first, n_int, str_offsets,
-               str_data, str_bitmaps, str_first, n_str, lo, hi, out) -> int:
+               str_data, str_bitmaps, str_first, n_str, lo, hi, out, scratch) -> int:
     """Rows lo..hi of a table (its columns by kind as tuples: see ``KernelTable``) as CSV
     text into ``out``, in one call: gathered side by side, the float32 digits made for the
-    values formatted, then ``csv_rows``."""
+    values formatted, then ``csv_rows``. ``scratch`` holds the arrays for that, flat and
+    big enough (``KernelTable.scratch``): a thread keeps one, as freshly allocated memory
+    costs a page fault per 4 KB."""
+    (s_f32, s_f32_ok, s_todo, s_digits, s_exponent, s_width, s_f64, s_f64_ok, s_ints,
+     s_ints_ok, s_start, s_end, s_text) = scratch
     m = hi - lo
-    f32 = np.empty((m, n_f32), dtype=np.uint32)
-    f32_ok = np.empty((m, n_f32), dtype=np.bool_)
+    f32 = s_f32[:m * n_f32].reshape((m, n_f32))
+    f32_ok = s_f32_ok[:m * n_f32].reshape((m, n_f32))
     _gather(f32_cols, f32_bitmaps, f32_first, lo, f32, f32_ok)
-    todo = np.empty(m * n_f32, dtype=np.uint32)
-    n = _to_format(f32, f32_ok, todo)
-    digits = np.empty(n, dtype=np.int32)
-    exponent = np.empty(n, dtype=np.int8)
-    width = np.empty(n, dtype=np.int8)
-    f32_digits(todo[:n], digits, exponent, width)
-    f64 = np.empty((m, n_f64), dtype=np.float64)
-    f64_ok = np.empty((m, n_f64), dtype=np.bool_)
+    n = _to_format(f32, f32_ok, s_todo)
+    digits = s_digits[:n]
+    exponent = s_exponent[:n]
+    width = s_width[:n]
+    f32_digits(s_todo[:n], digits, exponent, width)
+    f64 = s_f64[:m * n_f64].reshape((m, n_f64))
+    f64_ok = s_f64_ok[:m * n_f64].reshape((m, n_f64))
     _gather(f64_cols, f64_bitmaps, f64_first, lo, f64, f64_ok)
-    ints = np.empty((m, n_int), dtype=np.int64)
-    ints_ok = np.empty((m, n_int), dtype=np.bool_)
+    ints = s_ints[:m * n_int].reshape((m, n_int))
+    ints_ok = s_ints_ok[:m * n_int].reshape((m, n_int))
     _gather(int_cols, int_bitmaps, int_first, lo, ints, ints_ok)
-    str_start = np.empty((m, n_str), dtype=np.int64)
-    str_end = np.empty((m, n_str), dtype=np.int64)
-    text_len = 0
-    for j in range(n_str):
-        offsets = str_offsets[j]
-        text_len += offsets[hi] - offsets[lo]
-    text = np.empty(text_len + 8, dtype=np.uint8)  # slack for word copies
+    str_start = s_start[:m * n_str].reshape((m, n_str))
+    str_end = s_end[:m * n_str].reshape((m, n_str))
+    text = s_text  # with 8 bytes of slack for word copies
     at = 0
     for j in range(n_str):
         offsets = str_offsets[j]
@@ -425,6 +424,7 @@ class KernelTable:
         self.cols = np.empty(len(kinds), dtype=np.int64)
         self.n = n
         self.per_row = 1  # the longest text a row can have: cells, commas and the newline
+        self.text_per_row = 0  # the longest a row's string cells can be together
         self._columns: dict[int, list] = {F32: [], F64: [], INT: [], STR: []}
         self._args: tuple = ()
 
@@ -449,7 +449,9 @@ class KernelTable:
                     if offsets[-1] > 0 else np.zeros(0, dtype=np.uint8)
                 columns[STR].append((_frozen(offsets.astype(np.int64, copy=False)),
                                      _frozen(data), *_bitmap(arr)))
-                self.per_row += _longest(offsets) + 1
+                longest = _longest(offsets)
+                self.per_row += longest + 1
+                self.text_per_row += longest
                 continue
             if kind == F32:
                 values = _slots(arr, np.uint32)
@@ -473,10 +475,33 @@ class KernelTable:
         self._args = tuple(args)
         return self
 
-    def piece(self, lo: int, hi: int) -> memoryview | None:
-        """Rows lo..hi as CSV text (no header; Arrow's text, unquoted), or None."""
-        out = np.empty(self.per_row * (hi - lo) + SLACK, dtype=np.uint8)
-        used = piece_text(self.kinds, self.cols, *self._args, lo, hi, out)
+    def out_buffer(self, rows: int) -> np.ndarray:
+        """A buffer ``piece`` can write that many rows into."""
+        return np.empty(self.per_row * rows + SLACK, dtype=np.uint8)
+
+    def scratch(self, rows: int) -> tuple[np.ndarray, ...]:
+        """The working arrays of ``piece`` for up to that many rows (one per thread)."""
+        n_f32, n_f64, n_int, n_str = (len(self._columns[k]) for k in (F32, F64, INT, STR))
+        cells = rows * n_f32
+        return (np.empty(cells, np.uint32), np.empty(cells, np.bool_),
+                np.empty(cells, np.uint32), np.empty(cells, np.int32),
+                np.empty(cells, np.int8), np.empty(cells, np.int8),
+                np.empty(rows * n_f64, np.float64), np.empty(rows * n_f64, np.bool_),
+                np.empty(rows * n_int, np.int64), np.empty(rows * n_int, np.bool_),
+                np.empty(rows * n_str, np.int64), np.empty(rows * n_str, np.int64),
+                np.empty(rows * self.text_per_row + 8, np.uint8))
+
+    def piece(self, lo: int, hi: int, out: np.ndarray | None = None,
+              scratch: tuple[np.ndarray, ...] | None = None) -> memoryview | None:
+        """Rows lo..hi as CSV text (no header; Arrow's text, unquoted), or None. ``out``
+        and ``scratch`` (from ``out_buffer`` and ``scratch``, for at least hi - lo rows)
+        may be given to be used again; the text is a view of ``out``."""
+        rows = hi - lo
+        out = self.out_buffer(rows) if out is None else out
+        scratch = self.scratch(rows) if scratch is None else scratch
+        if len(out) < self.per_row * rows + SLACK or len(scratch[-1]) < rows * self.text_per_row:
+            raise ValueError(f"buffers too small for {rows} rows")
+        used = piece_text(self.kinds, self.cols, *self._args, lo, hi, out, scratch)
         return None if used < 0 else memoryview(out)[:used]
 
 

@@ -31,6 +31,7 @@ from contextlib import contextmanager
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
+from queue import Empty, SimpleQueue
 
 import numpy as np
 import pandas as pd
@@ -224,13 +225,38 @@ def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer:
     return sink.getvalue()
 
 
-def _piece(table: pa.Table, kernel: KernelTable | None, lo: int,
-           quoting: str) -> pa.Buffer | memoryview:
-    """Rows lo.. (a piece) as CSV text: by the compiled kernel (the same text) when it can,
-    else by Arrow."""
-    hi = min(lo + CSV_CHUNK_ROWS, table.num_rows)
-    text = kernel.piece(lo, hi) if kernel is not None else None
-    return text if text is not None else _csv_piece(table.slice(lo, hi - lo), quoting)
+class _Pieces:
+    """Formats pieces of a table's rows: by the compiled kernel (the same text) when it
+    can, else by Arrow. The kernel's buffers are used again, not allocated a piece at a
+    time (fresh memory costs a page fault per 4 KB, about a tenth of the kernel's time):
+    each thread keeps its working arrays, and an output buffer goes back to the pool once
+    its text is written (``done``)."""
+
+    def __init__(self, table: pa.Table, kernel: KernelTable | None, quoting: str) -> None:
+        self.table, self.kernel, self.quoting = table, kernel, quoting
+        self._local = threading.local()
+        self._free: SimpleQueue = SimpleQueue()
+
+    def text(self, lo: int) -> tuple[pa.Buffer | memoryview, np.ndarray | None]:
+        """Rows lo.. of one piece as CSV text, and the buffer it is in (None: Arrow's)."""
+        hi = min(lo + CSV_CHUNK_ROWS, self.table.num_rows)
+        if self.kernel is not None:
+            scratch = getattr(self._local, "scratch", None)
+            if scratch is None:
+                scratch = self._local.scratch = self.kernel.scratch(CSV_CHUNK_ROWS)
+            try:
+                out = self._free.get_nowait()
+            except Empty:
+                out = self.kernel.out_buffer(CSV_CHUNK_ROWS)
+            text = self.kernel.piece(lo, hi, out, scratch)
+            if text is not None:
+                return text, out
+            self._free.put(out)
+        return _csv_piece(self.table.slice(lo, hi - lo), self.quoting), None
+
+    def done(self, out: np.ndarray | None) -> None:
+        if out is not None:
+            self._free.put(out)
 
 
 def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
@@ -241,20 +267,26 @@ def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
     n = table.num_rows
     kernel = KernelTable.prepare(table) if n >= CSV_KERNEL_ROWS and quoting == "none" \
         else None
+    pieces = _Pieces(table, kernel, quoting)
     starts = range(0, n, CSV_CHUNK_ROWS)
     workers = min(os.cpu_count() or 1, 8)
+
+    def write(text, out) -> None:
+        fh.write(text)
+        pieces.done(out)
+
     if workers < 2 or n < CSV_THREADED_ROWS:
         for lo in starts:
-            fh.write(_piece(table, kernel, lo, quoting))
+            write(*pieces.text(lo))
         return
     with ThreadPoolExecutor(workers) as pool:
         pending: deque = deque()
         for lo in starts:
-            pending.append(pool.submit(_piece, table, kernel, lo, quoting))
+            pending.append(pool.submit(pieces.text, lo))
             if len(pending) >= 2 * workers:
-                fh.write(pending.popleft().result())
+                write(*pending.popleft().result())
         while pending:
-            fh.write(pending.popleft().result())
+            write(*pending.popleft().result())
 
 
 def write_csv(df: pd.DataFrame, path: Path) -> None:

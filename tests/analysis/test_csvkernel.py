@@ -115,8 +115,8 @@ def test_write_csv_of_a_big_frame_is_arrows_text(tmp_path, monkeypatch):
     written = []
     piece = E.KernelTable.piece
 
-    def counting(self, lo, hi):
-        text = piece(self, lo, hi)
+    def counting(self, lo, hi, *buffers):
+        text = piece(self, lo, hi, *buffers)
         written.append(text is not None)
         return text
 
@@ -154,6 +154,11 @@ def test_any_rows_of_a_table_with_nulls_are_arrows_text():
     kernel = KernelTable.prepare(table)
     for lo, hi in [(0, 1), (1, 9), (5, 700), (699, 2_900), (0, table.num_rows)]:
         assert bytes(kernel.piece(lo, hi)) == arrow_text(table.slice(lo, hi - lo))
+    out, scratch = kernel.out_buffer(3_000), kernel.scratch(3_000)  # used again and again
+    for lo, hi in [(699, 2_900), (0, 1), (5, 700), (0, table.num_rows), (1, 9)]:
+        assert bytes(kernel.piece(lo, hi, out, scratch)) == arrow_text(table.slice(lo, hi - lo))
+    with pytest.raises(ValueError, match="too small"):
+        kernel.piece(0, 2_000, kernel.out_buffer(1_000), scratch)
 
 
 def test_labels_spread_over_runs_of_codes():
