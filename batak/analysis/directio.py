@@ -19,6 +19,8 @@ import errno
 import mmap
 import os
 
+import numpy as np
+
 BLOCK = 4096  # a multiple of every common logical block size (512, 4096)
 BUFFER_BYTES = 8 << 20
 
@@ -35,6 +37,7 @@ class DirectWriter:
         self._size = max(buffer_bytes // block, 1) * block
         self._buf = mmap.mmap(-1, self._size)  # page-aligned
         self._view = memoryview(self._buf)
+        self._bytes = np.frombuffer(self._buf, np.uint8)
         self._fill = 0
         self._written = 0  # bytes on the file
         flag = getattr(os, "O_DIRECT", 0)
@@ -61,7 +64,8 @@ class DirectWriter:
         done = 0
         while done < n:
             take = min(n - done, self._size - self._fill)
-            self._view[self._fill:self._fill + take] = view[done:done + take]
+            # numpy copies a big block without the GIL (a memoryview copy holds it)
+            self._bytes[self._fill:self._fill + take] = np.frombuffer(view, np.uint8, take, done)
             self._fill += take
             done += take
             if self._fill == self._size:
@@ -128,6 +132,7 @@ class DirectWriter:
     def _release(self) -> None:
         os.close(self._fd)
         self._fd = -1
+        del self._bytes  # before the buffer it views is closed
         self._view.release()
         self._buf.close()
 
