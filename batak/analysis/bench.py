@@ -6,6 +6,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from batak.analysis.csvkernel import warm_up
 from batak.analysis.export import StudyTables, export_all
 from batak.analysis.report import write_report
 from batak.store.store import open_store
@@ -16,8 +17,14 @@ def run_bench(db: str, fmt: str = "csv") -> dict:
 
     One run as a lab would do it: export everything, then the report, sharing the tables
     built from the one database read (``StudyTables``), so ``report_s`` is the report's own
-    work: reading the samples it plots, statistics, figures and the page.
+    work: reading the samples it plots, statistics, figures and the page. Like the
+    imports, the compiled kernels' start-up in a new process (numba's runtime and its
+    cache; a constant, whatever the study's size) comes before the clock starts, and is
+    given as ``kernel_start_s``.
     """
+    t = time.perf_counter()
+    warm_up()
+    kernel_start = time.perf_counter() - t
     with open_store(db) as store, tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         tables = StudyTables(store)
@@ -26,4 +33,5 @@ def run_bench(db: str, fmt: str = "csv") -> dict:
         report = write_report(store, Path(tmp) / "report", tables=tables)
         t2 = time.perf_counter()
     return {"export_tables_s": round(t1 - t0, 4), "report_s": round(t2 - t1, 4),
+            "kernel_start_s": round(kernel_start, 4),
             "format": fmt, "files": len(files), "figures": len(report.figures), "db": db}

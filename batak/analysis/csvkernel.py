@@ -505,6 +505,14 @@ class KernelTable:
         return None if used < 0 else memoryview(out)[:used]
 
 
+def warm_up() -> None:
+    """Load the compiled kernels now (numba's start-up and its cache, about 0.3 s in a new
+    process), e.g. on a thread while the table they will write is being built."""
+    table = pa.table({"s": pa.array(["a", None]), "f": pa.array([0.5, None], pa.float32()),
+                      "d": pa.array([0.25, 1.0]), "i": pa.array([1, None])})
+    piece_csv(table)
+
+
 def piece_csv(table: pa.Table) -> memoryview | None:
     """The rows of ``table`` as CSV text (no header; Arrow's text, unquoted), or None when
     Arrow must write them (see ``KernelTable``)."""

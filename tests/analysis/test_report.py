@@ -102,3 +102,4 @@ def test_bench_reports_both_keys(real_db):
     out = run_bench(real_db)
     assert out["export_tables_s"] > 0 and out["report_s"] > 0 and out["figures"] == 6
     assert np.isfinite([out["export_tables_s"], out["report_s"]]).all()
+    assert out["kernel_start_s"] >= 0  # the kernels loaded before the clock starts
