@@ -191,6 +191,9 @@ def _write_events(data: StudyData, root: Path, hits: pd.DataFrame) -> None:
     files = events.drop(columns=["test", "session_id"])
     lines, header = tsv_lines(files), tsv_header(files)
     rows = events.groupby(["session_id", "test"], sort=True).indices
+    tests_of: dict[str, list[str]] = {}
+    for sid, test in rows:  # sorted by session, then test
+        tests_of.setdefault(sid, []).append(test)
     sidecars: dict[str, str] = {}
     with_hits = set(hits["session_id"].dropna())
     sessions = data.sessions.sort_values("started_at")
@@ -201,7 +204,7 @@ def _write_events(data: StudyData, root: Path, hits: pd.DataFrame) -> None:
             beh = root / f"sub-{label(subject)}" / f"ses-{label(section)}" / "beh"
             beh.mkdir(parents=True, exist_ok=True)
             run_part = f"_run-{run}" if len(ses) > 1 else ""
-            for test in sorted(t for s, t in rows if s == sid):
+            for test in tests_of.get(sid, ()):
                 stem = f"sub-{label(subject)}_ses-{label(section)}_task-{label(test)}{run_part}"
                 at = rows[(sid, test)]
                 if lines is None:

@@ -211,7 +211,8 @@ def _copy(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
 
 @jit
 def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64_bits,
-             f64_ok, ints, ints_ok, str_start, str_end, str_data, n_rows, out) -> int:
+             f64_ok, ints, ints_ok, str_start, str_end, str_data, n_rows, row_bytes,
+             out) -> int:
     """The rows as CSV text into ``out``; returns the bytes written, or -1 if a value
     needs Arrow. Column c is ``kinds[c]`` (F32, F64, INT, STR), column ``cols[c]`` of
     that kind's 2-D arrays ([row, column]: a row's cells side by side): float32 as their
@@ -219,7 +220,8 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     ``str_data[str_start:str_end]`` (checked for commas, quotes and line breaks before).
     A float with the bits of the one above it copies that
     one's text; the float32 values formatted are, in row order, the ones ``_to_format``
-    picked, with their ``f32_digits`` (width 0: for the scalar search)."""
+    picked, with their ``f32_digits`` (width 0: for the scalar search). A row takes at
+    most ``row_bytes``; -1 too if ``out`` has not that and ``SLACK`` left for one."""
     n_cols = len(kinds)
     k = 0  # the next float32 value's digits
     prev_bits = np.zeros(n_cols, dtype=np.uint64)
@@ -227,6 +229,8 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     prev_end = np.full(n_cols, -1, dtype=np.int64)  # -1: no text above to copy
     pos = 0
     for r in range(n_rows):
+        if pos + row_bytes + SLACK > len(out):  # never past the buffer, whatever the estimate
+            return -1
         for c in range(n_cols):
             if c:
                 out[pos] = 44
@@ -277,7 +281,9 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     return pos
 
 
-CELL_BYTES = {F32: 16, F64: 25, INT: 21}  # the longest text of a value, with its comma
+# the longest text of a value, with its comma: -0.0000140663515, -0.00000123456789012345
+# (15 digits, the most the kernel writes), -9223372036854775808
+CELL_BYTES = {F32: 17, F64: 24, INT: 21}
 SLACK = 32  # bytes past the longest text: word stores write up to 16 beyond a cell
 
 
@@ -298,7 +304,7 @@ def _kind(t: pa.DataType) -> int | None:
         return F32
     if pa.types.is_float64(t):
         return F64
-    if pa.types.is_integer(t):
+    if pa.types.is_integer(t) and not pa.types.is_uint64(t):  # uint64 may not fit int64
         return INT
     if pa.types.is_string(t) or pa.types.is_large_string(t):
         return STR
@@ -363,7 +369,8 @@ def _to_format(f32, ok, todo) -> int:
 @jit
 def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f64_bitmaps,
                f64_first, n_f64, int_cols, int_bitmaps, int_first, n_int, str_offsets,
-               str_data, str_bitmaps, str_first, n_str, lo, hi, out, scratch) -> int:
+               str_data, str_bitmaps, str_first, n_str, lo, hi, row_bytes, out,
+               scratch) -> int:
     """Rows lo..hi of a table (its columns by kind as tuples: see ``KernelTable``) as CSV
     text into ``out``, in one call: gathered side by side, the float32 digits made for the
     values formatted, then ``csv_rows``. ``scratch`` holds the arrays for that, flat and
@@ -407,7 +414,7 @@ def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f
             str_end[r, j] = at + offsets[lo + r + 1] - base if valid else str_start[r, j]
         at += offsets[hi] - base
     return csv_rows(kinds, cols, f32, f32_ok, digits, exponent, width, f64, f64.view(np.uint64),
-                    f64_ok, ints, ints_ok, str_start, str_end, text, m, out)
+                    f64_ok, ints, ints_ok, str_start, str_end, text, m, row_bytes, out)
 
 
 class KernelTable:
@@ -479,17 +486,18 @@ class KernelTable:
         """A buffer ``piece`` can write that many rows into."""
         return np.empty(self.per_row * rows + SLACK, dtype=np.uint8)
 
-    def scratch(self, rows: int) -> tuple[np.ndarray, ...]:
-        """The working arrays of ``piece`` for up to that many rows (one per thread)."""
+    def _scratch_sizes(self, rows: int) -> list[tuple[int, type]]:
         n_f32, n_f64, n_int, n_str = (len(self._columns[k]) for k in (F32, F64, INT, STR))
         cells = rows * n_f32
-        return (np.empty(cells, np.uint32), np.empty(cells, np.bool_),
-                np.empty(cells, np.uint32), np.empty(cells, np.int32),
-                np.empty(cells, np.int8), np.empty(cells, np.int8),
-                np.empty(rows * n_f64, np.float64), np.empty(rows * n_f64, np.bool_),
-                np.empty(rows * n_int, np.int64), np.empty(rows * n_int, np.bool_),
-                np.empty(rows * n_str, np.int64), np.empty(rows * n_str, np.int64),
-                np.empty(rows * self.text_per_row + 8, np.uint8))
+        return [(cells, np.uint32), (cells, np.bool_), (cells, np.uint32), (cells, np.int32),
+                (cells, np.int8), (cells, np.int8), (rows * n_f64, np.float64),
+                (rows * n_f64, np.bool_), (rows * n_int, np.int64), (rows * n_int, np.bool_),
+                (rows * n_str, np.int64), (rows * n_str, np.int64),
+                (rows * self.text_per_row + 8, np.uint8)]  # 8: word copies read past
+
+    def scratch(self, rows: int) -> tuple[np.ndarray, ...]:
+        """The working arrays of ``piece`` for up to that many rows (one per thread)."""
+        return tuple(np.empty(size, dtype) for size, dtype in self._scratch_sizes(rows))
 
     def piece(self, lo: int, hi: int, out: np.ndarray | None = None,
               scratch: tuple[np.ndarray, ...] | None = None) -> memoryview | None:
@@ -499,15 +507,20 @@ class KernelTable:
         rows = hi - lo
         out = self.out_buffer(rows) if out is None else out
         scratch = self.scratch(rows) if scratch is None else scratch
-        if len(out) < self.per_row * rows + SLACK or len(scratch[-1]) < rows * self.text_per_row:
+        sizes = self._scratch_sizes(rows)
+        if len(out) < self.per_row * rows + SLACK or len(scratch) != len(sizes) or any(
+                len(a) < size or a.dtype != dtype for a, (size, dtype) in zip(scratch, sizes,
+                                                                               strict=True)):
             raise ValueError(f"buffers too small for {rows} rows")
-        used = piece_text(self.kinds, self.cols, *self._args, lo, hi, out, scratch)
+        used = piece_text(self.kinds, self.cols, *self._args, lo, hi, self.per_row, out,
+                          scratch)
         return None if used < 0 else memoryview(out)[:used]
 
 
 def warm_up() -> None:
-    """Load the compiled kernels now (numba's start-up and its cache, about 0.3 s in a new
-    process), e.g. on a thread while the table they will write is being built."""
+    """Load the compiled kernels now: numba's start-up and its cache, about 0.3 s in a new
+    process, that a benchmark keeps off its clock (on a thread beside the table's build
+    it costs that build more than it saves: both need the GIL)."""
     table = pa.table({"s": pa.array(["a", None]), "f": pa.array([0.5, None], pa.float32()),
                       "d": pa.array([0.25, 1.0]), "i": pa.array([1, None])})
     piece_csv(table)

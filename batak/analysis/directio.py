@@ -8,9 +8,10 @@ aligned memory, offsets and lengths, so text is gathered in a page-aligned buffe
 written a whole number of blocks at a time; the last, partial block is written padded
 with zeros and the file cut back to its length.
 
-Where O_DIRECT is refused (no such flag, a file system without it, an alignment it does
-not accept: EINVAL), the file goes on the ordinary way from where it stands: the bytes
-are the same either way.
+The file goes on the ordinary way, from where it stands, where O_DIRECT is refused (no
+such flag, a file system without it, an alignment it does not accept: EINVAL) or where
+the device takes the text slower than the page cache would (a disk, a network file
+system): the bytes are the same either way.
 """
 
 from __future__ import annotations
@@ -18,11 +19,16 @@ from __future__ import annotations
 import errno
 import mmap
 import os
+import time
 
 import numpy as np
 
 BLOCK = 4096  # a multiple of every common logical block size (512, 4096)
 BUFFER_BYTES = 8 << 20
+MEASURED_BYTES = 64 << 20  # direct writes timed over this much before judging the device
+SLOW_BYTES_PER_S = 500e6  # below this, the page cache is the quicker way
+_O_DIRECT = getattr(os, "O_DIRECT", 0)
+_OPEN = os.O_WRONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
 
 
 class DirectWriter:
@@ -34,27 +40,29 @@ class DirectWriter:
                  block: int = BLOCK) -> None:
         self.path = os.fspath(path)
         self.block = block
-        self._size = max(buffer_bytes // block, 1) * block
-        self._buf = mmap.mmap(-1, self._size)  # page-aligned
-        self._view = memoryview(self._buf)
-        self._bytes = np.frombuffer(self._buf, np.uint8)
+        self.direct = False
         self._fill = 0
         self._written = 0  # bytes on the file
-        flag = getattr(os, "O_DIRECT", 0)
-        base = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_CLOEXEC", 0)
-        self.direct = bool(flag)
+        self._timed = [0, 0.0]  # bytes written directly, and the seconds they took
         self._fd = -1
-        if flag:
+        flags = _OPEN | os.O_CREAT | os.O_TRUNC
+        if _O_DIRECT:
             try:
-                self._fd = os.open(self.path, base | flag, 0o666)
+                self._fd = os.open(self.path, flags | _O_DIRECT, 0o666)
+                self.direct = True
             except OSError as exc:
                 if exc.errno != errno.EINVAL:
                     raise
-                self.direct = False
         if self._fd < 0:
-            self._fd = os.open(self.path, base, 0o666)
+            self._fd = os.open(self.path, flags, 0o666)
+        self._size = max(buffer_bytes // block, 1) * block if self.direct else 0
+        self._buf = mmap.mmap(-1, self._size) if self.direct else None  # page-aligned
+        self._view = memoryview(self._buf) if self.direct else memoryview(b"")
+        self._bytes = np.frombuffer(self._buf, np.uint8) if self.direct else None
 
     def write(self, data) -> int:
+        if self._fd < 0:
+            raise ValueError("I/O operation on closed file")
         view = memoryview(data).cast("B")
         n = len(view)
         if not self.direct:
@@ -90,25 +98,45 @@ class DirectWriter:
     def _write_all(self, view: memoryview) -> None:
         done = 0
         while done < len(view):
+            direct = self.direct
+            t = time.perf_counter()
             try:
                 k = os.write(self._fd, view[done:])
             except OSError as exc:
-                if exc.errno != errno.EINVAL or not self.direct:
+                if exc.errno != errno.EINVAL or not direct:
                     raise
                 self._go_ordinary()
                 continue
             done += k
             self._written += k
-            if self.direct and k % self.block:  # a short write off the alignment
-                self._go_ordinary()
+            if direct:
+                self._timed[0] += k
+                self._timed[1] += time.perf_counter() - t
+                if k % self.block or self._slow():  # off the alignment, or a slow device
+                    self._go_ordinary()
+
+    def _slow(self) -> bool:
+        n, seconds = self._timed
+        return n >= MEASURED_BYTES and n < SLOW_BYTES_PER_S * seconds
 
     def _go_ordinary(self) -> None:
-        """Go on without O_DIRECT from the bytes already on the file."""
-        os.close(self._fd)
-        self._fd = os.open(self.path, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
-        os.ftruncate(self._fd, self._written)
-        os.lseek(self._fd, self._written, os.SEEK_SET)
+        """Go on without O_DIRECT from the bytes already on the file: the flag dropped on
+        the open file where the system lets it, else a new descriptor put in its place
+        (the old number stays ours throughout)."""
         self.direct = False
+        os.ftruncate(self._fd, self._written)
+        try:
+            import fcntl
+
+            fcntl.fcntl(self._fd, fcntl.F_SETFL,
+                        fcntl.fcntl(self._fd, fcntl.F_GETFL) & ~_O_DIRECT)
+        except (ImportError, OSError):
+            fd = os.open(self.path, _OPEN)
+            try:
+                os.dup2(fd, self._fd)
+            finally:
+                os.close(fd)
+        os.lseek(self._fd, self._written, os.SEEK_SET)
 
     def close(self) -> None:
         """Write what is buffered and close (once; later calls do nothing)."""
@@ -130,11 +158,12 @@ class DirectWriter:
             self._release()
 
     def _release(self) -> None:
-        os.close(self._fd)
-        self._fd = -1
-        del self._bytes  # before the buffer it views is closed
+        fd, self._fd = self._fd, -1
+        self._bytes = None  # before the buffer it views is closed
         self._view.release()
-        self._buf.close()
+        if self._buf is not None:
+            self._buf.close()
+        os.close(fd)
 
     def __enter__(self) -> DirectWriter:
         return self

@@ -281,12 +281,17 @@ def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
         return
     with ThreadPoolExecutor(workers) as pool:
         pending: deque = deque()
-        for lo in starts:
-            pending.append(pool.submit(pieces.text, lo))
-            if len(pending) >= 2 * workers:
+        try:
+            for lo in starts:
+                pending.append(pool.submit(pieces.text, lo))
+                if len(pending) >= 2 * workers:
+                    write(*pending.popleft().result())
+            while pending:
                 write(*pending.popleft().result())
-        while pending:
-            write(*pending.popleft().result())
+        except BaseException:  # no more pieces formatted for a file being given up
+            for future in pending:
+                future.cancel()
+            raise
 
 
 def write_csv(df: pd.DataFrame, path: Path) -> None:

@@ -61,7 +61,7 @@ def _map_columns(keys: pd.Series, table: pd.DataFrame, columns) -> dict[str, pd.
 def hits_table(data: StudyData) -> pd.DataFrame:
     """One row per recorded hit (misses included), in the order they happened."""
     tr = _trial_context(data).set_index("trial_id")
-    h = data.hits.copy(deep=False)  # copy on write: new columns stay off data.hits
+    h = data.hits.copy(deep=False)  # a column set on h is h's own: data.hits keeps its
     for col, values in _map_columns(h["trial_id"], tr, ("trial", "part", "mapping",
                                                         "complete")).items():
         h[col] = values

@@ -244,7 +244,7 @@ class _Decoder:
             if group:
                 last = group[-1][0]
                 if (k != last + 1 or len(group) >= GROUP_BLOCKS or self.ns[k] != self.ns[last]
-                        or not self._shuffled(k) or not self._shuffled(last)):
+                        or not self.ns[k] or not self._shuffled(k) or not self._shuffled(last)):
                     yield group
                     group = []
             group.append((k, data))
@@ -269,8 +269,8 @@ class _Decoder:
         """Inflate a group's blocks as one zstd stream (frames concatenated) and unshuffle
         them together; False if that fails, or if a block's first or last time is not
         the index's (a short block and a long one would add up to the right size): the
-        blocks are then decoded one by one, over what this wrote, to report the one at
-        fault."""
+        blocks are then decoded one by one, over what this wrote, each checked for its own
+        size as ever, so the one at fault is reported."""
         k = group[0][0]
         n = self.ns[k]
         try:

@@ -202,3 +202,27 @@ def test_short_values_get_their_digits_padded_from_the_vectorised_loop():
         while d % 10 == 0:
             d, q = d // 10, q + 1
         assert (d, q, len(str(d))) == shortest_f32(int(bits[i]) & 0x7FFFFFFF)
+
+
+def test_the_longest_float32_texts_fit_their_rows():
+    """-0.0000140663515 is 16 characters: a row of them fills its estimate to the byte."""
+    rng = np.random.default_rng(21)
+    x = -rng.uniform(1e-5, 1.5e-5, 50_000).astype(np.float32)
+    longest = np.array([v for v in x if len(np.format_float_positional(v, unique=True)) == 16],
+                       dtype=np.float32)[:1_600].reshape(200, 8)
+    table = pa.table({f"c{j}": pa.array(longest[:, j]) for j in range(8)})
+    assert kernel_text(table) == arrow_text(table)
+
+
+def test_a_buffer_short_of_a_row_is_declined_not_overrun():
+    from batak.analysis.csvkernel import SLACK, piece_text
+
+    table = pa.table({"x": pa.array(np.arange(100, dtype=np.float32) / 7)})
+    kernel = KernelTable.prepare(table)
+    out = np.zeros(kernel.per_row * 10 + SLACK, dtype=np.uint8)  # room for 10 rows of 100
+    assert piece_text(kernel.kinds, kernel.cols, *kernel._args, 0, 100, kernel.per_row, out,
+                      kernel.scratch(100)) == -1
+
+
+def test_uint64_columns_go_to_arrow():
+    assert piece_csv(pa.table({"u": pa.array([2**64 - 1, 1], pa.uint64())})) is None

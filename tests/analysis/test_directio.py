@@ -1,6 +1,7 @@
 """The direct writer gives the file the bytes written, whatever their sizes, with or
 without O_DIRECT."""
 
+import errno
 import os
 
 import numpy as np
@@ -72,6 +73,8 @@ def test_close_twice_and_a_missing_directory(tmp_path):
     fh.close()
     fh.close()
     assert (tmp_path / "a.bin").read_bytes() == b"abc"
+    with pytest.raises(ValueError, match="closed"):
+        fh.write(b"more")
     with pytest.raises(FileNotFoundError):
         DirectWriter(tmp_path / "no" / "such" / "dir.bin")
 
@@ -95,3 +98,35 @@ def test_an_error_inside_leaves_the_buffer_unwritten(tmp_path):
         fh.write(b"z" * 100)
         raise KeyError("inside")
     assert path.read_bytes() == b""
+
+
+def test_a_device_slower_than_the_page_cache_is_left_to_it(tmp_path, monkeypatch):
+    """Judged after the first direct writes: any real device is slower than this."""
+    import batak.analysis.directio as D
+
+    monkeypatch.setattr(D, "MEASURED_BYTES", 4096)
+    monkeypatch.setattr(D, "SLOW_BYTES_PER_S", 1e30)
+    data = pieces((50_000, 3, 70_000), seed=3)
+    path = tmp_path / "out.bin"
+    with DirectWriter(path, buffer_bytes=8192) as fh:
+        for piece in data:
+            fh.write(piece)
+        assert not fh.direct
+    assert path.read_bytes() == b"".join(p.tobytes() for p in data)
+
+
+def test_without_fcntl_a_new_descriptor_takes_the_old_ones_place(tmp_path, monkeypatch):
+    import fcntl
+
+    def refuse(*args):
+        raise OSError(errno.EINVAL, "no")
+
+    monkeypatch.setattr(fcntl, "fcntl", refuse)
+    data = pieces((1000, 7, 5000), seed=4)
+    path = tmp_path / "out.bin"
+    with DirectWriter(path, buffer_bytes=1000, block=100) as fh:
+        fd = fh._fd
+        for piece in data:
+            fh.write(piece)
+        assert fh._fd == fd  # the same number, now without O_DIRECT
+    assert path.read_bytes() == b"".join(p.tobytes() for p in data)
