@@ -517,13 +517,17 @@ class KernelTable:
         return None if used < 0 else memoryview(out)[:used]
 
 
-def warm_up() -> None:
+def warm_up(layout: pa.Table | None = None) -> None:
     """Load the compiled kernels now: numba's start-up and its cache, about 0.3 s in a new
     process, that a benchmark keeps off its clock (on a thread beside the table's build
-    it costs that build more than it saves: both need the GIL)."""
+    it costs that build more than it saves: both need the GIL). A table's kernel is
+    compiled for its count of columns of each kind: ``layout`` (a row or two with the
+    columns of the table to come) has that one loaded, or compiled on a new install."""
     table = pa.table({"s": pa.array(["a", None]), "f": pa.array([0.5, None], pa.float32()),
                       "d": pa.array([0.25, 1.0]), "i": pa.array([1, None])})
     piece_csv(table)
+    if layout is not None:
+        piece_csv(layout)
 
 
 def piece_csv(table: pa.Table) -> memoryview | None:
