@@ -47,6 +47,7 @@ from batak.analysis.csvkernel import KernelTable
 from batak.analysis.directio import DirectWriter
 from batak.analysis.files import umask
 from batak.analysis.load import StudyData, load_samples, load_study
+from batak.analysis.samples_table import samples_table
 from batak.analysis.schema import (
     COLUMNS,
     DTYPES,
@@ -114,7 +115,7 @@ class StudyTables:
         if name == "adaptation":
             return T.adaptation_table(self["trials"])
         length = self.robot_length_m or default_robot_length()
-        return T.samples_table(load_samples(self.store, data), data, length)
+        return samples_table(load_samples(self.store, data), data, length)
 
 
 def build_table(store: Store, name: str, data: StudyData | None = None,

@@ -19,6 +19,7 @@ from batak.analysis import tables as T
 from batak.analysis import trajectories as TJ
 from batak.analysis.export import StudyTables
 from batak.analysis.load import StudyData, load_samples
+from batak.analysis.samples_table import samples_table
 from batak.store.bulk import store_sample_blocks
 from batak.store.store import Store
 from batak.teleop.rig import Rig, load_rig
@@ -127,7 +128,7 @@ def write_report(
         (onsets["section"] == "human") & (onsets["test"] == "RxnM") & (onsets["subject"] == fastest)
     ]
     logged = store_sample_blocks(store) > 0
-    samples = T.samples_table(load_samples(store, data, report_windows(data, trials, human_onsets)),
+    samples = samples_table(load_samples(store, data, report_windows(data, trials, human_onsets)),
                               data, robot_length_m or rig.robot.length)
     last5 = TJ.last_trials(samples, trials=trials)
     robot_steps = TJ.robot_step_curves(rig)

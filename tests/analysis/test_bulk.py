@@ -7,7 +7,7 @@ import pyarrow.compute as pc
 import pytest
 
 from batak.analysis import export as E
-from batak.analysis import tables as T
+from batak.analysis import samples_table as T
 from batak.analysis.export import read_table, write_csv
 from batak.analysis.load import load_samples, load_study
 from batak.store import open_store, sample_dtype

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 
 from batak.analysis.csvkernel import KernelTable, piece_csv
 from batak.analysis.export import csv_arrow_table, write_csv
+from batak.analysis.samples_table import _text
 from batak.analysis.shortest import f32_digits, shortest_f32
-from batak.analysis.tables import _text
 
 
 def arrow_text(table: pa.Table) -> bytes:

@@ -83,14 +83,15 @@ def test_report_decodes_only_the_samples_it_uses(known, tmp_path):
     from batak.analysis import trajectories as TJ
     from batak.analysis.load import load_samples, load_study
     from batak.analysis.report import report_windows
+    from batak.analysis.samples_table import samples_table
     from tests.analysis.known import L_R
 
     store, ids = known
     data = load_study(store)
     trials = T.trials_table(data)
-    everything = T.samples_table(load_samples(store, data), data, L_R)
+    everything = samples_table(load_samples(store, data), data, L_R)
     windows = report_windows(data, trials, pd.DataFrame(columns=["session_id", "onset_s"]))
-    read = T.samples_table(load_samples(store, data, windows), data, L_R)
+    read = samples_table(load_samples(store, data, windows), data, L_R)
     assert len(everything) == 105 and len(read) == 50  # trial 12's block only
     assert set(read["trial"]) == {12}
     full = TJ.trajectory_metrics(everything, trials=trials)

@@ -11,7 +11,7 @@ import pyarrow as pa
 import pytest
 import sqlalchemy as sa
 
-from batak.analysis import tables as T
+from batak.analysis import samples_table as T
 from batak.analysis.load import HUMAN_MAPPING, load_samples, load_study
 from batak.errors import StoreError
 from batak.store import open_store, sample_dtype

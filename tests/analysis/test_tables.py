@@ -7,6 +7,7 @@ import pytest
 
 from batak.analysis import tables as T
 from batak.analysis.load import load_samples, load_study
+from batak.analysis.samples_table import samples_table
 from batak.analysis.schema import COLUMNS
 from tests.analysis.known import ANGLE_DEG, L_H, L_R
 
@@ -26,7 +27,7 @@ def trials(data):
 def test_every_table_has_its_schema_columns(data, trials, known):
     frames = {"hits": T.hits_table(data), "trials": trials, "stable": T.stable_table(trials),
               "adaptation": T.adaptation_table(trials),
-              "samples": T.samples_table(load_samples(known[0], data), data, L_R)}
+              "samples": samples_table(load_samples(known[0], data), data, L_R)}
     for name, df in frames.items():
         assert list(df.columns) == [c for c, _, _ in COLUMNS[name]], name
         assert len(df) > 0
@@ -131,7 +132,7 @@ def test_adaptation_windows_and_curve(trials):
 
 
 def test_samples_nondimensional_and_trials(data, known):
-    s = T.samples_table(load_samples(known[0], data), data, L_R)
+    s = samples_table(load_samples(known[0], data), data, L_R)
     assert len(s) == 105
     outside = s[s["trial"].isna()]
     assert len(outside) == 5 and outside["test"].isna().all()

@@ -9,6 +9,7 @@ import pytest
 from batak.analysis import tables as T
 from batak.analysis import trajectories as TJ
 from batak.analysis.load import load_samples, load_study
+from batak.analysis.samples_table import samples_table
 from batak.teleop.rig import load_rig
 from tests.analysis.known import ANGLE_DEG, L_H, L_R
 
@@ -40,7 +41,7 @@ def test_metrics_on_known_samples(known):
     store, _ = known
     data = load_study(store)
     trials = T.trials_table(data)
-    samples = T.samples_table(load_samples(store, data), data, L_R)
+    samples = samples_table(load_samples(store, data), data, L_R)
     last = TJ.last_trials(samples, trials=trials)
     assert sorted(last["trial"].unique()) == [12]  # trial 7 is not among the last five
     m = TJ.trajectory_metrics(samples, trials=trials)
