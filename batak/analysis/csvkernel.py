@@ -23,6 +23,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from batak.analysis.shortest import (
+    POW10_I,
     f32_digits,
     ndigits,
     normalised,
@@ -33,24 +34,8 @@ from batak.analysis.words import load8, store8
 from batak.jit import jit
 
 F32, F64, INT, STR = 0, 1, 2, 3
-DIGIT_PAIRS = np.frombuffer(b"".join(b"%02d" % i for i in range(100)), dtype=np.uint8).copy()
 STRUCTURAL = np.zeros(256, dtype=np.bool_)  # bytes a cell written unquoted must not hold
 STRUCTURAL[[ord(","), ord('"'), ord("\n"), ord("\r")]] = True
-
-
-@jit(inline=True)
-def _put_fixed(v: int, width: int, out: np.ndarray, end: int) -> None:
-    """Exactly ``width`` decimal digits of v >= 0 (zero-padded), ending before out[end]."""
-    i = end
-    while width >= 2:
-        r = v % 100
-        v //= 100
-        out[i - 1] = DIGIT_PAIRS[2 * r + 1]
-        out[i - 2] = DIGIT_PAIRS[2 * r]
-        i -= 2
-        width -= 2
-    if width:
-        out[i - 1] = 48 + v % 10
 
 
 U8, U10, U16, U19, U32, U64 = (np.uint64(k) for k in (8, 10, 16, 19, 32, 64))
@@ -95,13 +80,15 @@ def _put_digits(d: int, nd: int, out: np.ndarray, pos: int) -> int:
 
 
 @jit(inline=True)
-def _copy16(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
-    """src[a:b] (at most 16 bytes, ending at or before out[pos]) to out[pos:]: both words
-    are read before either is written, so the copy is right even when they overlap."""
-    w0 = load8(src, a)
-    w1 = load8(src, a + 8)
-    store8(out, pos, w0)
-    store8(out, pos + 8, w1)
+def _copy_words(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
+    """src[a:b] to out[pos:], a word at a time: two words whatever the length (most cells
+    are short: no branch for them), then the rest; it reads up to 15 bytes past b and
+    writes up to 15 past the copy (slack in both). Right when src is out too, as long as
+    b <= pos: the bytes copied are all before any byte written."""
+    store8(out, pos, load8(src, a))
+    store8(out, pos + 8, load8(src, a + 8))
+    for i in range(a + 16, b, 8):
+        store8(out, pos + i - a, load8(src, i))
     return pos + b - a
 
 
@@ -142,9 +129,7 @@ def _put_decimal(neg: bool, d: int, q: int, nd: int, out: np.ndarray, pos: int) 
     out[end] = 101
     out[end + 1] = 43 if e10 > 0 else 45
     a = abs(e10)
-    width = 1 if a < 10 else 2 if a < 100 else 3
-    _put_fixed(a, width, out, end + 2 + width)
-    return end + 2 + width
+    return _put_digits(a, 1 if a < 10 else 2 if a < 100 else 3, out, end + 2)
 
 
 @jit(inline=True)
@@ -197,16 +182,8 @@ def _put_int(v: int, out: np.ndarray, pos: int) -> int:
     n = ndigits(v)
     if n <= 16:
         return _put_digits(v, n, out, pos)
-    _put_fixed(v, n, out, pos + n)
-    return pos + n
-
-
-@jit(inline=True)
-def _copy(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> int:
-    for i in range(a, b):
-        out[pos] = src[i]
-        pos += 1
-    return pos
+    pos = _put_digits(v // POW10_I[16], n - 16, out, pos)  # the 1-3 leading digits
+    return _put_digits(v % POW10_I[16], 16, out, pos)
 
 
 @jit
@@ -241,12 +218,8 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
                 if ints_ok[r, j]:
                     pos = _put_int(ints[r, j], out, pos)
                 continue
-            if kind == STR:  # a word at a time (str_data has 8 bytes of slack)
-                a = str_start[r, j]
-                b = str_end[r, j]
-                for i in range(a, b, 8):
-                    store8(out, pos + i - a, load8(str_data, i))
-                pos += b - a
+            if kind == STR:  # str_data has 16 bytes of slack
+                pos = _copy_words(str_data, str_start[r, j], str_end[r, j], out, pos)
                 continue
             if not (f32_ok[r, j] if kind == F32 else f64_ok[r, j]):
                 prev_end[c] = -1
@@ -254,10 +227,7 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
             bits = np.uint64(f32[r, j]) if kind == F32 else f64_bits[r, j]
             start = pos
             if prev_end[c] >= 0 and bits == prev_bits[c]:
-                if prev_end[c] - prev_start[c] <= 16:
-                    pos = _copy16(out, prev_start[c], prev_end[c], out, pos)
-                else:
-                    pos = _copy(out, prev_start[c], prev_end[c], out, pos)
+                pos = _copy_words(out, prev_start[c], prev_end[c], out, pos)
             else:
                 if kind == F64:
                     pos = _put_f64(f64[r, j], out, pos)
@@ -395,7 +365,7 @@ def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f
     _gather(int_cols, int_bitmaps, int_first, lo, ints, ints_ok)
     str_start = s_start[:m * n_str].reshape((m, n_str))
     str_end = s_end[:m * n_str].reshape((m, n_str))
-    text = s_text  # with 8 bytes of slack for word copies
+    text = s_text  # with 16 bytes of slack for word copies
     at = 0
     for j in range(n_str):
         offsets = str_offsets[j]
@@ -493,7 +463,7 @@ class KernelTable:
                 (cells, np.int8), (cells, np.int8), (rows * n_f64, np.float64),
                 (rows * n_f64, np.bool_), (rows * n_int, np.int64), (rows * n_int, np.bool_),
                 (rows * n_str, np.int64), (rows * n_str, np.int64),
-                (rows * self.text_per_row + 8, np.uint8)]  # 8: word copies read past
+                (rows * self.text_per_row + 16, np.uint8)]  # 16: word copies read past
 
     def scratch(self, rows: int) -> tuple[np.ndarray, ...]:
         """The working arrays of ``piece`` for up to that many rows (one per thread)."""
@@ -517,17 +487,13 @@ class KernelTable:
         return None if used < 0 else memoryview(out)[:used]
 
 
-def warm_up(layout: pa.Table | None = None) -> None:
+def warm_up(layout: pa.Table) -> None:
     """Load the compiled kernels now: numba's start-up and its cache, about 0.3 s in a new
     process, that a benchmark keeps off its clock (on a thread beside the table's build
     it costs that build more than it saves: both need the GIL). A table's kernel is
     compiled for its count of columns of each kind: ``layout`` (a row or two with the
     columns of the table to come) has that one loaded, or compiled on a new install."""
-    table = pa.table({"s": pa.array(["a", None]), "f": pa.array([0.5, None], pa.float32()),
-                      "d": pa.array([0.25, 1.0]), "i": pa.array([1, None])})
-    piece_csv(table)
-    if layout is not None:
-        piece_csv(layout)
+    piece_csv(layout)
 
 
 def piece_csv(table: pa.Table) -> memoryview | None:

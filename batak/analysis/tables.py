@@ -198,15 +198,14 @@ def _frame(rows: list[dict]) -> pd.DataFrame:
 
 def windows(g: pd.DataFrame, size: int = 10) -> dict[str, pd.DataFrame]:
     """first10 / second10 / last10 of a combination's usable trials (empty ones left out)."""
-    out = {"first10": g.iloc[:size], "second10": g.iloc[size : 2 * size], "last10": g.tail(size)}
-    return {name: w for name, w in out.items() if len(w)}
+    return {name: g.iloc[w] for name, w in _window_slices(len(g), size).items()}
 
 
 def _window_slices(n: int, size: int = 10) -> dict[str, slice]:
     """``windows`` as slices of a combination's ``n`` usable trials."""
-    out = {"first10": slice(0, size), "second10": slice(size, 2 * size),
-           "last10": slice(max(n - size, 0), n)}
-    return {name: w for name, w in out.items() if len(range(n)[w])}
+    out = zip(WINDOWS, (slice(0, size), slice(size, 2 * size), slice(max(n - size, 0), n)),
+              strict=True)
+    return {name: w for name, w in out if len(range(n)[w])}
 
 
 def adaptation_table(trials: pd.DataFrame) -> pd.DataFrame:

@@ -244,7 +244,7 @@ class _Decoder:
             if group:
                 last = group[-1][0]
                 if (k != last + 1 or len(group) >= GROUP_BLOCKS or self.ns[k] != self.ns[last]
-                        or not self.ns[k] or not self._shuffled(k) or not self._shuffled(last)):
+                        or not self._shuffled(k) or not self._shuffled(last)):
                     yield group
                     group = []
             group.append((k, data))
@@ -374,14 +374,13 @@ def read_sample_columns(conn: sa.Connection, session_ids: Sequence[str] | None =
                          "while they were read")
 
     part_codes, part_ids = pd.factorize(index["part_id"], use_na_sentinel=True)
-    some = ns > 0  # runs are of samples: an empty block starts none
-    session_codes = index["_rank"].to_numpy(dtype=np.int32)[some]
-    part_codes = part_codes.astype(np.int32)[some]
+    session_codes = index["_rank"].to_numpy(dtype=np.int32)  # blocks are never empty (n >= 1)
+    part_codes = part_codes.astype(np.int32)
     heads = _run_heads(session_codes, part_codes)
     return SampleColumns(
         session_ids=tuple(order),
         part_ids=tuple(part_ids),
-        starts=np.asarray(decoder.firsts[:-1], dtype=np.int64)[some][heads],
+        starts=np.asarray(decoder.firsts[:-1], dtype=np.int64)[heads],
         run_session=session_codes[heads],
         run_part=part_codes[heads],
         t_s=decoder.t_s, values=decoder.values, flags=decoder.flags)

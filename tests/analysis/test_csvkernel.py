@@ -226,3 +226,10 @@ def test_a_buffer_short_of_a_row_is_declined_not_overrun():
 
 def test_uint64_columns_go_to_arrow():
     assert piece_csv(pa.table({"u": pa.array([2**64 - 1, 1], pa.uint64())})) is None
+
+
+def test_integers_of_every_length_are_arrows_text():
+    ints = [0] + [s * (10 ** k + d) for k in range(19) for d in (0, 7, -1) for s in (1, -1)
+                  if 0 < 10 ** k + d < 2 ** 63]
+    table = pa.table({"i": pa.array(ints, pa.int64())})
+    assert kernel_text(table) == arrow_text(table)
