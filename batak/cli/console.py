@@ -22,6 +22,7 @@ from rich.live import Live
 from rich.panel import Panel
 from rich.progress_bar import ProgressBar
 from rich.table import Table
+from rich.text import Text
 
 from batak.engine import events as ev
 from batak.engine.machine import SessionPlan
@@ -107,6 +108,8 @@ class LiveConsole:
 
     # ------------------------------------------------------- engine actions
     def observe(self, a: ev.Action) -> None:
+        if isinstance(a, (ev.StartPart, ev.StartTest, ev.StartTrial)) and self.wait is None:
+            self.prompt_text = ""  # a notice that waits for nothing ends when the engine moves on
         if isinstance(a, ev.StartPart):
             self.part = a.mapping_code or "(human)"
         elif isinstance(a, ev.StartTest):
@@ -130,36 +133,43 @@ class LiveConsole:
 
     # ------------------------------------------------------------- display
     def render(self) -> Panel:
+        """The whole screen. Everything on it is plain text, never markup: codes, subject
+        ids and instructions come from files, and "[c]" as markup would hide a key."""
         grid = Table.grid(padding=(0, 2))
         grid.add_column(style="bold")
         grid.add_column()
-        grid.add_row("section", f"{self.plan.section.name}  subject {self.plan.subject}")
-        grid.add_row("part", f"mapping {self.part}")
-        grid.add_row("test", f"{self.test}  trial {self.trial} of {self.limit or '-'}")
+
+        def row(label: str, value: str) -> None:
+            grid.add_row(Text(label), Text(value))
+
+        row("section", f"{self.plan.section.name}  subject {self.plan.subject}")
+        row("part", f"mapping {self.part}")
+        row("test", f"{self.test}  trial {self.trial} of {self.limit or '-'}")
         last = "  ".join(f"{x:.0f}" for x in self.rts) or "-"
         mean = f"{sum(self.all_rts) / len(self.all_rts):.0f} ms" if self.all_rts else "-"
-        grid.add_row("last times (ms)", last)
-        grid.add_row("running mean", mean)
+        row("last times (ms)", last)
+        row("running mean", mean)
         st = self.client.stats
         hello = self.client.hello
         link = (f"frames {st.frames}  errors {st.frame_errors}  resends {st.resend_requests}"
                 f"  retries {st.command_retries}  lost {st.frames_lost}")
         if self.client.sync_samples:
             link += f"  rtt {self.client.sync_samples[-1].rtt_s * 1e3:.2f} ms"
-        grid.add_row("board", f"fw {hello.fw_major}.{hello.fw_minor}.{hello.fw_patch}  {link}"
-                     if hello else link)
+        row("board", f"fw {hello.fw_major}.{hello.fw_minor}.{hello.fw_patch}  {link}"
+            if hello else link)
         if self.health is not None:
             h = self.health() or {}
-            grid.add_row("teleop", f"{h.get('rate_hz', 0):.0f} Hz  safety interventions "
-                                   f"{h.get('interventions', 0)}")
+            row("teleop", f"{h.get('rate_hz', 0):.0f} Hz  safety interventions "
+                          f"{h.get('interventions', 0)}")
         bar = ProgressBar(total=max(self.total, 1), completed=min(self.done_trials, self.total),
                           width=40)
         keys = "[Enter] instructions read  [c] mapping switched  [p] pause  [r] resume  " \
                "[e] E-STOP  [a] abort"
         if self.press is not None:
             keys += "  [1-6] press TL TM TR BL BM BR"
-        parts = [grid, bar, f"{self.done_trials} of ~{self.total} trials  status {self.status}"]
+        progress = Text(f"{self.done_trials} of ~{self.total} trials  status {self.status}")
+        parts = [grid, bar, progress]
         if self.prompt_text:
-            parts.append(Panel(self.prompt_text, title="operator", border_style="yellow"))
-        parts.append(keys)
+            parts.append(Panel(Text(self.prompt_text), title="operator", border_style="yellow"))
+        parts.append(Text(keys))
         return Panel(Group(*parts), title="batak session")

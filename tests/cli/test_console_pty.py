@@ -6,6 +6,7 @@ keys 1-6 to touch the targets at calibration, then 'a' for a safe abort.
 """
 
 import os
+import re
 import select
 import subprocess
 import sys
@@ -29,6 +30,28 @@ def read_until(fd, text: str, timeout: float = 20.0) -> str:
     raise AssertionError(f"{text!r} never appeared on the screen; last: {seen[-400:]!r}")
 
 
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+BOTTOM = re.compile(r"\n╰─+╯")  # the console's own bottom border, not the operator panel's
+
+
+def read_frame(fd, text: str, timeout: float = 20.0) -> str:
+    """The first whole frame of the console with ``text`` on it, escape codes removed.
+
+    A frame can come in several reads (the more so on a busy machine), so reading stops
+    at the frame's bottom border, not where ``text`` first shows."""
+    seen = ""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        seen += read_until(fd, text if text not in seen else "╯",
+                           max(deadline - time.monotonic(), 0.1))
+        plain = ANSI.sub("", seen)
+        at = plain.find(text)
+        end = BOTTOM.search(plain, at) if at >= 0 else None
+        if end is not None:
+            return plain[plain.rfind("╭", 0, at):end.end()]
+    raise AssertionError(f"no whole frame with {text!r}; last: {seen[-400:]!r}")
+
+
 def test_rehearsal_console_calibrate_then_abort(tmp_path):
     db = str(tmp_path / "study.sqlite")
     ok("init", "--protocol", "short", "--seed", "1", "--db", db)
@@ -46,8 +69,10 @@ def test_rehearsal_console_calibrate_then_abort(tmp_path):
         for i, name in enumerate(("TL", "TM", "TR", "BL", "BM", "BR")):
             read_until(master, f"centre of {name}")
             os.write(master, str(i + 1).encode())
-        screen = read_until(master, "trial 1 of")
-        assert "mapping (human)" in screen and "board" in screen
+        screen = read_frame(master, "trial 1 of")
+        assert "mapping (human)" in screen and "board" in screen and "fw 1." in screen
+        assert "[c] mapping switched" in screen and "[a] abort" in screen
+        assert "centre of BR" not in screen  # the calibration notice is over
         os.write(master, b"a")
         read_until(master, "aborted")
         assert proc.wait(timeout=20) == 0
