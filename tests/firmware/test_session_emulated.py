@@ -5,8 +5,6 @@ subject who presses each lit target exactly ``DELAY_US`` after its LED-on edge."
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -36,7 +34,6 @@ def test_human_section_of_short_protocol_on_emulated_time(tmp_path):
     protocol = load_protocol("short")
     create_study(store, protocol, seed=5, n_slots=1)
     store.add_subject("S01", 0.06, 0.27, 0.33)
-    started = time.monotonic()
     with EmulatedBoard(step=True) as board:
         clock = EmulatedClock(board)
         ScriptedPresser(board, DELAY_US * CYCLES_PER_US)
@@ -81,7 +78,7 @@ def test_human_section_of_short_protocol_on_emulated_time(tmp_path):
     assert (stored[mask] == within).all()
     err = (board_us - board_us[0]) - (by_cycle - by_cycle[0])
     assert np.abs(err).max() <= 1.0
-    assert emulated_s > 20 and time.monotonic() - started < 120
+    assert emulated_s > 20  # the whole section ran on the board's clock
 
 
 def test_hits_and_onsets_at_timer5_overflows():

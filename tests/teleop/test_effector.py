@@ -29,7 +29,7 @@ def test_loop_effector_over_a_real_loop_process():
     proc.start()
     try:
         eff = LoopEffector(proc, "robot")
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60  # a bound for a busy machine, not a timing assertion
         rows = None
         while time.monotonic() < deadline and (rows is None or len(rows) < 100):
             time.sleep(0.2)

@@ -3,26 +3,27 @@ import time
 from batak.teleop.ipc import LoopSpec, TeleopProcess
 
 
+def wait_for(proc: TeleopProcess, ready, timeout_s: float = 60.0) -> dict:
+    """The child's health once ``ready`` holds of it (a bound for a busy machine, not a
+    timing assertion)."""
+    deadline = time.monotonic() + timeout_s
+    h = proc.health()
+    while not ready(h) and time.monotonic() < deadline:
+        time.sleep(0.02)
+        h = proc.health()
+    return h
+
+
 def test_ipc_round_trip_with_a_real_subprocess():
     proc = TeleopProcess(LoopSpec(mapping="joint", max_s=60))
     try:
         ready = proc.start()
         assert ready["mapping"] == "joint"
         proc.set_mapping("task3d")
-        h = None
-        for _ in range(100):  # until the child reports the switch (no timing asserted)
-            h = proc.health()
-            if h["mapping"] == "task3d" and h["ticks"] > 300:
-                break
-            time.sleep(0.02)
+        h = wait_for(proc, lambda h: h["mapping"] == "task3d" and h["ticks"] > 300)
         assert h["mapping"] == "task3d"
         proc.estop("test e-stop")
-        for _ in range(100):
-            h = proc.health()
-            if h["estopped"]:
-                break
-            time.sleep(0.02)
-        assert h["estopped"]
+        assert wait_for(proc, lambda h: h["estopped"])["estopped"]
         time.sleep(0.2)
         samples = proc.samples()
         assert samples is not None and len(samples) > 10
