@@ -174,14 +174,34 @@ def _needs_quote(text: str) -> bool:
 
 
 def csv_arrow_table(df: pd.DataFrame) -> pa.Table:
-    """The frame as the Arrow table ``write_csv`` writes: booleans as ``True``/``False``."""
-    table = pa.Table.from_pandas(df, preserve_index=False)
+    """The frame as the Arrow table ``write_csv`` writes: booleans as ``True``/``False``.
+
+    Arrow's ``from_pandas``, but numpy float columns are taken as they are, with a
+    validity bitmap only when they hold NaN (``from_pandas`` checks each value for NaN
+    and copies the column: 7 ms for each of a samples export's 29)."""
+    floats = {c for c, t in df.dtypes.items()
+              if isinstance(t, np.dtype) and t.kind == "f" and t.isnative}
+    names = [str(c) for c in df.columns]
+    if not floats or len(set(names)) < len(names):  # (as Arrow names them)
+        table = pa.Table.from_pandas(df, preserve_index=False)
+    else:
+        rest = [c for c in df.columns if c not in floats]
+        converted = pa.Table.from_pandas(df[rest], preserve_index=False) if rest else None
+        columns = [_float_array(df[c].to_numpy(copy=False)) if c in floats
+                   else converted.column(str(c)) for c in df.columns]
+        table = pa.Table.from_arrays(columns, names=names)
     for i, field in enumerate(table.schema):
         if pa.types.is_boolean(field.type):
             col = table.column(i)
             text = pc.if_else(col, pa.scalar("True"), pa.scalar("False"))
             table = table.set_column(i, field.name, text)
     return table
+
+
+def _float_array(values: np.ndarray) -> pa.Array:
+    """A float column as Arrow (its buffer, not a copy), NaN as missing like pandas."""
+    nan = np.isnan(values)
+    return pa.array(values, mask=nan if nan.any() else None)
 
 
 RUN_TEXT_MAX = 0.8  # format run by run only when runs are at most this share of the rows

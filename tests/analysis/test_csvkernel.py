@@ -233,3 +233,37 @@ def test_integers_of_every_length_are_arrows_text():
                   if 0 < 10 ** k + d < 2 ** 63]
     table = pa.table({"i": pa.array(ints, pa.int64())})
     assert kernel_text(table) == arrow_text(table)
+
+
+def _from_pandas_text(df: pd.DataFrame) -> bytes:
+    """Arrow's CSV of the frame converted by ``from_pandas`` (NaN as missing)."""
+    sink = io.BytesIO()
+    pcsv.write_csv(pa.Table.from_pandas(df, preserve_index=False), sink,
+                   pcsv.WriteOptions(include_header=True, quoting_style="none"))
+    return sink.getvalue()
+
+
+def test_float_columns_go_to_arrow_with_nan_as_missing_like_from_pandas():
+    nan_bits = np.array([0x7FC00001, 0xFFC00000], dtype=np.uint32).view(np.float32)
+    grid = np.arange(12, dtype=np.float64).reshape(4, 3)  # columns of a 2-D block: strided
+    df = pd.DataFrame({
+        "clean32": np.array([0.35, -1.5, 1e-7, 3e38], dtype=np.float32),
+        "nan32": np.array([np.nan, 1.0, nan_bits[0], nan_bits[1]], dtype=np.float32),
+        "nan64": [np.inf, np.nan, -0.0, 2.5],
+        "all_nan": [np.nan] * 4,
+        "strided": grid[:, 1],
+        "text": ["a", None, "b", "c"],
+        "n": pd.array([1, None, 3, 4], dtype="Int64"),
+    })
+    table = csv_arrow_table(df)
+    assert table.column_names == list(df.columns)
+    for name in df.columns:
+        expected = pa.Table.from_pandas(df[[name]], preserve_index=False).column(0)
+        assert table.column(name).equals(expected), name
+        assert table.column(name).null_count == expected.null_count
+    sink = io.BytesIO()
+    pcsv.write_csv(table, sink, pcsv.WriteOptions(include_header=True, quoting_style="none"))
+    assert sink.getvalue() == _from_pandas_text(df)
+    swapped = pd.DataFrame({"s": np.array([1.25, np.nan], dtype=">f8")})
+    with pytest.raises(pa.ArrowException):  # as from_pandas: write_csv then goes to pandas
+        csv_arrow_table(swapped)
