@@ -155,8 +155,9 @@ def _put_f32(raw: int, out: np.ndarray, pos: int) -> int:
 
 
 @jit
-def _put_f64(x: float, out: np.ndarray, pos: int) -> int:
-    """-1 if x needs Arrow."""
+def _put_f64(x: float, out: np.ndarray, pos: int, places: np.ndarray, c: int) -> int:
+    """-1 if x needs Arrow. ``places[c]``: the decimal places the column's values have
+    needed so far, tried first (``shortest_f64``), raised when a value needs more."""
     if math.isnan(x):
         return _put_word(b"nan", out, pos)
     neg = math.copysign(1.0, x) < 0
@@ -164,9 +165,11 @@ def _put_f64(x: float, out: np.ndarray, pos: int) -> int:
         return _put_word(b"-inf" if neg else b"inf", out, pos)
     if x == 0:
         return _put_word(b"-0" if neg else b"0", out, pos)
-    d, q = shortest_f64(abs(x))
+    d, q = shortest_f64(abs(x), places[c])
     if d < 0:
         return -1
+    if -q > places[c]:
+        places[c] = min(-q, 22)
     d, q, nd = normalised(d, q)
     return _put_decimal(neg, d, q, nd, out, pos)
 
@@ -204,6 +207,7 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     prev_bits = np.zeros(n_cols, dtype=np.uint64)
     prev_start = np.zeros(n_cols, dtype=np.int64)
     prev_end = np.full(n_cols, -1, dtype=np.int64)  # -1: no text above to copy
+    places = np.zeros(n_cols, dtype=np.int64)  # a float64 column's decimal places so far
     pos = 0
     for r in range(n_rows):
         if pos + row_bytes + SLACK > len(out):  # never past the buffer, whatever the estimate
@@ -230,7 +234,7 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
                 pos = _copy_words(out, prev_start[c], prev_end[c], out, pos)
             else:
                 if kind == F64:
-                    pos = _put_f64(f64[r, j], out, pos)
+                    pos = _put_f64(f64[r, j], out, pos, places, c)
                     if pos < 0:
                         return -1
                 else:

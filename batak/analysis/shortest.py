@@ -29,6 +29,7 @@ ULP_F32 = np.array([math.ldexp(1.0, max(e, 1) - 150) for e in range(256)])  # by
 SAFE_DIGITS_F32 = 9  # 9 significant digits always read back to the float32
 MAX_EXACT_DIGITS_F64 = 15  # d < 2**53: d * 10**q is one correctly rounded operation
 TWO_53 = 9007199254740992.0
+MAX_EXACT_F64 = 1e15  # d below it: 15 digits at most
 
 
 @jit(inline=True)
@@ -150,9 +151,19 @@ def shortest_f32(bits: int) -> tuple[int, int, int]:
 
 
 @jit
-def shortest_f64(ax: float) -> tuple[int, int]:
-    """(d, q) with d * 10**q reading back to ax > 0 exactly, the fewest digits; d = -1
-    when that takes over 15 digits or an inexact scaling (then Arrow formats it)."""
+def shortest_f64(ax: float, places: int = -1) -> tuple[int, int]:
+    """(d, q) with d * 10**q reading back to ax > 0 exactly, the fewest digits once
+    trailing zeros are dropped; d = -1 when that takes over 15 digits or an inexact
+    scaling (then Arrow formats it).
+
+    ``places`` (0..22, or -1 for none) is a guess of the decimal places, as a column of
+    times sampled on a grid has them: if ax rounded to that many reads back in at most
+    15 digits, it is the answer without a search, since two decimals of 15 digits or
+    fewer never read back to the same double."""
+    if 0 <= places <= 22:
+        d = _nearest(ax * P10[places])
+        if 0 < d < MAX_EXACT_F64 and d / P10[places] == ax:
+            return int(d), -places
     e10 = _decimal_exponent(ax, math.frexp(ax)[1])
     lo_p, hi_p = 1, MAX_EXACT_DIGITS_F64  # holding is monotone in the digits: bisect
     best_d, best_q = -1, 0

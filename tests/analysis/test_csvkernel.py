@@ -76,6 +76,33 @@ def test_float64_text_is_arrows_and_a_17_digit_value_goes_to_arrow():
     assert piece_csv(pa.table({"t": pa.array([0.5, 0.1 + 0.2])})) is None  # 0.30000000000000004
 
 
+def test_float64_columns_whose_decimal_places_change_are_arrows_text():
+    """The kernel tries a column's decimal places so far first: values needing fewer,
+    more, none, or more than 15 digits (the piece goes to Arrow) after a run of them."""
+    rng = np.random.default_rng(11)
+    grid = np.round(np.arange(1, 20_001) * 0.005, 3)  # a 200 Hz clock: 1 to 3 places
+    finer = np.round(rng.uniform(0, 100, 5000), 6)  # then 6
+    coarse = np.round(rng.uniform(-1e6, 1e6, 5000), 1)  # then fewer, negative, large
+    whole = rng.integers(-10 ** 14, 10 ** 14, 5000).astype(np.float64)  # 15 digits, none
+    tiny = rng.uniform(0, 1e-9, 5000).round(20)  # more than 22 places
+    values = np.concatenate([grid, finer, coarse, whole, tiny, grid])
+    table = pa.table({"t": pa.array(values), "u": pa.array(values[::-1])})
+    assert kernel_text(table) == arrow_text(table)
+    long = pa.table({"t": pa.array(np.append(grid, 1 / 3))})  # 16 digits: Arrow's piece
+    assert piece_csv(long) is None
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(-10 ** 15, 10 ** 15), st.integers(0, 25)), min_size=1,
+                max_size=40))
+def test_any_float64_decimals(pairs):
+    values = np.array([d / 10.0 ** p for d, p in pairs])
+    table = pa.table({"x": pa.array(values)})
+    text = piece_csv(table)
+    if text is not None:  # else: a value of over 15 digits, Arrow's to write
+        assert bytes(text) == arrow_text(table)
+
+
 def test_integers_strings_and_missing_cells():
     table = pa.table({
         "i": pa.array([0, -1, None, 2 ** 63 - 1, -2 ** 63], pa.int64()),
