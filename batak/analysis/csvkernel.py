@@ -92,7 +92,7 @@ def _copy_words(src: np.ndarray, a: int, b: int, out: np.ndarray, pos: int) -> i
     return pos + b - a
 
 
-@jit
+@jit(inline=True)
 def _put_decimal(neg: bool, d: int, q: int, nd: int, out: np.ndarray, pos: int) -> int:
     """d * 10**q as Arrow writes it (d > 0: nd <= 16 digits, the last not 0); returns the
     position after the text. The digits are written once, a word at a time, then a point
@@ -199,7 +199,7 @@ def csv_rows(kinds, cols, f32, f32_ok, f32_digits_, f32_exp, f32_width, f64, f64
     bits, float64 as values and bits, ``*_ok`` validity (False: an empty cell), strings
     ``str_data[str_start:str_end]`` (checked for commas, quotes and line breaks before).
     A float with the bits of the one above it copies that
-    one's text; the float32 values formatted are, in row order, the ones ``_to_format``
+    one's text; the float32 values formatted are, in row order, the ones ``_gather``
     picked, with their ``f32_digits`` (width 0: for the scalar search). A row takes at
     most ``row_bytes``; -1 too if ``out`` has not that and ``SLACK`` left for one."""
     n_cols = len(kinds)
@@ -303,12 +303,18 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 @jit
-def _gather(columns, bitmaps, first_bits, lo, values, ok) -> None:
+def _gather(columns, bitmaps, first_bits, lo, values, ok, todo) -> int:
     """Rows lo.. of the columns (a tuple of arrays) side by side, values[r, j], with
     ok[r, j] from the columns' validity bitmaps (empty: no nulls); a block of rows at a
     time, so the writes stay in cache. Only the first ``values.shape[1]`` columns are
-    read (a kind with none has a dummy)."""
+    read (a kind with none has a dummy).
+
+    With a ``todo`` (float32: the values ``csv_rows`` formats rather than copies,
+    present and not the bits of the one above, in row order), each block's are picked
+    while it is in cache; returns how many (0 for an empty ``todo``)."""
     m, n_cols = values.shape
+    ok[:, :] = True  # one fill; only the columns with nulls are read for their bits
+    n = 0
     for b in range(0, m, 64):
         e = min(b + 64, m)
         for j in range(n_cols):
@@ -316,27 +322,18 @@ def _gather(columns, bitmaps, first_bits, lo, values, ok) -> None:
             bits = bitmaps[j]
             for r in range(b, e):
                 values[r, j] = col[lo + r]
-            if len(bits) == 0:
-                for r in range(b, e):
-                    ok[r, j] = True
-            else:
+            if len(bits) != 0:
                 first = first_bits[j] + lo
                 for r in range(b, e):
                     i = first + r
                     ok[r, j] = ((bits[i >> 3] >> (i & 7)) & 1) == 1
-
-
-@jit
-def _to_format(f32, ok, todo) -> int:
-    """The float32 values ``csv_rows`` formats rather than copies (present, and not the
-    bits of the one above), in row order, into ``todo``; returns how many."""
-    n = 0
-    m, n_cols = f32.shape
-    for r in range(m):
-        for j in range(n_cols):
-            if ok[r, j] and not (r > 0 and ok[r - 1, j] and f32[r, j] == f32[r - 1, j]):
-                todo[n] = f32[r, j]
-                n += 1
+        if len(todo) == 0:
+            continue
+        for r in range(b, e):
+            for j in range(n_cols):
+                if ok[r, j] and not (r > 0 and ok[r - 1, j] and values[r, j] == values[r - 1, j]):
+                    todo[n] = values[r, j]
+                    n += 1
     return n
 
 
@@ -355,18 +352,17 @@ def piece_text(kinds, cols, f32_cols, f32_bitmaps, f32_first, n_f32, f64_cols, f
     m = hi - lo
     f32 = s_f32[:m * n_f32].reshape((m, n_f32))
     f32_ok = s_f32_ok[:m * n_f32].reshape((m, n_f32))
-    _gather(f32_cols, f32_bitmaps, f32_first, lo, f32, f32_ok)
-    n = _to_format(f32, f32_ok, s_todo)
+    n = _gather(f32_cols, f32_bitmaps, f32_first, lo, f32, f32_ok, s_todo)
     digits = s_digits[:n]
     exponent = s_exponent[:n]
     width = s_width[:n]
     f32_digits(s_todo[:n], digits, exponent, width)
     f64 = s_f64[:m * n_f64].reshape((m, n_f64))
     f64_ok = s_f64_ok[:m * n_f64].reshape((m, n_f64))
-    _gather(f64_cols, f64_bitmaps, f64_first, lo, f64, f64_ok)
+    _gather(f64_cols, f64_bitmaps, f64_first, lo, f64, f64_ok, s_todo[:0])
     ints = s_ints[:m * n_int].reshape((m, n_int))
     ints_ok = s_ints_ok[:m * n_int].reshape((m, n_int))
-    _gather(int_cols, int_bitmaps, int_first, lo, ints, ints_ok)
+    _gather(int_cols, int_bitmaps, int_first, lo, ints, ints_ok, s_todo[:0])
     str_start = s_start[:m * n_str].reshape((m, n_str))
     str_end = s_end[:m * n_str].reshape((m, n_str))
     text = s_text  # with 16 bytes of slack for word copies
