@@ -178,7 +178,8 @@ def csv_arrow_table(df: pd.DataFrame) -> pa.Table:
 
     Arrow's ``from_pandas``, but numpy float columns are taken as they are, with a
     validity bitmap only when they hold NaN (``from_pandas`` checks each value for NaN
-    and copies the column: 7 ms for each of a samples export's 29)."""
+    and copies the column: 7 ms for each of a samples export's 29); a big frame's on
+    threads."""
     floats = {c for c, t in df.dtypes.items()
               if isinstance(t, np.dtype) and t.kind == "f" and t.isnative}
     names = [str(c) for c in df.columns]
@@ -187,8 +188,14 @@ def csv_arrow_table(df: pd.DataFrame) -> pa.Table:
     else:
         rest = [c for c in df.columns if c not in floats]
         converted = pa.Table.from_pandas(df[rest], preserve_index=False) if rest else None
-        columns = [_float_array(df[c].to_numpy(copy=False)) if c in floats
-                   else converted.column(str(c)) for c in df.columns]
+        values = [df[c].to_numpy(copy=False) for c in df.columns if c in floats]
+        if len(df) >= CSV_THREADED_ROWS and len(values) > 1:  # numpy and Arrow free the GIL
+            with ThreadPoolExecutor(min(os.cpu_count() or 1, 4)) as pool:
+                arrays = iter(list(pool.map(_float_array, values)))
+        else:
+            arrays = map(_float_array, values)
+        columns = [next(arrays) if c in floats else converted.column(str(c))
+                   for c in df.columns]
         table = pa.Table.from_arrays(columns, names=names)
     for i, field in enumerate(table.schema):
         if pa.types.is_boolean(field.type):

@@ -294,3 +294,17 @@ def test_float_columns_go_to_arrow_with_nan_as_missing_like_from_pandas():
     swapped = pd.DataFrame({"s": np.array([1.25, np.nan], dtype=">f8")})
     with pytest.raises(pa.ArrowException):  # as from_pandas: write_csv then goes to pandas
         csv_arrow_table(swapped)
+
+
+def test_a_big_frames_float_columns_are_converted_alike_on_threads():
+    rng = np.random.default_rng(5)
+    n = 200_000  # CSV_THREADED_ROWS: the columns are converted on threads
+    x = rng.standard_normal(n).astype(np.float32)
+    x[::7] = np.nan
+    df = pd.DataFrame({"x": x, "t": np.arange(n) * 0.005, "s": ["a"] * n,
+                       "y": np.where(np.arange(n) % 3 == 0, np.nan, 1.5)})
+    table = csv_arrow_table(df)
+    expected = pa.Table.from_pandas(df, preserve_index=False)
+    assert table.column_names == expected.column_names
+    for name in df.columns:
+        assert table.column(name).equals(expected.column(name)), name
