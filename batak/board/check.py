@@ -57,4 +57,4 @@ def render_check(report: dict) -> None:
         table.add_row(key, f"{value:,.1f}" if isinstance(value, float) else str(value))
     for light in report["lights"]:
         table.add_row(f"light {light['target']}", "on" if light["led_on"] else "NOT ON")
-    Console().print(table)
+    Console(markup=False, emoji=False).print(table)  # the port is the user's text

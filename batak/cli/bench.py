@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 
 import typer
-from rich.console import Console
 from rich.table import Table
+
+from batak.cli.common import console
 
 app = typer.Typer(help="Benchmarks: measured figures for each part of batak.",
                   no_args_is_help=True)
@@ -21,7 +22,7 @@ def _show(title: str, figures: dict, as_json: bool) -> None:
     table.add_column("value", justify="right")
     for key, value in figures.items():
         table.add_row(key, f"{value:,.3f}" if isinstance(value, float) else str(value))
-    Console().print(table)
+    console.print(table)
 
 
 @app.command("board")

@@ -13,8 +13,10 @@ def db_option():
     return typer.Option(None, "--db", help=DB_HELP, show_default=False)
 
 
-console = Console()
-err_console = Console(stderr=True)
+# Plain text, never Rich markup or emoji codes: what is printed holds paths, protocol
+# names and codes from files, and "[lab]" or ":x:" in one must print as written.
+console = Console(markup=False, emoji=False)
+err_console = Console(stderr=True, markup=False, emoji=False)
 
 
 def open_db(db: str | None, create: bool = False):

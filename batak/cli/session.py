@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from batak.cli.common import DB_HELP, console, open_db
+from batak.cli.common import DB_HELP, console, err_console, open_db
 from batak.errors import ConfigError, StoreError
 
 SECTION_HELP = "Section: human or robot."
@@ -126,7 +126,7 @@ def _session(subject: str, section: str, board: str, db: str | None, operator: s
         if writer is not None:
             report = writer.close()
             if report.dropped:
-                console.print(f"[red]{report.dropped} samples could not be written[/]")
+                err_console.print(f"{report.dropped} samples could not be written", style="red")
         if proc is not None:
             proc.stop()
         client.close()

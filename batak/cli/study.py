@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from batak.cli.common import console, db_option, open_db
 from batak.errors import BatakError, ConfigError, EngineError, StoreError
@@ -34,8 +35,9 @@ def init(
     if store.study() is not None:
         raise StoreError(f"{store.where} already holds study {store.study().name!r}")
     create_study(store, proto, seed, slots)
-    console.print(f"Study [bold]{proto.name}[/] created in {store.where}: seed {seed}, "
-                  f"{slots} allocation slots, mapping codes {', '.join(store.mapping_codes())}.")
+    console.print(Text.assemble(
+        "Study ", (proto.name, "bold"), f" created in {store.where}: seed {seed}, "
+        f"{slots} allocation slots, mapping codes {', '.join(store.mapping_codes())}."))
 
 
 @subject_app.command("add")

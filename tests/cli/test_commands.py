@@ -54,6 +54,19 @@ def test_init_with_a_bad_protocol_writes_nothing(tmp_path):
     assert not (tmp_path / "s.sqlite").exists()
 
 
+def test_paths_and_names_print_as_written_not_as_markup(tmp_path):
+    folder = tmp_path / "[lab] [/x] :x:"  # Rich markup and an emoji code, as a path
+    folder.mkdir(parents=True)  # ("[lab] [" holds "x] :x:")
+    path = str(folder / "study.sqlite")
+    def squeezed(text: str) -> str:  # as written, whatever the lines were wrapped at
+        return "".join(text.split())
+
+    out = ok("init", "--protocol", "short", "--seed", "5", "--db", path)
+    assert squeezed(path) in squeezed(out)
+    ok("subject", "add", "--file", str(SUBJECTS / "S01.toml"), "--db", path)
+    assert squeezed(path) in squeezed(ok("status", "--db", path))
+
+
 def test_subjects_from_files_and_options(db):
     ok("subject", "add", "--file", str(SUBJECTS / "S01.toml"), "--db", db)
     ok("subject", "add", "P07", "--l1", "0.05", "--upper-arm", "0.28", "--forearm", "0.31",
