@@ -160,10 +160,14 @@ class DirectWriter:
     def _release(self) -> None:
         fd, self._fd = self._fd, -1
         self._bytes = None  # before the buffer it views is closed
-        self._view.release()
-        if self._buf is not None:
-            self._buf.close()
-        os.close(fd)
+        try:
+            self._view.release()
+            if self._buf is not None:
+                self._buf.close()
+        except BufferError:  # a slice still held (by the frames of an interrupted write,
+            pass  # in the traceback being raised): the buffer goes when they do
+        finally:
+            os.close(fd)
 
     def __enter__(self) -> DirectWriter:
         return self

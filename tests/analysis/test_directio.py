@@ -100,6 +100,20 @@ def test_an_error_inside_leaves_the_buffer_unwritten(tmp_path):
     assert path.read_bytes() == b""
 
 
+def test_an_interrupt_while_a_slice_of_the_buffer_is_held_is_the_interrupt(tmp_path):
+    """Ctrl-C during a write leaves that write's frames, and the slice of the buffer they
+    hold, in the traceback: the buffer cannot be closed yet, and the error raised is the
+    interrupt, not a BufferError from the cleanup."""
+    path = tmp_path / "out.bin"
+    with pytest.raises(KeyboardInterrupt), DirectWriter(path, buffer_bytes=8192) as fh:
+        fh.write(b"z" * 100)
+        if not fh.direct:
+            pytest.skip("this file system refuses O_DIRECT: no buffer to hold")
+        held = fh._view[:4096]  # as the interrupted os.write's frame holds its slice
+        raise KeyboardInterrupt
+    assert len(held) == 4096 and fh._fd == -1  # the file closed all the same
+
+
 def test_a_device_slower_than_the_page_cache_is_left_to_it(tmp_path, monkeypatch):
     """Judged after the first direct writes: any real device is slower than this."""
     import batak.analysis.directio as D
