@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sqlite3
 import time
 from pathlib import Path
 
@@ -11,9 +12,35 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from batak.cli.common import console
-from batak.errors import StoreError
+from batak.errors import BatakError, StoreError
 
 DEMO_DB = Path("data") / "demo.sqlite"
+SIDE_FILES = ("-wal", "-shm", "-lock")
+
+
+class DemoInterrupted(BatakError):
+    """Ctrl-C during the demo: the usual exit status of a program stopped by SIGINT."""
+
+    exit_code = 130
+
+
+def _remove(path: Path) -> None:
+    for suffix in ("", *SIDE_FILES):
+        Path(f"{path}{suffix}").unlink(missing_ok=True)
+
+
+def _install(built: Path, target: Path) -> None:
+    """Move a finished demo database into place: folded into one self-contained file
+    first (its WAL checkpointed), so that the rename carries all of it."""
+    con = sqlite3.connect(built)
+    try:
+        con.execute("PRAGMA journal_mode = DELETE")
+    finally:
+        con.close()
+    for suffix in ("-wal", "-shm"):  # the old database's, which must not meet the new one
+        Path(f"{target}{suffix}").unlink(missing_ok=True)
+    os.replace(built, target)
+    _remove(built)
 
 
 def demo(
@@ -29,16 +56,46 @@ def demo(
                                      "(default: one per core). The hits do not depend on it."),
 ) -> None:
     """Run a simulated study: six subjects, both sections, on virtual time; then a summary."""
-    from batak.sim.demo import run_demo
+    from batak.engine.protocol import load_protocol
+    from batak.engine.study import check_seed
     from batak.store import open_store
+    from batak.store.db import resolve_url, sqlite_file
 
-    if db is None:
-        DEMO_DB.parent.mkdir(parents=True, exist_ok=True)
-        for suffix in ("", "-wal", "-shm", "-lock"):
-            Path(f"{DEMO_DB}{suffix}").unlink(missing_ok=True)
-        db = str(DEMO_DB)
-    elif Path(db).exists() and open_store(db).study() is not None:
-        raise StoreError(f"{db} already holds a study; give the demo another --db")
+    # Everything that can be refused is checked before any file is touched.
+    check_seed(seed)
+    load_protocol(protocol)
+    target = db if db is not None else str(DEMO_DB)
+    path = sqlite_file(resolve_url(target))
+    if path is not None and path.is_dir():
+        raise StoreError(f"not a batak database: {path} is a directory")
+    if db is not None and path is not None and path.exists():
+        with open_store(db) as old:
+            if old.study() is not None:
+                raise StoreError(f"{db} already holds a study; give the demo another --db")
+    # A file is built next to its target and renamed into place once complete, so that a
+    # failure or a Ctrl-C leaves the old database as it was; a server URL is written to.
+    built = None
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        built = path.with_name(f".{path.name}.{os.getpid()}.building")
+        _remove(built)
+    try:
+        result = _run(str(built) if built else target, protocol, subjects, seed, workers)
+        if built is not None:
+            _install(built, path)
+    except BaseException as err:
+        if built is not None:
+            _remove(built)
+        if isinstance(err, KeyboardInterrupt):
+            raise DemoInterrupted(f"demo interrupted: {target} left as it was"
+                                  if built else "demo interrupted") from None
+        raise
+    _show(result, seed, target)
+
+
+def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None):
+    from batak.sim.demo import run_demo
+
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn())
     # refreshed by the callback, not by a thread of its own: the demo's workers are forked
@@ -55,8 +112,11 @@ def demo(
             if due:
                 shown[0] = now
 
-        result = run_demo(db, protocol, subjects, seed, progress,
-                          workers=workers or os.cpu_count() or 1)
+        return run_demo(db, protocol, subjects, seed, progress,
+                        workers=workers or os.cpu_count() or 1)
+
+
+def _show(result, seed: int, target: str) -> None:
     combos = sorted({(r["section"], r["mapping_code"], r["test"]) for r in result.summary},
                     key=lambda c: (c[0] != "human", c[1], ("Seq", "RxnS", "RxnM").index(c[2])))
     table = Table(title=f"stable mean reaction times, ms (last ten trials) - seed {seed}")
@@ -73,4 +133,4 @@ def demo(
         table.add_row(*row)
     console.print(table)
     console.print(f"Robot-section mappings are shown by their blinded codes. "
-                  f"{result.sim_s / 3600:.1f} h of sessions simulated. Database: {result.db}")
+                  f"{result.sim_s / 3600:.1f} h of sessions simulated. Database: {target}")

@@ -27,10 +27,10 @@ def init(
 ) -> None:
     """Create a study from a protocol file: records the protocol, blinding key and allocation."""
     from batak.engine.protocol import load_protocol
-    from batak.engine.study import create_study
+    from batak.engine.study import check_seed, create_study
 
+    seed = secrets.randbelow(2**31) if seed is None else check_seed(seed)
     proto = load_protocol(protocol)
-    seed = secrets.randbelow(2**31) if seed is None else seed
     store = open_db(db, create=True)
     if store.study() is not None:
         raise StoreError(f"{store.where} already holds study {store.study().name!r}")
@@ -159,6 +159,7 @@ def unblind(
     store = open_db(db)
     if store.study() is None:
         raise EngineError(f"{store.where} has no study to unblind")
+    store.check_seal()  # before asking: an altered key is refused, nothing recorded
     if not yes and not typer.confirm(f"Unblind study {store.study().name!r} as {who}?"):
         raise BatakError("unblinding cancelled; nothing recorded")
     store.record_unblinding(who, reason)
@@ -181,6 +182,8 @@ def questionnaire(
 
     store = open_db(db)
     protocol, _ = study_protocol(store)
+    if subject not in {s.code for s in store.subjects()}:
+        raise StoreError(f"unknown subject {subject!r}: add it with 'batak subject add'")
     sessions = [s for s in store.sessions(subject) if s.section == "robot"
                 and s.status == "complete"]
     if not sessions:
@@ -192,9 +195,9 @@ def questionnaire(
             raise ConfigError(f"--answer {item!r}: expected KEY=TEXT with KEY one of "
                               f"{', '.join(k for k, _ in protocol.questions)}")
         given[key] = text
-    for key, question in protocol.questions:
-        text = given.get(key)
-        if text is None:
-            text = typer.prompt(question)
-        store.add_answer(sessions[-1].id, key, text)
+    # Every answer is asked for before any is saved: an end of input or a Ctrl-C at a
+    # prompt saves nothing, and the questionnaire can simply be run again.
+    answers = {key: given[key] if key in given else typer.prompt(question)
+               for key, question in protocol.questions}
+    store.add_answers(sessions[-1].id, answers)
     console.print(f"Answers recorded for {subject}.")

@@ -7,16 +7,23 @@ from batak.engine.counterbalance import allocate
 from batak.engine.machine import SessionEngine, SessionPlan
 from batak.engine.protocol import Protocol, parse_protocol
 from batak.engine.runner import resume_state
-from batak.errors import EngineError
+from batak.errors import ConfigError, EngineError
 from batak.store.store import Store
 
 
 def create_study(store: Store, protocol: Protocol, seed: int, n_slots: int) -> None:
-    """Record the study, its blinding key and its allocation list (once)."""
-    store.create_study(protocol.name, protocol.text, seed)
+    """Record the study, its blinding key and its allocation list (once, all or nothing:
+    the allocation is drawn before anything is written, and written in one transaction)."""
+    check_seed(seed)
     key, orders = allocate(protocol.mappings, n_slots, seed)
-    store.create_blinding_key(key)
-    store.write_allocation(orders, seed)
+    store.create_study_with_key(protocol.name, protocol.text, seed, key, orders)
+
+
+def check_seed(seed: int) -> int:
+    """The seed itself, or ConfigError: numpy's generators take no negative seed."""
+    if seed < 0:
+        raise ConfigError(f"--seed is {seed}; a seed must be 0 or more")
+    return seed
 
 
 def study_protocol(store: Store) -> tuple[Protocol, int]:

@@ -13,6 +13,7 @@ import uuid
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy import event, exc
@@ -47,10 +48,24 @@ def resolve_url(url_or_path: str | os.PathLike[str] | None) -> URL:
     text = os.fspath(url_or_path)
     if "://" in text:
         try:
-            return make_url(text)
+            url = make_url(text)
         except exc.ArgumentError as err:
             raise StoreError(f"not a database URL: {text!r}") from err
+        return supported(url)
     return URL.create("sqlite+pysqlite", database=str(Path(text)))
+
+
+#: The backends batak is written and tested for; any other URL is refused at open time,
+#: before SQLAlchemy tries (and fails with a traceback) to import its driver.
+BACKENDS = ("sqlite", "postgresql")
+
+
+def supported(url: URL) -> URL:
+    """The URL itself, or StoreError naming its scheme if it is neither SQLite nor PostgreSQL."""
+    if url.get_backend_name() not in BACKENDS:
+        raise StoreError(f"unsupported database URL scheme {url.drivername!r} "
+                         f"({describe(url)}): use an SQLite path or URL, or PostgreSQL")
+    return url
 
 
 def sqlite_file(url: URL) -> Path | None:
@@ -82,10 +97,19 @@ def make_engine(url: URL, busy_timeout_ms: int = BUSY_TIMEOUT_MS, durable: bool 
         given = url.query.get("options") or ""  # libpq options already in the URL stay
         given = " ".join(given) if isinstance(given, tuple) else given
         args = {} if durable else {"options": f"{given} -c synchronous_commit=off".strip()}
-        return sa.create_engine(url, pool_pre_ping=True, connect_args=args)
-    engine = sa.create_engine(url, connect_args={"timeout": busy_timeout_ms / 1000})
+        return _create(url, pool_pre_ping=True, connect_args=args)
+    engine = _create(url, connect_args={"timeout": busy_timeout_ms / 1000})
     _install_sqlite_hooks(engine, busy_timeout_ms, "FULL" if durable else "NORMAL")
     return engine
+
+
+def _create(url: URL, **kwargs: Any) -> Engine:
+    """``sa.create_engine``, with a missing or unknown driver as one StoreError line."""
+    try:
+        return sa.create_engine(url, **kwargs)
+    except (ImportError, exc.NoSuchModuleError) as err:
+        raise StoreError(f"no database driver for URL scheme {url.drivername!r} "
+                         f"({describe(url)}): {err}") from err
 
 
 def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int, synchronous: str = "FULL"

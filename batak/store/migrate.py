@@ -114,7 +114,7 @@ def check_schema(engine: sa.Engine, where: str, create: bool) -> None:
     if current is None:
         if not create:
             raise StoreError(f"database {where} is empty: not a batak database yet "
-                             "(open it with create=True)")
+                             "(create a study in it with 'batak init')")
         upgrade_to(db.writer(engine), "head")
     elif not is_known(current):
         raise newer_error(current)

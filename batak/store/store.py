@@ -181,23 +181,27 @@ class Store:
 
     def create_blinding_key(self, key: Mapping[str, str]) -> None:
         """Write the code -> mapping key once (study-wide codes such as "A", "B")."""
-        if not key:
-            raise StoreError("a blinding key needs at least one code")
-        if len(set(key.values())) != len(key):
-            raise StoreError("a blinding key must give each code a different mapping")
-        for code in key:
-            if not code or len(code) > 16 or not code.isalnum():
-                raise StoreError(f"mapping code {code!r} must be 1-16 letters or digits")
-        now = db.utc_now()
         with self._write("write the blinding key") as conn:
-            if conn.execute(sa.select(sa.func.count()).select_from(t.blinding_key)).scalar():
-                raise StoreError("blinding key already exists; it is written once")
-            rows = [{"id": db.new_id(), "code": code, "mapping": name, "created_at": now}
-                    for code, name in key.items()]
-            conn.execute(t.blinding_key.insert(), rows)
-            conn.execute(t.blinding_seal.insert().values(
-                id=db.new_id(), created_at=now, sha256=key_digest(
-                    (r["id"], r["code"], r["mapping"], r["created_at"]) for r in rows)))
+            _write_key(conn, key, db.utc_now())
+
+    def create_study_with_key(self, name: str, protocol_text: str, seed: int,
+                              key: Mapping[str, str], orders: Sequence[Sequence[str]],
+                              software_version: str | None = None) -> None:
+        """Study, blinding key and allocation in one transaction: a study is never half
+        made, whatever fails or kills the process in between."""
+        if not orders:
+            raise StoreError("an allocation needs at least one slot")
+        now = db.utc_now()
+        with self._write("record the study") as conn:
+            if conn.execute(sa.select(sa.func.count()).select_from(t.study)).scalar():
+                raise StoreError("the study is already recorded in this database")
+            conn.execute(t.study.insert().values(
+                id=db.new_id(), name=name, protocol_text=protocol_text,
+                protocol_sha256=sha256_text(protocol_text),
+                software_version=software_version or batak.__version__, seed=str(int(seed)),
+                created_at=now))
+            _write_key(conn, key, now)
+            _write_orders(conn, orders, seed, set(key), now)
 
     def mapping_codes(self) -> tuple[str, ...]:
         """The study's mapping codes (never their mappings)."""
@@ -209,8 +213,26 @@ class Store:
         """Log an unblinding: who, when (now, UTC), why and what it covers."""
         if not who.strip() or not reason.strip():
             raise BlindingError("an unblinding needs who and a reason")
+        self.check_seal()
         return self._insert(t.unblinding, "record the unblinding", who=who, reason=reason,
                             scope=scope, at=db.utc_now())
+
+    def check_seal(self) -> None:
+        """StoreError unless the blinding key is there and matches its seal: an altered
+        key must not be revealed, nor its unblinding recorded, as if it were the study's."""
+        with self._read("check the blinding key's seal") as conn:
+            rows = conn.execute(sa.select(t.blinding_key.c.id, t.blinding_key.c.code,
+                                          t.blinding_key.c.mapping,
+                                          t.blinding_key.c.created_at)).all()
+            sealed = conn.execute(sa.select(t.blinding_seal.c.sha256)).scalars().all()
+        if not rows:
+            raise StoreError(f"{self.where} has no blinding key (see 'batak db check')")
+        if not sealed:
+            raise StoreError(f"the blinding key in {self.where} has no seal, so it cannot be "
+                             "shown untouched (see 'batak db check')")
+        if key_digest(tuple(r) for r in rows) != sealed[0]:
+            raise StoreError(f"the blinding key in {self.where} was altered since it was "
+                             "written (it no longer matches its seal; see 'batak db check')")
 
     def unblindings(self) -> list[Unblinding]:
         with self._read("read the unblindings") as conn:
@@ -253,25 +275,12 @@ class Store:
         """Write the allocation list once: slot i (from 1) gets ``orders[i-1]`` of codes."""
         if not orders:
             raise StoreError("an allocation needs at least one slot")
-        known = set(self.mapping_codes())
-        if not known:
-            raise StoreError("write the blinding key before the allocation")
-        for order in orders:
-            unknown = [c for c in order if c not in known]
-            if unknown or not order:
-                raise StoreError(f"allocation order {list(order)} uses codes outside the "
-                                 f"blinding key ({', '.join(sorted(known))})")
-        now = db.utc_now()
         try:
             with self._write("write the allocation") as conn:
-                count = conn.execute(sa.select(sa.func.count()).select_from(t.allocation)).scalar()
-                if count:
-                    raise StoreError(f"allocation already exists ({count} slots); "
-                                     "it is written once and never edited")
-                conn.execute(t.allocation.insert(), [
-                    {"id": db.new_id(), "slot": i, "mapping_order": ",".join(order),
-                     "seed": str(int(seed)), "created_at": now}
-                    for i, order in enumerate(orders, start=1)])
+                known = set(conn.execute(sa.select(t.blinding_key.c.code)).scalars())
+                if not known:
+                    raise StoreError("write the blinding key before the allocation")
+                _write_orders(conn, orders, seed, known, db.utc_now())
         except StoreError as err:
             if isinstance(err.__cause__, exc.IntegrityError):
                 raise StoreError("allocation already exists; it is written once") from err
@@ -546,6 +555,22 @@ class Store:
                             session_id=session_id, question_key=question_key, answer=answer,
                             at=db.utc_now())
 
+    def add_answers(self, session_id: str, answers: Mapping[str, str]) -> None:
+        """All of a questionnaire's answers in one transaction: all saved, or none."""
+        now = db.utc_now()
+        try:
+            with self._write("record the answers") as conn:
+                for key, text in answers.items():
+                    conn.execute(t.answer.insert().values(
+                        id=db.new_id(), session_id=session_id, question_key=key,
+                        answer=text, at=now))
+        except StoreError as err:
+            cause = err.__cause__
+            if isinstance(cause, exc.IntegrityError | sqlite3.IntegrityError) \
+                    and _is_unique(cause):
+                raise StoreError("this session's questions are already answered") from cause
+            raise
+
     def add_samples(self, session_id: str, part_id: str | None, samples: np.ndarray, *,
                     layout: str = DEFAULT_LAYOUT, compress: bool = True,
                     block_rows: int = 1000) -> list[str]:
@@ -618,6 +643,43 @@ class Store:
 def _is_unique(err: exc.IntegrityError | sqlite3.IntegrityError) -> bool:
     message = db.driver_message(err).lower()
     return "unique" in message or "duplicate key" in message
+
+
+def _write_key(conn: sa.Connection, key: Mapping[str, str], now: str) -> None:
+    """The key's rows and their seal, on ``conn`` (refused if a key exists)."""
+    if not key:
+        raise StoreError("a blinding key needs at least one code")
+    if len(set(key.values())) != len(key):
+        raise StoreError("a blinding key must give each code a different mapping")
+    for code in key:
+        if not code or len(code) > 16 or not code.isalnum():
+            raise StoreError(f"mapping code {code!r} must be 1-16 letters or digits")
+    if conn.execute(sa.select(sa.func.count()).select_from(t.blinding_key)).scalar():
+        raise StoreError("blinding key already exists; it is written once")
+    rows = [{"id": db.new_id(), "code": code, "mapping": name, "created_at": now}
+            for code, name in key.items()]
+    conn.execute(t.blinding_key.insert(), rows)
+    conn.execute(t.blinding_seal.insert().values(
+        id=db.new_id(), created_at=now, sha256=key_digest(
+            (r["id"], r["code"], r["mapping"], r["created_at"]) for r in rows)))
+
+
+def _write_orders(conn: sa.Connection, orders: Sequence[Sequence[str]], seed: int,
+                  known: set[str], now: str) -> None:
+    """The allocation rows, on ``conn`` (refused if an allocation exists)."""
+    for order in orders:
+        unknown = [c for c in order if c not in known]
+        if unknown or not order:
+            raise StoreError(f"allocation order {list(order)} uses codes outside the "
+                             f"blinding key ({', '.join(sorted(known))})")
+    count = conn.execute(sa.select(sa.func.count()).select_from(t.allocation)).scalar()
+    if count:
+        raise StoreError(f"allocation already exists ({count} slots); "
+                         "it is written once and never edited")
+    conn.execute(t.allocation.insert(), [
+        {"id": db.new_id(), "slot": i, "mapping_order": ",".join(order),
+         "seed": str(int(seed)), "created_at": now}
+        for i, order in enumerate(orders, start=1)])
 
 
 def _check_in(value: str, allowed: tuple[str, ...], what: str) -> None:
