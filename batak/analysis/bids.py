@@ -13,14 +13,13 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 import batak
-from batak.analysis.files import umask
+from batak.analysis.files import ExportError, check_target, swap_dir, temp_dir_for
 from batak.analysis.load import HUMAN_MAPPING, StudyData
 from batak.analysis.tables import hits_table
 
@@ -223,24 +222,41 @@ def _events_sidecar_of(data: StudyData, test: str) -> dict:
     return side
 
 
-def write_bids(data: StudyData, out_dir: Path, hits: pd.DataFrame | None = None) -> Path:
+def is_bids_export(folder: Path) -> bool:
+    """Whether ``folder`` is an earlier BIDS export of batak (its dataset_description.json
+    names batak as the generator): only such a folder may be replaced."""
+    try:
+        meta = json.loads((Path(folder) / "dataset_description.json").read_text())
+        return any(g.get("Name") == "batak" for g in meta.get("GeneratedBy", ()))
+    except (OSError, ValueError, AttributeError, TypeError):
+        return False
+
+
+def check_labels(data: StudyData) -> None:
+    """Refuse subjects whose BIDS labels coincide (``S01`` and ``S-01`` are both
+    ``sub-S01``): one's files would overwrite the other's."""
+    seen: dict[str, str] = {}
+    for subject in data.subjects["subject"]:
+        other = seen.setdefault(label(subject), subject)
+        if other != subject:
+            raise ExportError(f"subjects {other!r} and {subject!r} would both be "
+                              f"sub-{label(subject)} in BIDS; rename one of them")
+
+
+def write_bids(data: StudyData, out_dir: Path, hits: pd.DataFrame | None = None,
+               store=None) -> Path:
     """Build the tree in a temporary sibling directory, then swap it onto ``out_dir``.
 
-    ``hits``: the hits table of ``data`` when the caller has built it already."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    ``hits``: the hits table of ``data`` when the caller has built it already. An existing
+    ``out_dir`` is replaced only if it is an earlier batak BIDS export; ``store``: the
+    database, never to be written over."""
+    out_dir = check_target(Path(out_dir), store, folder=True, ours=is_bids_export,
+                           what="BIDS export")
+    check_labels(data)
+    tmp = temp_dir_for(out_dir)
     try:
-        tmp.chmod(0o777 & ~umask())  # mkdtemp makes it 0700; the tree is a normal folder
         _write_tree(data, tmp, hits)
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        swap_dir(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -42,10 +42,10 @@ import pyarrow.parquet as pq
 
 import batak
 from batak.analysis import tables as T
-from batak.analysis.bids import write_bids
+from batak.analysis.bids import is_bids_export, write_bids
 from batak.analysis.csvkernel import KernelTable
 from batak.analysis.directio import DirectWriter
-from batak.analysis.files import umask
+from batak.analysis.files import ExportError, check_target, make_parent, umask
 from batak.analysis.load import StudyData, load_samples, load_study
 from batak.analysis.samples_table import samples_table
 from batak.analysis.schema import (
@@ -57,15 +57,10 @@ from batak.analysis.schema import (
     float32_columns,
 )
 from batak.analysis.trajectories import default_robot_length
-from batak.errors import BatakError
 from batak.store.store import Store
 
 FORMATS = ("csv", "parquet", "json")
 META_KEY = b"batak"
-
-
-class ExportError(BatakError):
-    """An export was asked for something unknown or could not be written."""
 
 
 class StudyTables:
@@ -137,15 +132,38 @@ def provenance(data: StudyData, name: str) -> dict:
 @contextmanager
 def atomic_path(out: Path):
     """Yield a temporary path next to ``out``; rename it onto ``out`` only on success."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
+    with atomic_paths(out) as (tmp,):
+        yield tmp
+
+
+@contextmanager
+def atomic_paths(*outs: Path):
+    """Yield a temporary path next to each of ``outs``; rename them onto ``outs`` only once
+    all are written, the first of ``outs`` last (a CSV after the sidecar describing it), so
+    a failure while writing leaves none new. An existing target that is not a regular file
+    (a folder, a device) is refused before anything is written."""
+    for out in outs:
+        check_target(out)
+    tmps: list[Path] = []
     try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~umask())  # mkstemp makes it 0600; an export is a normal file
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        for out in outs:
+            make_parent(out)
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+            except OSError as exc:
+                raise ExportError(f"cannot write in {out.parent}: {exc.strerror or exc}") from exc
+            os.close(fd)
+            tmps.append(Path(tmp))
+        yield tmps
+        for tmp in tmps:  # mkstemp makes them 0600; an export is a normal file
+            os.chmod(tmp, 0o666 & ~umask())
+        for tmp, out in reversed(list(zip(tmps, outs, strict=True))):
+            os.replace(tmp, out)
+    except BaseException as exc:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise ExportError(f"cannot write {outs[0]}: {exc.strerror or exc}") from exc
         raise
 
 
@@ -383,7 +401,7 @@ def frame_writer(df: pd.DataFrame, out: Path, fmt: str,
 
         def csv() -> list[Path]:
             side = sidecar_path(out)
-            with atomic_path(out) as tmp, atomic_path(side) as tmp_side:
+            with atomic_paths(out, side) as (tmp, tmp_side):
                 body(tmp)
                 tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
             return [out, side]
@@ -442,9 +460,12 @@ def _export_job(store: Store, name: str, fmt: str, out: str | Path | None,
         raise ExportError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if name not in TABLE_NAMES:
         raise ExportError(f"unknown table {name!r}; choose one of {', '.join(TABLE_NAMES)}")
+    path = Path(out) if out is not None else Path(f"{name}.{fmt}")
+    check_target(path, store)  # before the table is built: a bad --out fails at once
+    if fmt == "csv":
+        check_target(sidecar_path(path), store)
     tables = tables or StudyTables(store, data, robot_length_m)
     df = tables[name]
-    path = Path(out) if out is not None else Path(f"{name}.{fmt}")
     meta = provenance(tables.data, name) | {"n_rows": len(df)}
     f32 = float32_columns(df, name)
     if f32:
@@ -506,12 +527,13 @@ def export_all(store: Store, out_dir: str | Path, fmt: str = "csv",
     with ThreadPoolExecutor(1) as pool:
         pending = pool.submit(job(aside)) if aside else None
         paths = {n: job(n)() for n in names if n != aside}
-        bids = write_bids(tables.data, out_dir / "bids", hits=tables["hits"])
+        bids = write_bids(tables.data, out_dir / "bids", hits=tables["hits"], store=store)
         if pending is not None:
             paths[aside] = pending.result()
     return [paths[n] for n in names] + [bids]
 
 
 def export_bids(store: Store, out_dir: str | Path, data: StudyData | None = None) -> Path:
-    """The BIDS-style tree (see ``bids``), replacing ``out_dir`` atomically."""
-    return write_bids(data or load_study(store), Path(out_dir))
+    """The BIDS-style tree (see ``bids``), replacing ``out_dir`` (an earlier one) atomically."""
+    check_target(Path(out_dir), store, folder=True, ours=is_bids_export, what="BIDS export")
+    return write_bids(data or load_study(store), Path(out_dir), store=store)

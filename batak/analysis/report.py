@@ -7,6 +7,7 @@ figures would be, instead of failing; the same for tests or sections not run yet
 from __future__ import annotations
 
 import math
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from batak.analysis import stats as S
 from batak.analysis import tables as T
 from batak.analysis import trajectories as TJ
 from batak.analysis.export import StudyTables
+from batak.analysis.files import check_target, swap_dir, temp_dir_for
 from batak.analysis.load import StudyData, load_samples
 from batak.analysis.samples_table import samples_table
 from batak.store.bulk import store_sample_blocks
@@ -102,16 +104,47 @@ def report_windows(data: StudyData, trials: pd.DataFrame, onsets: pd.DataFrame,
     ], ignore_index=True)
 
 
+PAGE_TITLE = "# Study report"
+
+
+def is_report(folder: Path) -> bool:
+    """Whether ``folder`` is an earlier report (its report.md is one): only such a folder
+    may be replaced."""
+    try:
+        with open(Path(folder) / "report.md", encoding="utf-8") as f:
+            return f.readline().startswith(PAGE_TITLE)
+    except (OSError, ValueError):
+        return False
+
+
 def write_report(
     store: Store, out_dir: str | Path, robot_length_m: float | None = None, rig: Rig | None = None,
     tables: StudyTables | None = None,
 ) -> Report:
     """Figures (PNG + SVG), statistics tables (CSV) and ``report.md`` into ``out_dir``.
 
+    Written into a temporary sibling folder moved onto ``out_dir`` at the end, so an error
+    or Ctrl-C leaves no half report; an existing ``out_dir`` is replaced only if it is an
+    earlier report.
     Only the sample blocks the figures and metrics use are decoded (``report_windows``).
     ``tables``: the tables of this database already built (an export run's), else read.
     """
-    out = Path(out_dir)
+    final = check_target(Path(out_dir), store, folder=True, ours=is_report, what="report")
+    tmp = temp_dir_for(final)
+    try:
+        rep = _write_report(store, tmp, robot_length_m, rig, tables)
+        swap_dir(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    rep.page = final / rep.page.relative_to(tmp)
+    rep.figures = [final / p.relative_to(tmp) for p in rep.figures]
+    return rep
+
+
+def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Rig | None,
+                  tables: StudyTables | None) -> Report:
+    """``write_report`` into ``out``, a new folder."""
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
     rig = rig or load_rig()
@@ -203,7 +236,7 @@ def _page(data: StudyData, rep: Report, drawn: dict, fastest: str | None) -> str
         else "Unblinded: robot mappings are shown by name."
     )
     parts = [
-        f"# Study report{': ' + data.study_name if data.study_name else ''}\n",
+        f"{PAGE_TITLE}{': ' + data.study_name if data.study_name else ''}\n",
         f"Source database: `{data.source}`; batak {batak.__version__}. {blinding} "
         f"{len(data.subjects)} subjects, {len(data.sessions)} sessions.\n",
         *[f"> {n}\n" for n in rep.notes],
