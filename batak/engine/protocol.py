@@ -8,6 +8,7 @@ annotated reference protocol.
 from __future__ import annotations
 
 import hashlib
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,9 @@ MAPPINGS = ("joint", "task", "task3d")
 STOP_RULES = ("fixed", "stable")
 PROJECT_PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 """The repository's ``protocols/`` folder (found by name when not in the working dir)."""
+REACH_NDL = 1.0
+"""Layout coordinates are in arm lengths L from the shoulder: a target or the home the
+striker cannot reach (further than one L from the shoulder) would never be hit."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,9 +126,12 @@ class _Reader:
             value, ok = float(value), True
         if not ok:
             raise self.fail(key, f"must be {getattr(kind, '__name__', kind)}, got {value!r}")
+        if kind is float and not math.isfinite(value):
+            raise self.fail(key, f"must be a finite number, got {value!r}")
         if choices is not None and value not in choices:
             raise self.fail(key, f"is {value!r}; allowed: {', '.join(map(str, choices))}")
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
+        # written so that NaN fails (every comparison with NaN is False)
+        if not ((lo is None or lo <= value) and (hi is None or value <= hi)):
             raise self.fail(key, f"is {value!r}; allowed: {lo} to {hi}")
         return value
 
@@ -143,7 +150,15 @@ class _Reader:
         if len(value) != 3 or not all(isinstance(v, int | float) and not isinstance(v, bool)
                                       for v in value):
             raise self.fail(key, f"must be three numbers [x, y, z], got {value!r}")
-        return (float(value[0]), float(value[1]), float(value[2]))
+        x, y, z = (float(v) for v in value)
+        if not all(math.isfinite(v) for v in (x, y, z)):
+            raise self.fail(key, f"must be three finite numbers, got {value!r}")
+        if not (all(-REACH_NDL <= v <= REACH_NDL for v in (x, y, z))
+                and math.hypot(x, y, z) <= REACH_NDL):
+            raise self.fail(key, f"is {value!r}; allowed: within the reach of {REACH_NDL} arm "
+                                 f"lengths of the shoulder (every coordinate in "
+                                 f"[{-REACH_NDL}, {REACH_NDL}] and |[x, y, z]| <= {REACH_NDL})")
+        return (x, y, z)
 
     def unknown(self, allowed) -> None:
         extra = sorted(set(self.data) - set(allowed))
@@ -183,6 +198,7 @@ def _test(name: str, tests: _Reader, stop: _Reader) -> TestSpec:
 
 def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     """Validate protocol TOML text; ``ConfigError`` names the file and key on any fault."""
+    text = text.removeprefix("\ufeff")  # a byte-order mark is not part of the TOML
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -192,20 +208,28 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
                "questionnaire"})
     study = r.table("study")
     study.unknown({"name", "description", "mappings"})
+    name = study.get("name", str)
+    if not name.strip():
+        raise study.fail("name", "must be a non-empty string")
     mappings = study.names("mappings", MAPPINGS)
     if len(set(mappings)) != len(mappings):
         raise study.fail("mappings", f"lists a mapping twice: {list(mappings)}")
 
     layout = r.table("layout")
     layout.unknown({*TARGETS, "home"})
-    targets = {name: layout.point(name) for name in TARGETS}
+    targets = {t: layout.point(t) for t in TARGETS}
     home = layout.point("home")
+    for i, t in enumerate(TARGETS):
+        for other in TARGETS[:i]:
+            if targets[t] == targets[other]:
+                raise layout.fail(t, f"is {list(targets[t])}, the same place as {other}")
 
     tm = r.table("timing")
     tm.unknown({"delay_s", "anticipation_ms", "miss_timeout_s", "home_radius_ndl",
                 "inter_trial_s", "proximity_mm", "calibration_timeout_s"})
     delay = tm.get("delay_s", list)
-    if len(delay) != 2 or not all(isinstance(d, int | float) for d in delay) \
+    if len(delay) != 2 or not all(isinstance(d, int | float) and not isinstance(d, bool)
+                                  for d in delay) \
             or not 0 <= delay[0] <= delay[1] <= 60:
         raise tm.fail("delay_s", f"must be [low, high] seconds with 0 <= low <= high <= 60, "
                                  f"got {delay!r}")
@@ -220,6 +244,11 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     )
     if delay[1] * 1e6 >= 2**31:
         raise tm.fail("delay_s", "is too long for the board")
+    for t in TARGETS:
+        if math.dist(home, targets[t]) <= timing.home_radius_ndl:
+            raise layout.fail("home", f"is {list(home)}, on target {t} {list(targets[t])} "
+                                      f"(within timing.home_radius_ndl = "
+                                      f"{timing.home_radius_ndl})")
 
     logging = r.table("logging")
     logging.unknown({"rate_hz"})
@@ -230,17 +259,20 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     secs = r.table("sections")
     secs.unknown(SECTIONS)
     sections = []
-    for name in SECTIONS:
-        if name not in secs.data:
-            continue
-        s = secs.table(name)
+    for sec in SECTIONS:
+        if sec not in secs.data:
+            # every subject runs both: the human baseline, then the robot section per mapping
+            raise secs.fail(sec, "is missing; a study runs both sections "
+                                 f"({', '.join(SECTIONS)}), so both must be defined")
+        s = secs.table(sec)
         s.unknown({"tests", "stop"})
         names = s.names("tests", TESTS)
+        for n in names:
+            if names.count(n) > 1:
+                raise s.fail("tests", f"is {list(names)}: {n} listed twice")
         stop = s.table("stop")
         stop.unknown(names)
-        sections.append(SectionSpec(name, tuple(_test(n, tests, stop) for n in names)))
-    if not sections:
-        raise secs.fail("", f"must define at least one of {', '.join(SECTIONS)}")
+        sections.append(SectionSpec(sec, tuple(_test(n, tests, stop) for n in names)))
 
     ins = r.table("instructions")
     ins.unknown({"all", *SECTIONS})
@@ -252,7 +284,7 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     questions = tuple((k, q.get(k, str)) for k in q.data)
 
     return Protocol(
-        name=study.get("name", str), description=study.get("description", str, ""),
+        name=name, description=study.get("description", str, ""),
         mappings=mappings, sections=tuple(sections), targets_ndl=targets, home_ndl=home,
         timing=timing, log_rate_hz=rate, instructions=instructions, questions=questions,
         text=text, sha256=hashlib.sha256(text.encode()).hexdigest(), source=source)
@@ -267,7 +299,21 @@ def load_protocol(path: str | Path) -> Protocol:
                 p = root / f"{p}.toml"
                 break
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"cannot read protocol file {str(p)!r}: {exc.strerror}") from exc
+        known = ", ".join(known_protocols()) or "none"
+        raise ConfigError(f"cannot read protocol file {str(p)!r}: {exc.strerror} "
+                          f"(known protocols: {known})") from exc
+    try:
+        text = data.decode("utf-8-sig")  # a leading byte-order mark is accepted
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+                          f"{exc.start}); save the file as UTF-8") from exc
     return parse_protocol(text, str(p))
+
+
+def known_protocols() -> tuple[str, ...]:
+    """Names ``load_protocol`` finds under ``protocols/`` (the rig file is not a protocol)."""
+    names = {f.stem for root in (Path("protocols"), PROJECT_PROTOCOLS) if root.is_dir()
+             for f in root.glob("*.toml") if not f.name.startswith("rig")}
+    return tuple(sorted(names))

@@ -77,17 +77,32 @@ class _Reader:
 
     def __init__(self, path: str, data: dict, prefix: str = "") -> None:
         self.path, self.data, self.prefix = path, data, prefix
+        self.used: set[str] = set()
+        self.children: list[_Reader] = []
 
     def _fail(self, key: str, expected: str, got) -> ConfigError:
         return ConfigError(f"{self.path}: key {self.prefix}{key}: expected {expected}, got {got!r}")
 
     def table(self, key: str) -> _Reader:
+        self.used.add(key)
         v = self.data.get(key)
         if not isinstance(v, dict):
             raise self._fail(key, "a table", v)
-        return _Reader(self.path, v, f"{self.prefix}{key}.")
+        child = _Reader(self.path, v, f"{self.prefix}{key}.")
+        self.children.append(child)
+        return child
+
+    def done(self) -> None:
+        """Refuse keys nothing read (a typo would otherwise be silently ignored), depth first."""
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise ConfigError(f"{self.path}: key {self.prefix}{extra[0]}: not a known key; "
+                              f"allowed: {', '.join(sorted(self.used))}")
+        for child in self.children:
+            child.done()
 
     def num(self, key: str, lo: float = -math.inf, hi: float = math.inf, default=None) -> float:
+        self.used.add(key)
         v = self.data.get(key, default)
         if (isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi
                 or not math.isfinite(v)):
@@ -96,6 +111,7 @@ class _Reader:
 
     def nums(self, key: str, n: int, lo: float = -math.inf,
              hi: float = math.inf) -> tuple[float, ...]:
+        self.used.add(key)
         v = self.data.get(key)
         if (
             not isinstance(v, list)
@@ -107,6 +123,7 @@ class _Reader:
         return tuple(float(x) for x in v)
 
     def choices(self, key: str, n: int, allowed) -> tuple[str, ...]:
+        self.used.add(key)
         v = self.data.get(key)
         if not isinstance(v, list) or len(v) != n or any(x not in allowed for x in v):
             raise self._fail(key, f"a list of {n} names from {sorted(allowed)}", v)
@@ -133,9 +150,13 @@ def load_rig(path: str | Path | None = None) -> Rig:
     p = Path(path) if path is not None else DEFAULT_RIG
     name = str(p)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        raw = p.read_bytes()
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
     except OSError as exc:
         raise ConfigError(f"{name}: cannot read rig file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{name}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                          f"{exc.start}); save the file as UTF-8") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{name}: not valid TOML ({exc})") from exc
     top = _Reader(name, data)
@@ -202,6 +223,7 @@ def load_rig(path: str | Path | None = None) -> Rig:
     )
 
     lk = top.table("linkage")
+    lk.used.add("joint")
     joints = lk.data.get("joint")
     if (not isinstance(joints, list) or len(joints) != 7
             or not all(isinstance(j, dict) for j in joints)):
@@ -210,6 +232,7 @@ def load_rig(path: str | Path | None = None) -> Rig:
     axes, jsigns, zeros, nominal = [], [], [], []
     for k, j in enumerate(joints):
         jr = _Reader(name, j, f"linkage.joint[{k + 1}].")
+        lk.children.append(jr)
         ax = jr.nums("axis", 3, -1, 1)
         norm = math.sqrt(sum(a * a for a in ax))
         if norm < 1e-6:
@@ -231,5 +254,6 @@ def load_rig(path: str | Path | None = None) -> Rig:
         tuple(math.radians(v) for v in lk.nums("cuff_rpy_deg", 3, -360, 360)),
         int(lk.num("counts_per_rev", 16, 1 << 24)),
     )
+    top.done()
     return Rig(name, loop, human, robot, transmission, actuators, gains, substeps, safety, linkage,
                robot_targets, human_targets)
