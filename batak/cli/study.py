@@ -51,6 +51,11 @@ def subject_add(
 ) -> None:
     """Add a subject with its anthropometrics (from a subject file or options)."""
     source_hash = None
+    given = [n for n, v in (("--l1", l1), ("--upper-arm", upper_arm), ("--forearm", forearm))
+             if v is not None]
+    if file is not None and given:
+        raise ConfigError(f"subject add takes lengths from --file or from options, not both "
+                          f"({', '.join(given)} given with --file)")
     if file is not None:
         from batak.sim.subject_file import load_subject
         from batak.store import sha256_text

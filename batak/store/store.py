@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 import sqlite3
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager, nullcontext
@@ -79,6 +81,9 @@ def downgrade(url_or_path: str | None, revision: str) -> str:
 
 def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+SUBJECT_CODE = re.compile(r"[A-Za-z0-9._-]{1,32}")  # pseudonymous: no names, no spaces
 
 
 class Store:
@@ -260,6 +265,14 @@ class Store:
 
     def add_subject(self, code: str, l1_m: float, upper_arm_m: float, forearm_m: float,
                     source_sha256: str | None = None) -> str:
+        """A subject, checked first: the code becomes file names and BIDS labels, and the
+        lengths divide every trajectory (the schema's CHECK would only say 'failed')."""
+        if not SUBJECT_CODE.fullmatch(code or ""):
+            raise StoreError(f"subject code {code!r} must be 1-32 letters, digits, '.', '-' "
+                             "or '_'")
+        for name, v in (("l1", l1_m), ("upper arm", upper_arm_m), ("forearm", forearm_m)):
+            if not (math.isfinite(v) and v > 0):
+                raise StoreError(f"subject {code}: {name} length is {v} m; it must be above 0")
         return self._insert(t.subject, f"add subject {code}",
                             f"subject {code} already exists", code=code, l1_m=float(l1_m),
                             upper_arm_m=float(upper_arm_m), forearm_m=float(forearm_m),

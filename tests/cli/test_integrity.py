@@ -129,3 +129,16 @@ def test_demo_interrupted_leaves_the_old_database_as_it_was(tmp_path, monkeypatc
     assert sorted(p.name for p in data.iterdir()) == ["demo.sqlite"]
     assert digest(data / "demo.sqlite") == before
     assert open_store(data / "demo.sqlite").study() is not None
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["", "--l1", ".06", "--upper-arm", ".27", "--forearm", ".33"], "subject code ''"),
+    (["Jane Doe", "--l1", ".06", "--upper-arm", ".27", "--forearm", ".33"], "'Jane Doe'"),
+    (["S" * 33, "--l1", ".06", "--upper-arm", ".27", "--forearm", ".33"], "1-32 letters"),
+    (["S07", "--l1", "0", "--upper-arm", ".27", "--forearm", ".33"], "l1 length is 0.0 m"),
+    (["--file", str(SUBJECTS / "S01.toml"), "--l1", "0.5"], "not both (--l1 given"),
+])
+def test_subject_add_refuses_a_bad_code_or_length_and_writes_nothing(db, args, expected):
+    code, line = fails("subject", "add", *args, "--db", db)
+    assert code != 0 and expected in line
+    assert open_store(db).subjects() == []
