@@ -1,7 +1,8 @@
 """``batak db check``: is this a healthy batak study database?
 
 Checks, each problem one line: the schema version; integrity (SQLite's
-``integrity_check``, a read of every table on PostgreSQL); orphan rows (every foreign
+``integrity_check``, a read of every table on PostgreSQL); number columns holding only
+numbers (SQLite keeps whatever it is given); orphan rows (every foreign
 key resolves, even where the database did not enforce it); open-session rows agree
 with the sessions that have no end; the allocation (codes in the blinding key, each
 order a permutation of them, first-order balanced blocks, no slot or subject claimed
@@ -49,6 +50,7 @@ def check_database(url_or_path: str | os.PathLike[str] | None = None) -> CheckRe
         with db.converted("check the database", where), engine.connect() as conn:
             if _schema(conn, result):
                 _integrity(conn, result)
+                _types(conn, result)
                 _orphans(conn, result)
                 _open_sessions(conn, result)
                 _allocation(conn, result)
@@ -94,6 +96,27 @@ def _integrity(conn: sa.Connection, result: CheckResult) -> None:
         rows += conn.execute(sa.select(sa.func.count()).select_from(table)).scalar()
     result.facts.append(f"integrity: {conn.dialect.name} {version}, "
                         f"{len(t.metadata.tables)} tables readable, {rows} rows")
+
+
+def _types(conn: sa.Connection, result: CheckResult) -> None:
+    """SQLite keeps any value in any column: a number column holding text (a hand edit,
+    another tool) would stop every read of it. PostgreSQL enforces the types itself."""
+    if conn.dialect.name != "sqlite":
+        return
+    for table in t.metadata.sorted_tables:
+        for column in table.columns:
+            if isinstance(column.type, sa.Integer):
+                allowed = ("integer", "null")
+            elif isinstance(column.type, sa.Float):
+                allowed = ("integer", "real", "null")
+            else:
+                continue
+            bad = sa.func.typeof(column).not_in(allowed)
+            n = conn.execute(sa.select(sa.func.count()).select_from(table).where(bad)).scalar()
+            if n:
+                first = conn.execute(sa.select(column).where(bad).limit(1)).scalar()
+                result.problems.append(f"types: {n} {table.name}.{column.name} value(s) are not "
+                                       f"numbers (first: {first!r})")
 
 
 def _orphans(conn: sa.Connection, result: CheckResult) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import sqlalchemy as sa
 
+from batak.errors import StoreError
 from batak.store import schema as t
 from batak.store.records import PartProgress, SessionInfo, SessionProgress, TestProgress
 from batak.store.samples import SAMPLE_COLUMNS, decode_block, frame_from_matrix
@@ -31,13 +32,27 @@ def frame(conn: sa.Connection, query: sa.Select) -> pd.DataFrame:
     for i, key in enumerate(keys):
         values = [row[i] for row in rows]
         if key in BOARD_US_COLUMNS:
-            columns[key] = pd.array(values, dtype="Int64")
+            try:
+                columns[key] = pd.array(values, dtype="Int64")
+            except (TypeError, ValueError) as exc:  # SQLite stores whatever it was given
+                bad = next((v for v in values if v is not None and not _is_int(v)), values)
+                raise StoreError(f"column {key} holds {bad!r}, not a whole number of "
+                                 "microseconds: the database was altered (see "
+                                 "'batak db check')") from exc
         else:
             column = pd.Series(values, dtype=object if not values else None)
             if pd.api.types.is_string_dtype(column.dtype):
                 column = pd.Series(values, dtype=object)  # keep None as None
             columns[key] = column
     return pd.DataFrame(columns, columns=keys)
+
+
+def _is_int(v) -> bool:
+    """Whether v is a whole number that fits a signed 64-bit integer."""
+    try:
+        return int(v) == v and -2 ** 63 <= int(v) < 2 ** 63
+    except (TypeError, ValueError, OverflowError):
+        return False
 
 
 def allocation_select() -> sa.Select:
