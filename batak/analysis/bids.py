@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 import batak
-from batak.analysis.files import ExportError, check_target, swap_dir, temp_dir_for
+from batak.analysis.files import ExportError, atomic_folder
 from batak.analysis.load import HUMAN_MAPPING, StudyData
 from batak.analysis.tables import hits_table
 
@@ -250,14 +249,8 @@ def write_bids(data: StudyData, out_dir: Path, hits: pd.DataFrame | None = None,
     ``hits``: the hits table of ``data`` when the caller has built it already. An existing
     ``out_dir`` is replaced only if it is an earlier batak BIDS export; ``store``: the
     database, never to be written over."""
-    out_dir = check_target(Path(out_dir), store, folder=True, ours=is_bids_export,
-                           what="BIDS export")
+    out_dir = Path(out_dir)
     check_labels(data)
-    tmp = temp_dir_for(out_dir)
-    try:
+    with atomic_folder(out_dir, store, ours=is_bids_export, what="BIDS export") as tmp:
         _write_tree(data, tmp, hits)
-        swap_dir(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out_dir

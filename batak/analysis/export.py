@@ -535,5 +535,6 @@ def export_all(store: Store, out_dir: str | Path, fmt: str = "csv",
 
 def export_bids(store: Store, out_dir: str | Path, data: StudyData | None = None) -> Path:
     """The BIDS-style tree (see ``bids``), replacing ``out_dir`` (an earlier one) atomically."""
+    # checked before the study is read, so a bad --out fails at once (write_bids checks too)
     check_target(Path(out_dir), store, folder=True, ours=is_bids_export, what="BIDS export")
     return write_bids(data or load_study(store), Path(out_dir), store=store)

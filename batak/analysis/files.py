@@ -11,7 +11,8 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from batak.errors import BatakError
@@ -85,7 +86,23 @@ def make_parent(out: Path) -> None:
         raise ExportError(f"cannot create folder {out.parent}: {exc.strerror or exc}") from exc
 
 
-def temp_dir_for(out: Path) -> Path:
+@contextmanager
+def atomic_folder(out: Path, store=None, ours: Callable[[Path], bool] | None = None,
+                  what: str = "export") -> Iterator[Path]:
+    """A fresh folder beside ``out`` to build a folder export in (checked as by
+    ``check_target``), swapped onto ``out`` when the block ends; removed on an error or
+    Ctrl-C, leaving ``out`` as it was."""
+    out = check_target(out, store, folder=True, ours=ours, what=what)
+    tmp = _temp_dir_for(out)
+    try:
+        yield tmp
+        _swap_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _temp_dir_for(out: Path) -> Path:
     """A fresh folder next to ``out`` with a normal folder's mode, to build the export in."""
     make_parent(out)
     try:
@@ -96,7 +113,7 @@ def temp_dir_for(out: Path) -> Path:
     return tmp
 
 
-def swap_dir(tmp: Path, out: Path) -> None:
+def _swap_dir(tmp: Path, out: Path) -> None:
     """Move the finished ``tmp`` onto ``out`` (an earlier export, already checked, or none)."""
     old = None
     if out.exists():
@@ -108,5 +125,5 @@ def swap_dir(tmp: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-__all__ = ["ExportError", "check_target", "database_files", "make_parent", "swap_dir",
-           "temp_dir_for", "umask"]
+__all__ = ["ExportError", "atomic_folder", "check_target", "database_files", "make_parent",
+           "umask"]

@@ -7,7 +7,6 @@ figures would be, instead of failing; the same for tests or sections not run yet
 from __future__ import annotations
 
 import math
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +18,7 @@ from batak.analysis import stats as S
 from batak.analysis import tables as T
 from batak.analysis import trajectories as TJ
 from batak.analysis.export import StudyTables
-from batak.analysis.files import check_target, swap_dir, temp_dir_for
+from batak.analysis.files import atomic_folder
 from batak.analysis.load import StudyData, load_samples
 from batak.analysis.samples_table import samples_table
 from batak.store.bulk import store_sample_blocks
@@ -129,14 +128,9 @@ def write_report(
     Only the sample blocks the figures and metrics use are decoded (``report_windows``).
     ``tables``: the tables of this database already built (an export run's), else read.
     """
-    final = check_target(Path(out_dir), store, folder=True, ours=is_report, what="report")
-    tmp = temp_dir_for(final)
-    try:
+    final = Path(out_dir)
+    with atomic_folder(final, store, ours=is_report, what="report") as tmp:
         rep = _write_report(store, tmp, robot_length_m, rig, tables)
-        swap_dir(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     rep.page = final / rep.page.relative_to(tmp)
     rep.figures = [final / p.relative_to(tmp) for p in rep.figures]
     return rep

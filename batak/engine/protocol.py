@@ -16,6 +16,7 @@ from typing import Any
 
 from batak.board.messages import TARGETS
 from batak.errors import ConfigError
+from batak.textfile import config_text
 
 TESTS = ("Seq", "RxnS", "RxnM")
 SECTIONS = ("human", "robot")
@@ -304,12 +305,7 @@ def load_protocol(path: str | Path) -> Protocol:
         known = ", ".join(known_protocols()) or "none"
         raise ConfigError(f"cannot read protocol file {str(p)!r}: {exc.strerror} "
                           f"(known protocols: {known})") from exc
-    try:
-        text = data.decode("utf-8-sig")  # a leading byte-order mark is accepted
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{p}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
-                          f"{exc.start}); save the file as UTF-8") from exc
-    return parse_protocol(text, str(p))
+    return parse_protocol(config_text(data, str(p)), str(p))
 
 
 def known_protocols() -> tuple[str, ...]:

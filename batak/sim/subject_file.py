@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from batak.errors import ConfigError
+from batak.textfile import config_text
 
 SKILLS = ("human", "joint", "task", "task3d")
 """Learning curves: the human section ('human') and the robot-section mappings. 'task3d' (our
@@ -320,15 +321,11 @@ def load_subject(path: str | Path) -> SubjectParams:
     """Read and validate one subject file."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
-        data = tomllib.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
+        data = tomllib.loads(config_text(path.read_bytes(), str(path)))
     except FileNotFoundError as exc:
         raise ConfigError(f"{path}: subject file not found") from exc
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read subject file ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
-                          f"{exc.start}); save the file as UTF-8") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
     return parse_subject(data, path)

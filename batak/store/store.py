@@ -172,9 +172,7 @@ class Store:
         """Record the study once: the protocol file's content and hash, version and seed."""
         return self._insert(
             t.study, "record the study", "the study is already recorded in this database",
-            name=name, protocol_text=protocol_text, protocol_sha256=sha256_text(protocol_text),
-            software_version=software_version or batak.__version__, seed=str(int(seed)),
-            created_at=db.utc_now())
+            **_study_values(name, protocol_text, seed, software_version, db.utc_now()))
 
     def study(self) -> StudyInfo | None:
         with self._read("read the study") as conn:
@@ -201,10 +199,7 @@ class Store:
             if conn.execute(sa.select(sa.func.count()).select_from(t.study)).scalar():
                 raise StoreError("the study is already recorded in this database")
             conn.execute(t.study.insert().values(
-                id=db.new_id(), name=name, protocol_text=protocol_text,
-                protocol_sha256=sha256_text(protocol_text),
-                software_version=software_version or batak.__version__, seed=str(int(seed)),
-                created_at=now))
+                id=db.new_id(), **_study_values(name, protocol_text, seed, software_version, now)))
             _write_key(conn, key, now)
             _write_orders(conn, orders, seed, set(key), now)
 
@@ -562,12 +557,6 @@ class Store:
                             part_id=part_id, kind=kind, at=db.utc_now(),
                             board_us=_int_or_none(board_us), detail=text)
 
-    def add_answer(self, session_id: str, question_key: str, answer: str) -> str:
-        return self._insert(t.answer, f"record the answer to {question_key}",
-                            f"question {question_key} is already answered in this session",
-                            session_id=session_id, question_key=question_key, answer=answer,
-                            at=db.utc_now())
-
     def add_answers(self, session_id: str, answers: Mapping[str, str]) -> None:
         """All of a questionnaire's answers in one transaction: all saved, or none."""
         now = db.utc_now()
@@ -656,6 +645,15 @@ class Store:
 def _is_unique(err: exc.IntegrityError | sqlite3.IntegrityError) -> bool:
     message = db.driver_message(err).lower()
     return "unique" in message or "duplicate key" in message
+
+
+def _study_values(name: str, protocol_text: str, seed: int, software_version: str | None,
+                  now: str) -> dict[str, Any]:
+    """The study row: the protocol file's content and hash, the version and the seed."""
+    return {"name": name, "protocol_text": protocol_text,
+            "protocol_sha256": sha256_text(protocol_text),
+            "software_version": software_version or batak.__version__, "seed": str(int(seed)),
+            "created_at": now}
 
 
 def _write_key(conn: sa.Connection, key: Mapping[str, str], now: str) -> None:

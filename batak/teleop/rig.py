@@ -17,6 +17,7 @@ from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDG
 from batak.teleop.linkage import Linkage
 from batak.teleop.safety import SafetyLimits
 from batak.teleop.transmission import Transmission
+from batak.textfile import config_text
 
 DEFAULT_RIG = Path(__file__).resolve().parents[2] / "protocols" / "rig_default.toml"
 
@@ -150,13 +151,9 @@ def load_rig(path: str | Path | None = None) -> Rig:
     p = Path(path) if path is not None else DEFAULT_RIG
     name = str(p)
     try:
-        raw = p.read_bytes()
-        data = tomllib.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
+        data = tomllib.loads(config_text(p.read_bytes(), name))
     except OSError as exc:
         raise ConfigError(f"{name}: cannot read rig file ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{name}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
-                          f"{exc.start}); save the file as UTF-8") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{name}: not valid TOML ({exc})") from exc
     top = _Reader(name, data)

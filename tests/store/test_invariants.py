@@ -145,9 +145,9 @@ def test_provenance_in_the_session(study: Store) -> None:
     study.add_clock_sync(session_id, 12.5, -3.2, 40.0, 800.0)
     study.add_calibration(session_id, "TM", 0.1, 0.2, 0.3, 25.0)
     study.add_instruction(session_id, "no_prediction", "Do not predict a hit.")
-    study.add_answer(session_id, "preferred_mapping", "the second one")
+    study.add_answers(session_id, {"preferred_mapping": "the second one"})
     with pytest.raises(StoreError, match="already answered"):
-        study.add_answer(session_id, "preferred_mapping", "the first one")
+        study.add_answers(session_id, {"preferred_mapping": "the first one"})
     for name in ("clock_sync", "calibration", "instruction", "answer"):
         assert len(study.table(name)) == 1
 
