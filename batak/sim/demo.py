@@ -312,9 +312,14 @@ def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
                 # stop at once: queued subjects are dropped, running ones stopped (their
                 # sessions stay open, as after any crash; the demo is re-run, not resumed)
                 workers_now = list(getattr(pool, "_processes", {}).values())
+                manager = getattr(pool, "_executor_manager_thread", None)
                 pool.shutdown(wait=False, cancel_futures=True)
                 for proc in workers_now:
                     proc.terminate()
+                # its manager thread finished here, not racing the interpreter's exit hook
+                # (which would write to the wake-up pipe the thread closes as it ends)
+                if manager is not None:
+                    manager.join(timeout=10)
                 raise
             while not queue.empty():
                 tick(queue.get())
