@@ -13,6 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 import batak
+from batak.analysis import fig_offsets as FO
 from batak.analysis import figures as F
 from batak.analysis import stats as S
 from batak.analysis import tables as T
@@ -195,7 +196,10 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
             "trajectory figures and metrics and the human step responses are "
             "left out."
         )
-    rep.page.write_text(_page(data, rep, drawn, fastest), encoding="utf-8")
+    fig9_paths, fig9_tables, fig9_md = FO.report_part(rig, data, fig, out / "tables")
+    rep.figures += fig9_paths
+    rep.tables.update(fig9_tables)
+    rep.page.write_text(_page(data, rep, drawn, fastest) + "\n" + fig9_md, encoding="utf-8")
     return rep
 
 

@@ -23,13 +23,15 @@ def offsets(
     """Orientational offset of the robot's nondimensional path vs the human's, per mapping.
 
     The paper's experiment: the forearm swept horizontally in the frontal plane at
-    theta_H2 = 45 deg and at 0 deg; angles in degrees.
+    theta_H2 = 45 deg and at 0 deg, read through the rig's linkage with a yaw-roll shoulder
+    gimbal (eq. 1 exact) and a roll-yaw one (the D frame twists about the pitch axis); angles
+    in degrees, dH1..dH3 = change of theta_H1..3 over the sweep.
     """
     from batak.teleop.offset import format_offsets, orientation_offsets
     from batak.teleop.rig import load_rig
 
     r = load_rig(rig)
-    rows = orientation_offsets(r.human, r.robot)
+    rows = orientation_offsets(r.human, r.robot, r.linkage)
     typer.echo(json.dumps(rows, indent=2) if as_json else format_offsets(rows))
 
 

@@ -11,6 +11,16 @@ Encoders report raw angles; calibrated joint angles are q = sign * (raw - zero),
 (``inverse``: theta_H -> q, for simulated pilots that drive the real chain) is redundant: it is
 solved by damped least squares on SO(3) with the nullspace pulled to the rig's nominal posture,
 warm-startable along a trajectory, and vectorised over N samples.
+
+What the linkage's D frame is, for a given arm pose, is its mechanism's business, not eq. 1's. The
+pitch encoder q6 is aligned with the human's pitch axis n, so the D frame always holds n; its twist
+about n is set by the shoulder gimbal (``GIMBALS``). With a yaw-over-roll gimbal (the topological
+arm's own order) the D frame is Rz(theta_H1) Rx(-theta_H2) and eq. 1 is exact. With a
+roll-over-yaw gimbal, Rx(-b) Rz(a), the frame is twisted about n by c (zero when theta_H1 = 0 or
+theta_H2 = 0, growing with both); q6 reads the upper arm against the twisted frame, so theta_H3 =
+q6 = theta_3 + c, and eq. 1's least-squares fit spreads the rest of the twist into theta_H1 and
+theta_H2. That is the paper's "linkage capturing theta_H3 more sensitively when theta_H2 is large"
+(``encoder_angles``; batak/teleop/OFFSETS.md has the numbers).
 """
 
 from __future__ import annotations
@@ -25,10 +35,36 @@ from batak.teleop.rotations import (
     rotation_about,
     rotation_from_angles,
     rotation_from_rpy,
+    rx,
+    rz,
     so3_log,
 )
 
 _TWO_PI = 2.0 * math.pi
+
+GIMBALS = ("yaw_roll", "roll_yaw")
+"""Shoulder gimbal orders of a linkage: which D frame it takes for the arm's pitch axis n."""
+
+
+def d_frame(theta, gimbal: str = "yaw_roll"):
+    """The linkage's D frame (N, 3, 3) and its twist about the pitch axis c (N,) for arm poses
+    theta (N, >=2), the pitch axis being the arm's n = Rz(t1) Rx(-t2) (0, -1, 0) either way.
+
+    ``yaw_roll``: Rz(t1) Rx(-t2), c = 0 (eq. 1's assumption). ``roll_yaw``: Rx(-b) Rz(a) with
+    the same n, i.e. sin a = cos t2 sin t1, tan b = tan t2 / cos t1.
+    """
+    th = np.atleast_2d(np.asarray(theta, dtype=float))
+    t1, t2 = th[:, 0], th[:, 1]
+    ideal = rotation_from_angles(t1, t2)
+    if gimbal == "yaw_roll":
+        return ideal, np.zeros(len(th))
+    if gimbal != "roll_yaw":
+        raise ValueError(f"unknown gimbal {gimbal!r}; allowed: {', '.join(GIMBALS)}")
+    a = np.arcsin(np.clip(np.cos(t2) * np.sin(t1), -1.0, 1.0))
+    b = np.arctan2(np.sin(t2), np.cos(t2) * np.cos(t1))
+    frame = rx(-b) @ rz(a)
+    rel = np.swapaxes(ideal, -1, -2) @ frame  # Ry(c): a twist about the shared y axis (-n)
+    return frame, np.arctan2(rel[:, 0, 2], rel[:, 0, 0])
 
 
 def wrap(a):
@@ -96,16 +132,18 @@ class Linkage:
     def theta_h_from_counts(self, counts):
         return self.theta_h(self.q_from_counts(counts))
 
-    def inverse(self, theta_h, q0=None, iterations: int = 25, tol: float = 1e-12):
+    def inverse(self, theta_h, q0=None, iterations: int = 25, tol: float = 1e-12, target=None):
         """Joint angles q (..., 7) whose forward kinematics give theta_H (..., 4) exactly.
 
         ``q0`` (same leading shape) warm-starts the solver, e.g. with the previous sample of a
         trajectory; by default it starts at the nominal posture with q1, q2 = theta_H1, theta_H2.
+        ``target`` (..., 3, 3): the D frame to reach instead of Rz(theta_H1) Rx(-theta_H2).
         """
         th = np.asarray(theta_h, dtype=float)
         single = th.ndim == 1
         th = np.atleast_2d(th)
-        target = rotation_from_angles(th[:, 0], th[:, 1])
+        target = (rotation_from_angles(th[:, 0], th[:, 1]) if target is None
+                  else np.asarray(target, dtype=float).reshape(-1, 3, 3))
         nom = np.asarray(self.nominal[:5], dtype=float)
         if q0 is None:
             q = np.broadcast_to(nom, (len(th), 5)).copy()
@@ -141,3 +179,14 @@ class Linkage:
             q = self.inverse(th[k], q0=q, iterations=10 if q is not None else 25)
             out[k] = q
         return out
+
+    def encoder_angles(self, theta, gimbal: str = "yaw_roll"):
+        """What the linkage's encoders read (calibrated q, (N, 7)) while the arm moves through
+        the topological poses theta (N, 4): q1..q5 hold the gimbal's D frame (``d_frame``), q6 the
+        pitch against it (theta_3 + c), q7 the elbow. ``theta_h`` of these is what eq. 1 makes
+        of the movement."""
+        th = np.atleast_2d(np.asarray(theta, dtype=float))
+        frames, twist = d_frame(th, gimbal)
+        q = self.inverse(th, target=frames)  # every sample from the nominal posture
+        q[:, 5] = wrap(th[:, 2] + twist)
+        return q

@@ -5,17 +5,25 @@ shoulder roll held at theta_H2 = 45 deg and then at 0 deg. Each mapping turns th
 commands; both end-effector paths are made nondimensional (divided by the arm length L_i) and the
 orientation of each path is its principal direction (SVD of the centred points). The offset is the
 angle between the two directions: in 3-D, in the frontal view (y-z) and in the top view (x-y).
-Robot paths are kinematic (FK of the commands), so the numbers isolate the mapping.
+Robot paths are kinematic (FK of the commands), so the numbers isolate the mapping and the linkage.
+
+The human's path is the fist's true path (the paper computes it with the linkage's forward
+kinematics); the robot is driven by theta_H as the linkage reports it: the encoders' angles for
+the pose (``Linkage.encoder_angles``), quantised to counts, through eq. 1. With the yaw-roll
+gimbal that theta_H is the pose itself; with the roll-yaw gimbal the pitch reading picks up the D
+frame's twist, which is what makes the offset grow with theta_H2 (batak/teleop/OFFSETS.md).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from batak.teleop import arm
 from batak.teleop.arm import ArmGeometry
+from batak.teleop.linkage import GIMBALS, Linkage
 from batak.teleop.mappings import MAPPINGS
 
 SWEEP_PITCH = math.radians(50.0)
@@ -63,38 +71,73 @@ def _signed_line_diff(a: float, b: float) -> float:
     return (a - b + 90.0) % 180.0 - 90.0
 
 
-def orientation_offsets(human: ArmGeometry, robot: ArmGeometry, rolls_deg=(45.0, 0.0),
-                        mappings=("joint", "task", "task3d"), n: int = 201) -> list[dict]:
-    """One row per (roll, mapping): offsets in degrees and the largest nondimensional gap."""
+@dataclass(frozen=True)
+class Sweep:
+    """One sweep of the offset experiment: the pose, what the linkage made of it, both paths."""
+
+    roll_deg: float
+    gimbal: str
+    theta: np.ndarray  # (n, 4) the arm's topological pose along the sweep (rad)
+    theta_h: np.ndarray  # (n, 4) theta_H from the encoders through eq. 1 (rad)
+    human_ndl: np.ndarray  # (n, 3) the fist's path / L_H
+    robot_ndl: dict[str, np.ndarray]  # mapping -> (n, 3) robot end-effector path / L_R
+
+
+def sweep(human: ArmGeometry, robot: ArmGeometry, linkage: Linkage, roll_deg: float,
+          gimbal: str = "yaw_roll", mappings=("joint", "task", "task3d"), n: int = 201) -> Sweep:
+    """The frontal sweep at ``roll_deg`` through a linkage with ``gimbal``, under each mapping."""
+    th = frontal_sweep(human, math.radians(roll_deg), n=n)
+    th_h = linkage.theta_h_from_counts(linkage.counts_from_q(linkage.encoder_angles(th, gimbal)))
+    H = arm.end_effector_batch(human, th) / human.length
+    R = {name: arm.end_effector_batch(robot, MAPPINGS[name](human, robot).command_batch(th_h))
+         / robot.length for name in mappings}
+    return Sweep(roll_deg, gimbal, th, th_h, H, R)
+
+
+def _span_deg(x: np.ndarray) -> float:
+    return round(math.degrees(float(np.max(x) - np.min(x))), 3)
+
+
+def orientation_offsets(human: ArmGeometry, robot: ArmGeometry, linkage: Linkage,
+                        rolls_deg=(45.0, 0.0), mappings=("joint", "task", "task3d"),
+                        gimbals=GIMBALS, n: int = 201) -> list[dict]:
+    """One row per (gimbal, roll, mapping): offsets in degrees, the largest nondimensional gap,
+    and how much theta_H1, theta_H2, theta_H3 change over the sweep as the linkage reports them."""
     rows = []
-    for roll_deg in rolls_deg:
-        th = frontal_sweep(human, math.radians(roll_deg), n=n)
-        H = arm.end_effector_batch(human, th) / human.length
-        for name in mappings:
-            m = MAPPINGS[name](human, robot)
-            R = arm.end_effector_batch(robot, m.command_batch(th)) / robot.length
-            dh, dr = _direction(H), _direction(R)
-            rows.append(
-                {
-                    "theta_h2_deg": roll_deg,
-                    "mapping": name,
-                    "offset_3d_deg": round(_angle_between(dh, dr), 3),
-                    "offset_frontal_deg": round(
-                        _signed_line_diff(_view_angle(R, 1, 2), _view_angle(H, 1, 2)), 3),
-                    "offset_top_deg": round(
-                        _signed_line_diff(_view_angle(R, 0, 1), _view_angle(H, 0, 1)), 3),
-                    "max_gap_nd": round(float(np.max(np.linalg.norm(R - H, axis=1))), 4),
-                }
-            )
+    for gimbal in gimbals:
+        for roll_deg in rolls_deg:
+            sw = sweep(human, robot, linkage, roll_deg, gimbal, mappings, n)
+            H = sw.human_ndl
+            spans = {f"d_theta_h{i + 1}_deg": _span_deg(sw.theta_h[:, i]) for i in range(3)}
+            for name in mappings:
+                R = sw.robot_ndl[name]
+                dh, dr = _direction(H), _direction(R)
+                rows.append(
+                    {
+                        "linkage": gimbal,
+                        "theta_h2_deg": roll_deg,
+                        "mapping": name,
+                        "offset_3d_deg": round(_angle_between(dh, dr), 3),
+                        "offset_frontal_deg": round(
+                            _signed_line_diff(_view_angle(R, 1, 2), _view_angle(H, 1, 2)), 3),
+                        "offset_top_deg": round(
+                            _signed_line_diff(_view_angle(R, 0, 1), _view_angle(H, 0, 1)), 3),
+                        "max_gap_nd": round(float(np.max(np.linalg.norm(R - H, axis=1))), 4),
+                        **spans,
+                    }
+                )
     return rows
 
 
 def format_offsets(rows: list[dict]) -> str:
-    head = f"{'theta_H2':>8} {'mapping':>8} {'3-D':>8} {'frontal':>8} {'top':>8} {'max gap':>8}"
+    head = (f"{'linkage':>8} {'theta_H2':>8} {'mapping':>8} {'3-D':>7} {'frontal':>7} {'top':>7} "
+            f"{'max gap':>7} {'dH1':>6} {'dH2':>6} {'dH3':>6}")
     lines = [head]
     for r in rows:
         lines.append(
-            f"{r['theta_h2_deg']:>8.0f} {r['mapping']:>8} {r['offset_3d_deg']:>8.2f} "
-            f"{r['offset_frontal_deg']:>8.2f} {r['offset_top_deg']:>8.2f} {r['max_gap_nd']:>8.4f}"
+            f"{r['linkage']:>8} {r['theta_h2_deg']:>8.0f} {r['mapping']:>8} "
+            f"{r['offset_3d_deg']:>7.2f} {r['offset_frontal_deg']:>7.2f} "
+            f"{r['offset_top_deg']:>7.2f} {r['max_gap_nd']:>7.4f} {r['d_theta_h1_deg']:>6.2f} "
+            f"{r['d_theta_h2_deg']:>6.2f} {r['d_theta_h3_deg']:>6.2f}"
         )
     return "\n".join(lines)

@@ -10,12 +10,12 @@ from batak.teleop.step_response import compare_with_human, robot_step_responses,
 
 
 def test_orientation_offset_table(rig):
-    rows = orientation_offsets(rig.human, rig.robot)
+    rows = orientation_offsets(rig.human, rig.robot, rig.linkage, gimbals=("yaw_roll",))
     table = {(r["theta_h2_deg"], r["mapping"]): r for r in rows}
     assert len(rows) == 6
     for roll in (45.0, 0.0):
-        assert table[(roll, "task3d")]["offset_3d_deg"] < 1e-3  # the 3-D mapping removes it
-        assert table[(roll, "task3d")]["max_gap_nd"] < 1e-6
+        assert table[(roll, "task3d")]["offset_3d_deg"] < 0.05  # the 3-D mapping removes it
+        assert table[(roll, "task3d")]["max_gap_nd"] < 2e-3  # encoder counts
         assert table[(roll, "joint")]["offset_3d_deg"] > 1.0
         assert table[(roll, "task")]["offset_3d_deg"] > 1.0
     # the joint mapping's offset is larger with the arm abducted, as in the paper
