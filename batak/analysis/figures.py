@@ -169,28 +169,3 @@ def trajectories(last5: pd.DataFrame, colours: dict[str, str], view: str,
                 ax.legend(fontsize=6, loc="best")
     _title(fig, f"Nondimensional end-effector paths, last five trials ({view} view)")
     return save(fig, stem)
-
-
-def step_responses(robot, human, stem: Path) -> list[Path]:
-    """Per DoF: the robot's normalised step response against the human's (grey)."""
-    if not robot:
-        return []
-    dofs = [c.dof for c in robot]
-    fig, axes = plt.subplots(1, len(dofs), figsize=(3.4 * len(dofs), 3.2), sharey=True)
-    for ax, dof in zip(axes, dofs, strict=True):
-        mine = [c for c in human if c.dof == dof]
-        for k, c in enumerate(mine):
-            ax.plot(c.t, c.z, color=HUMAN_COLOUR, lw=0.6, alpha=0.7,
-                    label=f"human ({len(mine)})" if k == 0 else None)
-        for c in robot:
-            if c.dof == dof:
-                ax.plot(c.t, c.z, color="#1f77b4", lw=1.6,
-                        label=f"robot (rise {1000 * c.metrics.rise_time:.0f} ms)")
-        ax.axhline(1.0, color="k", lw=0.5, ls=":")
-        ax.set_title(dof)
-        ax.set_xlabel("time since step (s)")
-        ax.legend(fontsize=7, loc="lower right")
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("normalised response (-)")
-    _title(fig, "Step responses per degree of freedom")
-    return save(fig, stem)

@@ -16,6 +16,7 @@ import batak
 from batak.analysis import fig_offsets as FO
 from batak.analysis import figures as F
 from batak.analysis import stats as S
+from batak.analysis import step_responses as SR
 from batak.analysis import tables as T
 from batak.analysis import trajectories as TJ
 from batak.analysis.export import StudyTables
@@ -85,8 +86,8 @@ def _fastest_human(stable: pd.DataFrame) -> str | None:
 def report_windows(data: StudyData, trials: pd.DataFrame, onsets: pd.DataFrame,
                    n_last: int = 5) -> pd.DataFrame:
     """The stretches of samples the report reads (session_id, t_from, t_to, host s): the
-    last ``n_last`` complete trials of each testing combination (trajectories) and the
-    step-response window after each human onset used."""
+    last ``n_last`` complete trials of each testing combination (trajectories) and, for each
+    human onset used, the light to ``SR.AFTER_HIT_S`` past its hit (step responses)."""
     keys = TJ.last_trial_keys(trials, n_last)
     win = T.trial_windows(data)
     on = [*TJ.COMBO_KEYS, "part", "trial"]
@@ -100,7 +101,7 @@ def report_windows(data: StudyData, trials: pd.DataFrame, onsets: pd.DataFrame,
         pd.DataFrame({"session_id": win["session_id"], "t_from": win["start_s"],
                       "t_to": win["end_s"]}),
         pd.DataFrame({"session_id": onsets["session_id"], "t_from": onsets["onset_s"],
-                      "t_to": onsets["onset_s"] + TJ.STEP_WINDOW_S}),
+                      "t_to": onsets["hit_s"] + SR.AFTER_HIT_S}),
     ], ignore_index=True)
 
 
@@ -159,8 +160,8 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
     samples = samples_table(load_samples(store, data, report_windows(data, trials, human_onsets)),
                               data, robot_length_m or rig.robot.length)
     last5 = TJ.last_trials(samples, trials=trials)
-    robot_steps = TJ.robot_step_curves(rig)
-    human_steps = TJ.human_step_curves(samples, human_onsets) if len(samples) else []
+    human_steps = SR.human_step_curves(samples, human_onsets) if len(samples) else []
+    robot_steps = SR.robot_step_curves(rig, human_steps)
     rep = Report(out / "report.md")
     rep.tables = {
         "stable": stable,
@@ -173,7 +174,7 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
         "trajectory_metrics": TJ.trajectory_metrics(samples, strikes, trials=trials, last=last5)
         if len(last5)
         else pd.DataFrame(),
-        "step_responses": TJ.compare_steps(robot_steps, human_steps),
+        "step_responses": SR.compare_steps(robot_steps, human_steps),
     }
     for name, df in rep.tables.items():
         df.to_csv(out / "tables" / f"{name}.csv", index=False)
@@ -187,7 +188,7 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
         "trajectories_sagittal": F.trajectories(
             last5, colours, "sagittal", fig / "trajectories_sagittal"
         ),
-        "step_responses": F.step_responses(robot_steps, human_steps, fig / "step_responses"),
+        "step_responses": SR.draw(robot_steps, human_steps, fastest, fig / "step_responses"),
     }
     rep.figures = [p for paths in drawn.values() for p in paths]
     if not logged:
@@ -271,10 +272,6 @@ def _page(data: StudyData, rep: Report, drawn: dict, fastest: str | None) -> str
         _figure(drawn, "trajectories_frontal", "Frontal view", "No trajectory samples yet."),
         _figure(drawn, "trajectories_sagittal", "Sagittal view", "No trajectory samples yet."),
         md_table(t["trajectory_metrics"]),
-        "## Step responses\n",
-        f"Human benchmark: the fastest subject in RxnM of the human section "
-        f"({fastest or 'none yet'}).\n",
-        _figure(drawn, "step_responses", "Step responses per DoF", "No step responses."),
-        md_table(t["step_responses"]),
+        SR.section(fastest, t["step_responses"], bool(drawn.get("step_responses")), md_table),
     ]
     return "\n".join(parts)

@@ -1,4 +1,5 @@
-"""Nondimensional end-effector paths, their shape, and step responses (paper Figs. 5 and 8).
+"""Nondimensional end-effector paths and their shape (paper Fig. 8); step responses are in
+``step_responses``.
 
 Frame (``batak/teleop/arm.py``): x forward toward the target plane, y left, z up, origin at the
 shoulder. Views: frontal = the y-z plane (as the subject sees the board), sagittal = the x-z plane
@@ -10,14 +11,11 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from batak.teleop.rig import Rig, load_rig
-from batak.teleop.robot_sim import SimulatedRobot
-from batak.teleop.step_response import DOF_NAMES, StepMetrics, compare_with_human, step_metrics
+from batak.teleop.rig import load_rig
 
 VIEWS = {"frontal": ("y", "z"), "sagittal": ("x", "z")}
 SYSTEMS = ("human", "robot")
@@ -143,101 +141,4 @@ def trajectory_metrics(samples: pd.DataFrame, strikes_s: pd.DataFrame | None = N
                                                                 paths["robot"][:, cols])
                                          if len(paths) == 2 else math.nan)
         rows.append(row)
-    return pd.DataFrame(rows)
-
-
-# -- step responses -------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class StepCurve:
-    """One step response, normalised: z = (theta - theta0) / step, t from the step (s)."""
-
-    dof: str
-    t: np.ndarray
-    z: np.ndarray
-    metrics: StepMetrics
-
-
-def robot_step_curves(rig: Rig | None = None, amplitudes=(0.3, 0.3, 0.5, 0.5),
-                      duration_s: float = 0.6, theta0=(0.0, 0.3, 0.8, 1.0)) -> list[StepCurve]:
-    """Step each robot DoF alone through transmission, PD control and the simulated arm.
-
-    Same set-up as ``teleop.step_response.robot_step_responses`` but keeps the curves to plot.
-    """
-    rig = rig or load_rig()
-    tr = rig.transmission
-    n = round(duration_s * rig.loop.rate_hz)
-    t = np.arange(0, n + 1) * rig.loop.period_s
-    out = []
-    for dof in range(4):
-        robot = SimulatedRobot(rig.controller(), tr, rig.loop.rate_hz, rig.sim_substeps, 1e9,
-                               theta0)
-        target = list(theta0)
-        target[dof] += amplitudes[dof]
-        phi, _ = robot.simulate(np.tile(tr.phi_from_theta(target), (n, 1)), np.zeros((n, 4)))
-        theta = np.concatenate([[theta0[dof]], tr.theta_from_phi_batch(phi)[:, dof]])
-        out.append(StepCurve(DOF_NAMES[dof], t, (theta - theta0[dof]) / amplitudes[dof],
-                             step_metrics(t, theta, theta0[dof], target[dof])))
-    return out
-
-
-STEP_WINDOW_S = 0.6
-"""How long after a reaction-test onset the human's joints are read as a step response."""
-
-
-def human_step_curves(samples: pd.DataFrame, onsets: pd.DataFrame, max_n: int = 16,
-                      window_s: float = STEP_WINDOW_S,
-                      min_step_rad: float = 0.05) -> list[StepCurve]:
-    """The human's joint movements after reaction-test onsets, read as step responses.
-
-    ``onsets``: session_id, onset_s, hit_s of valid reaction-test hits (host seconds), latest
-    last. The step is the joint's change from the onset to the strike; DoFs that moved less
-    than ``min_step_rad`` are skipped. At most ``max_n`` responses per DoF (the paper used 16).
-    """
-    out: list[StepCurve] = []
-    counts = dict.fromkeys(DOF_NAMES, 0)
-    joints = [f"theta_h{i + 1}" for i in range(len(DOF_NAMES))]
-    by_session = {}  # session -> (times in time order, their rows, the joint columns)
-    if len(onsets):
-        wanted = samples["session_id"].isin(set(onsets["session_id"]))
-        for sid, g in samples[wanted].groupby("session_id", sort=False):
-            t_all = g["t_s"].to_numpy(float)
-            order = np.argsort(t_all, kind="stable")
-            by_session[sid] = (t_all[order], order, t_all,
-                               [g[c].to_numpy(float) for c in joints])
-    for _, o in onsets.iloc[::-1].iterrows():
-        if o["session_id"] not in by_session:
-            continue
-        t_sorted, order, t_all, ys = by_session[o["session_id"]]
-        lo = np.searchsorted(t_sorted, o["onset_s"], side="left")
-        hi = np.searchsorted(t_sorted, o["onset_s"] + window_s, side="right")
-        rows = np.sort(order[lo:hi])  # in the samples' own order, as a mask keeps them
-        if len(rows) < 3:
-            continue
-        t = t_all[rows] - o["onset_s"]
-        at_hit = int(np.searchsorted(t, o["hit_s"] - o["onset_s"]).clip(0, len(t) - 1))
-        for i, dof in enumerate(DOF_NAMES):
-            y = ys[i][rows]
-            step = y[at_hit] - y[0]
-            if counts[dof] >= max_n or not np.isfinite(step) or abs(step) < min_step_rad:
-                continue
-            counts[dof] += 1
-            out.append(StepCurve(dof, t, (y - y[0]) / step, step_metrics(t, y, y[0], y[at_hit])))
-    return out
-
-
-def compare_steps(robot: list[StepCurve], human: list[StepCurve]) -> pd.DataFrame:
-    """Per DoF: robot rise time, overshoot and settling against the fastest human response."""
-    table = compare_with_human({c.dof: c.metrics for c in robot},
-                               {d: [c.metrics for c in human if c.dof == d] for d in DOF_NAMES})
-    rows = []
-    for dof, r in table.items():
-        fastest = r["human_fastest"] or {}
-        rows.append({"dof": dof, "robot_rise_s": r["robot"]["rise_time"],
-                     "robot_overshoot": r["robot"]["overshoot"],
-                     "robot_settling_s": r["robot"]["settling_time"],
-                     "human_n": sum(c.dof == dof for c in human),
-                     "human_fastest_rise_s": fastest.get("rise_time", math.nan),
-                     "human_median_rise_s": r.get("human_median_rise_time", math.nan),
-                     "robot_matches_or_beats": r["matches_or_beats"]})
     return pd.DataFrame(rows)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict
 from pathlib import Path
 
@@ -40,7 +41,12 @@ def steps(
     rig: Path = typer.Option(None, help=RIG_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ) -> None:
-    """Step response of each robot DoF: rise time, overshoot, settling time."""
+    """Step response of each robot DoF: rise time, overshoot, settling time, steady-state error.
+
+    Steps of 0.3 rad (yaw, roll) and 0.5 rad (pitch, elbow) through the transmission, the PD
+    controller and the simulated arm; settling into +-2 % of the target ("never" if friction
+    stops the joint outside it).
+    """
     from batak.teleop.rig import load_rig
     from batak.teleop.step_response import robot_step_responses
 
@@ -49,5 +55,8 @@ def steps(
         typer.echo(json.dumps(metrics, indent=2))
         return
     for dof, m in metrics.items():
+        settle = m["settling_time"]
+        settle = "never" if math.isnan(settle) else f"{settle * 1e3:.1f} ms"
         console.print(f"{dof:>10}: rise {m['rise_time'] * 1e3:6.1f} ms  overshoot "
-                      f"{m['overshoot'] * 100:5.1f} %  settling {m['settling_time'] * 1e3:6.1f} ms")
+                      f"{m['overshoot'] * 100:5.1f} %  settling {settle:>9}  steady-state error "
+                      f"{m['steady_state_error'] * 100:5.2f} %")

@@ -90,7 +90,7 @@ def test_report_decodes_only_the_samples_it_uses(known, tmp_path):
     data = load_study(store)
     trials = T.trials_table(data)
     everything = samples_table(load_samples(store, data), data, L_R)
-    windows = report_windows(data, trials, pd.DataFrame(columns=["session_id", "onset_s"]))
+    windows = report_windows(data, trials, pd.DataFrame(columns=["session_id", "onset_s", "hit_s"]))
     read = samples_table(load_samples(store, data, windows), data, L_R)
     assert len(everything) == 105 and len(read) == 50  # trial 12's block only
     assert set(read["trial"]) == {12}

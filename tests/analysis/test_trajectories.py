@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from batak.analysis import tables as T
@@ -54,30 +53,3 @@ def test_metrics_on_known_samples(known):
     assert row.robot_peak_height_ndl == pytest.approx(0.05 / L_R, rel=1e-6)
     assert row.offset_frontal_deg == pytest.approx(ANGLE_DEG, abs=1e-3)
     assert math.isnan(row.offset_sagittal_deg)  # the human path is a point in x-z
-
-
-def test_robot_step_curves_match_the_teleop_metrics():
-    from batak.teleop.step_response import robot_step_responses
-
-    rig = load_rig()
-    curves = TJ.robot_step_curves(rig)
-    ref = robot_step_responses(rig)
-    assert [c.dof for c in curves] == list(ref)
-    for c in curves:
-        assert c.metrics.rise_time == pytest.approx(ref[c.dof].rise_time, rel=1e-6)
-        assert c.z[0] == 0.0 and c.z[-1] == pytest.approx(1.0, abs=0.05)
-
-
-def test_human_steps_from_samples():
-    t = np.arange(0, 1.0, 0.005)
-    y = np.where(t < 0.1, 0.0, 0.5 * (1 - np.exp(-(t - 0.1) / 0.05)))
-    samples = pd.DataFrame({"session_id": "s", "t_s": 10 + t, "theta_h1": y, "theta_h2": 0.0,
-                            "theta_h3": 0.0, "theta_h4": 0.0})
-    onsets = pd.DataFrame({"session_id": ["s"], "onset_s": [10.0], "hit_s": [10.5]})
-    curves = TJ.human_step_curves(samples, onsets)
-    assert [c.dof for c in curves] == ["yaw"]  # the others did not move
-    assert curves[0].metrics.rise_time == pytest.approx(0.05 * math.log(9), rel=0.05)
-    table = TJ.compare_steps(TJ.robot_step_curves(), curves).set_index("dof")
-    assert table.loc["yaw", "human_n"] == 1 and table.loc["roll", "human_n"] == 0
-    assert table.loc["yaw", "robot_matches_or_beats"] == (
-        table.loc["yaw", "robot_rise_s"] <= table.loc["yaw", "human_fastest_rise_s"])
