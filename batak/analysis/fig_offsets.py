@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from batak.analysis.figures import HUMAN_COLOUR, save
+from batak.analysis.figures import HUMAN_COLOUR, mapping_colours, save
 from batak.teleop import arm
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.linkage import GIMBALS
@@ -28,7 +28,9 @@ from batak.teleop.rig import Rig
 
 ROLLS_DEG = (45.0, 0.0)
 MAPPINGS = ("joint", "task")
-COLOURS = {"joint": "#1f77b4", "task": "#ff7f0e", "robot": "#2ca02c"}
+COLOURS = {"joint": "#1f77b4", "task": "#ff7f0e"}
+"""Mapping colours when no study gives them (a report passes its own, so colours agree)."""
+ROBOT_COLOUR = "k"
 GIMBAL_TITLES = {"yaw_roll": "yaw-roll gimbal (eq. 1 exact)",
                  "roll_yaw": "roll-yaw gimbal (D frame twists)"}
 
@@ -70,7 +72,8 @@ def _chain(geom: ArmGeometry, theta) -> np.ndarray:
     return np.array([(0.0, 0.0, 0.0), *arm.forward(geom, theta)]) / geom.length
 
 
-def draw_mean_arm_heights(rig: Rig, human: ArmGeometry, stem: Path) -> list[Path]:
+def draw_mean_arm_heights(rig: Rig, human: ArmGeometry, stem: Path,
+                          colours: dict[str, str] = COLOURS) -> list[Path]:
     """Sagittal view: the robot reaching its top and bottom middle targets and the mean human
     arm that commands it under each mapping, all divided by their arm lengths."""
     centres = rig.robot_targets.centres()
@@ -78,12 +81,12 @@ def draw_mean_arm_heights(rig: Rig, human: ArmGeometry, stem: Path) -> list[Path
     for ax, name in zip(axes, ("TM", "BM"), strict=True):
         th_r = arm.ik_fixed_roll(rig.robot, centres[name], 0.0)
         p = _chain(rig.robot, th_r)
-        ax.plot(p[:, 0], p[:, 2], "o-", color=COLOURS["robot"], lw=2.2, label="robot")
+        ax.plot(p[:, 0], p[:, 2], "o-", color=ROBOT_COLOUR, lw=2.2, label="robot")
         seen = [p]
         for m in MAPPINGS:
             p = _chain(human, human_pose_for(m, human, rig.robot, th_r))
             seen.append(p)
-            ax.plot(p[:, 0], p[:, 2], "o--", color=COLOURS[m], lw=1.2, ms=3,
+            ax.plot(p[:, 0], p[:, 2], "o--", color=colours[m], lw=1.2, ms=3,
                     label=f"mean subject, {m} mapping (fist z/L = {p[-1, 2]:.3f})")
         ax.plot([0.0], [0.0], "k+", ms=8)  # the shoulder O
         ax.set_title(f"robot at target {name}", fontsize=9)
@@ -102,7 +105,8 @@ def draw_mean_arm_heights(rig: Rig, human: ArmGeometry, stem: Path) -> list[Path
     return save(fig, stem)
 
 
-def draw_offset_sweeps(rig: Rig, human: ArmGeometry, stem: Path) -> tuple[list[Path], list]:
+def draw_offset_sweeps(rig: Rig, human: ArmGeometry, stem: Path,
+                       colours: dict[str, str] = COLOURS) -> tuple[list[Path], list]:
     """Frontal view of the horizontal sweeps, each path centred on its mean: rows = linkage
     gimbal, columns = theta_H2. Returns the files and the sweeps drawn."""
     fig, axes = plt.subplots(len(GIMBALS), len(ROLLS_DEG), figsize=(9, 6.4), squeeze=False)
@@ -116,7 +120,7 @@ def draw_offset_sweeps(rig: Rig, human: ArmGeometry, stem: Path) -> tuple[list[P
             ax.plot(H[:, 1], H[:, 2], color=HUMAN_COLOUR, lw=2.4, label="subject's fist")
             for m in MAPPINGS:
                 R = sw.robot_ndl[m] - sw.robot_ndl[m].mean(axis=0)
-                ax.plot(R[:, 1], R[:, 2], color=COLOURS[m], lw=1.2, label=f"robot, {m}")
+                ax.plot(R[:, 1], R[:, 2], color=colours[m], lw=1.2, label=f"robot, {m}")
             ax.set_aspect("equal", adjustable="datalim")
             ax.invert_xaxis()  # y is left: seen from behind the subject, left is on the left
             ax.grid(alpha=0.3)
@@ -166,11 +170,13 @@ def report_part(rig: Rig, data, fig_dir: Path,
     """``write_fig9`` for the report of ``data`` (a StudyData), or only a note while blinded."""
     if data.blinded:
         return [], {}, BLINDED
-    return write_fig9(rig, data.subjects, fig_dir, table_dir)
+    colours = {**COLOURS, **mapping_colours(data)}
+    return write_fig9(rig, data.subjects, fig_dir, table_dir, colours)
 
 
-def write_fig9(rig: Rig, subjects: pd.DataFrame | None, fig_dir: Path,
-               table_dir: Path) -> tuple[list[Path], dict[str, pd.DataFrame], str]:
+def write_fig9(rig: Rig, subjects: pd.DataFrame | None, fig_dir: Path, table_dir: Path,
+               colours: dict[str, str] = COLOURS
+               ) -> tuple[list[Path], dict[str, pd.DataFrame], str]:
     """The three figures and their tables (CSV), and the page's section."""
     human = mean_arm(rig, subjects)
     heights = arm_heights(rig, human)
@@ -179,8 +185,9 @@ def write_fig9(rig: Rig, subjects: pd.DataFrame | None, fig_dir: Path,
     tables = {"fig9_arm_heights": heights, "fig9_offsets": offsets}
     for name, df in tables.items():
         df.to_csv(table_dir / f"{name}.csv", index=False)
-    paths = draw_mean_arm_heights(rig, human, fig_dir / "fig9_arm_heights")
-    sweep_paths, sweeps = draw_offset_sweeps(rig, human, fig_dir / "fig9_offset_sweeps")
+    paths = draw_mean_arm_heights(rig, human, fig_dir / "fig9_arm_heights", colours)
+    sweep_paths, sweeps = draw_offset_sweeps(rig, human, fig_dir / "fig9_offset_sweeps",
+                                             colours)
     paths += sweep_paths + draw_offset_angles(human, sweeps, fig_dir / "fig9_offset_angles")
     return paths, tables, _section(human, heights, offsets)
 
@@ -199,7 +206,7 @@ def _section(human: ArmGeometry, heights: pd.DataFrame, offsets: pd.DataFrame) -
         "robot follows theta_H as the linkage's encoders and eq. 1 report it. Explained in "
         "batak/teleop/OFFSETS.md.\n",
         "![Mean arm heights](figures/fig9_arm_heights.png)\n",
-        "*Left: the robot (green) at its top and bottom middle targets and the mean subject arm "
+        "*Left: the robot (black) at its top and bottom middle targets and the mean subject arm "
         "that commands it under each mapping, sagittal view from the right, x forward, z up. "
         "Under the joint mapping the subject's fist sits higher, because the subject's forearm "
         "is longer than the upper arm and the robot's shorter.* "
