@@ -78,7 +78,7 @@ def limit_tick(x_cmd, td_cmd, prev, vp, k, cand, td_out, mixed):  # pragma: no c
             slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
             if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
                 f |= 8
-                v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
+                v_lim = max(vp[i] + dv, 0.0) if v_lim > vp[i] else min(vp[i] - dv, 0.0)
             v = v_lim
             x = prev[i] + v * T
         cand[i] = x

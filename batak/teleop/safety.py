@@ -175,7 +175,9 @@ class SafetyLayer:
                     flags |= _ACC
                     if joints is not None:
                         joints.setdefault(_ACC_F, []).append(i)
-                    v_lim = vp[i] + dv if v_lim > vp[i] else vp[i] - dv
+                    # only speeding up is limited: a command that turns back stops the
+                    # joint (slowing) rather than carrying it on, past the command
+                    v_lim = max(vp[i] + dv, 0.0) if v_lim > vp[i] else min(vp[i] - dv, 0.0)
                 v = v_lim
                 x = prev[i] + v * T
             cand[i] = x
