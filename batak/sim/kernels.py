@@ -79,6 +79,8 @@ def limit_tick(x_cmd, td_cmd, prev, vp, k, cand, td_out, mixed):  # pragma: no c
             if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
                 f |= 8
                 v_lim = max(vp[i] + dv, 0.0) if v_lim > vp[i] else min(vp[i] - dv, 0.0)
+            elif v_lim != v and abs(v) <= vmax:
+                f |= 8
             v = v_lim
             x = prev[i] + v * T
         cand[i] = x

@@ -178,6 +178,11 @@ class SafetyLayer:
                     # only speeding up is limited: a command that turns back stops the
                     # joint (slowing) rather than carrying it on, past the command
                     v_lim = max(vp[i] + dv, 0.0) if v_lim > vp[i] else min(vp[i] - dv, 0.0)
+                elif v_lim != v and abs(v) <= vmax:
+                    # braked below a command that speeds up or slows down too fast
+                    flags |= _ACC
+                    if joints is not None:
+                        joints.setdefault(_ACC_F, []).append(i)
                 v = v_lim
                 x = prev[i] + v * T
             cand[i] = x
