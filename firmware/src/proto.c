@@ -195,7 +195,8 @@ static void send_status(board_t *b, uint32_t now)
     p[5] = b->armed;
     p[6] = b->pending_target;
     put32(p + 7, b->pending_target == NO_TARGET ? 0 : b->pending_us);
-    p[11] = (uint8_t)((b->watchdog_tripped ? 1 : 0) | (b->ring_wrapped ? 2 : 0));
+    p[11] = (uint8_t)((b->watchdog_tripped ? STATUS_WATCHDOG_TRIPPED : 0)
+                      | (b->ring_wrapped ? STATUS_RING_WRAPPED : 0));
     p[12] = stuck;
     put16(p + 13, b->rx_frames);
     put16(p + 15, b->rx_errors);
