@@ -12,6 +12,9 @@ input scripts the world; standard output reports what the board did, as ground t
             ``stick <target>`` / ``unstick <target>``
             ``reset``                         power cycle (boot counter + 1, clock from 0)
             ``quit``
+
+The board serves until ``quit`` or a signal: the end of standard input (a script that
+has said all it had to, a service with no input) only ends the control channel.
 """
 
 from __future__ import annotations
@@ -95,25 +98,27 @@ class PtyBoard:
             source = m.Source(msg.source).name.lower()
             self._say(f"hit {m.TARGETS[msg.target]} {source} {board_us}")
 
-    def serve(self, stdin: TextIO = sys.stdin) -> None:
-        """Serve until ``quit`` or end of input; the pty path is the first line out."""
+    def serve(self, stdin: TextIO | None = sys.stdin) -> None:
+        """Serve until ``quit`` (or a signal); the pty path is the first line out. At the
+        end of input the board goes on serving, without a control channel."""
         self._say(f"pty {self.path}")
         boot = self.board.core.boot_count
         while self.running:
             nt = self.board.next_time()
             timeout = 0.05 if nt is None else min(0.05, max(0.0, nt - self.clock.now()))
-            ready, _, _ = select.select([self.master, stdin], [], [], timeout)
+            inputs = [self.master] if stdin is None else [self.master, stdin]
+            ready, _, _ = select.select(inputs, [], [], timeout)
             if self.master in ready:
                 try:
                     self.board.host_write(os.read(self.master, 4096))
                 except OSError:
                     pass
-            if stdin in ready:
+            if stdin is not None and stdin in ready:
                 line = stdin.readline()
                 if line:
                     self.control(line)
                 else:
-                    self.running = False
+                    stdin = None  # input closed: keep serving
             self.board.advance_to(self.clock.now())
             if self.board.core.boot_count != boot:
                 boot = self.board.core.boot_count

@@ -58,5 +58,8 @@ def main() -> None:
     try:
         app()  # standalone mode: usage errors print themselves and exit 2
     except BatakError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        try:
+            typer.echo(f"error: {exc}", err=True)
+        except OSError:  # no terminal left to say it on (a hang-up): the exit code says it
+            pass
         sys.exit(exc.exit_code)

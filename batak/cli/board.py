@@ -25,6 +25,8 @@ def virtual(
 
     Prints 'pty PATH' first; reads control commands (press, prox, reflex, stick,
     reset, quit) on standard input and reports onsets and hits on standard output.
+    It serves until 'quit' or a signal (Ctrl-C, SIGTERM): a closed standard input
+    only ends the commands.
     """
     from batak.board.pty import PtyBoard
     from batak.board.virtual import BoardWorld, LinkModel
@@ -39,12 +41,16 @@ def virtual(
 
 @app.command("check")
 def check(
-    port: str = typer.Option(..., help="Serial device or pyserial URL of the board."),
+    port: str = typer.Option(..., help="Serial device or pyserial URL of the board, or "
+                             "'virtual' for the virtual board."),
     pings: int = typer.Option(200, min=10, help="Round trips to measure."),
     sync_s: float = typer.Option(5.0, min=0.5, help="Seconds over which clock drift is measured."),
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
 ) -> None:
-    """Rig check: handshake and versions, latency, clock drift, link counters, light test."""
+    """Rig check: handshake and versions, latency, clock drift, link counters, light test.
+
+    Each figure is shown with its threshold and pass / warn / fail; the exit code is 1
+    when any fails."""
     from batak.board.check import check_board, render_check
 
     report = check_board(port, pings=pings, sync_s=sync_s)
@@ -52,5 +58,5 @@ def check(
         typer.echo(json.dumps(report, indent=2))
     else:
         render_check(report)
-    if not report["light_test_ok"]:
+    if report["verdict"] == "fail":
         raise typer.Exit(1)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import getpass
+import signal
+import sys
 from typing import Annotated
 
 import typer
 
 from batak.cli.common import DB_HELP, console, err_console, open_db
-from batak.errors import ConfigError, StoreError
+from batak.errors import BatakError, ConfigError, EngineError, StoreError
 
 SECTION_HELP = "Section: human or robot."
 BOARD_HELP = "Board serial port or pyserial URL, or 'virtual' for the virtual board."
@@ -54,37 +56,126 @@ def _teleop(spec: str, store, subject: str, section: str):
     return proc
 
 
+class SessionStopped(BatakError):
+    """A signal stopped the session; it stays open and resumable."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.exit_code = 128 + signum
+
+
+class _Signals:
+    """SIGTERM and SIGHUP stop the session open (resumable), after the runner's current
+    step; SIGINT (Ctrl-C) goes to the console, which pauses and asks. Handlers only set
+    flags: the session loop looks at them between steps."""
+
+    STOP = (signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self, on_interrupt) -> None:
+        self.stop: int | None = None
+        self.on_interrupt = on_interrupt
+        self._saved: dict = {}
+
+    def _stop(self, signum, _frame) -> None:
+        self.stop = signum
+
+    def _interrupt(self, _signum, _frame) -> None:
+        self.on_interrupt()
+
+    def __enter__(self) -> _Signals:
+        for sig in self.STOP:
+            self._saved[sig] = signal.signal(sig, self._stop)
+        self._saved[signal.SIGINT] = signal.signal(signal.SIGINT, self._interrupt)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+
+
+def _need_terminal() -> None:
+    """A session needs its operator at a terminal: refuse at once without one."""
+    if not sys.stdin.isatty():
+        raise ConfigError("standard input is not a terminal: a session needs its operator "
+                          "at the console (keys Enter, c, p, r, e, a); run it from a terminal "
+                          "(simulated subjects without one: 'batak demo')")
+
+
+def _check_resumable(store, subject: str, section: str) -> None:
+    """``resume`` with nothing open: say what became of the last session and what to do."""
+    from batak.cli.study import stopped_at
+
+    mine = [s for s in store.sessions(subject) if s.section == section]
+    if not mine:
+        raise EngineError(f"subject {subject} has no open {section} session to resume")
+    if any(s.status is None for s in mine):
+        return
+    last = mine[-1]
+    if last.status == "complete":
+        raise EngineError(f"subject {subject} has completed the {section} section; "
+                          "there is nothing to resume")
+    raise EngineError(f"session {last.id} of subject {subject} ({section}) was {last.status} "
+                      f"at {stopped_at(store, last.id)} on {last.ended_at[:19]}; it cannot be "
+                      f"resumed: 'batak run --subject {subject} --section {section}' starts a "
+                      "new session from trial 1 (the aborted one stays in the data)")
+
+
 def _session(subject: str, section: str, board: str, db: str | None, operator: str | None,
              realtime: bool, resume: bool, calibrate_only: bool, show: bool,
              teleop: str = "none") -> None:
-    from batak.board.client import BoardClient
-    from batak.clock import WallClock
-    from batak.engine.runner import SessionRunner
-    from batak.engine.study import open_or_resume
+    from batak.store.lease import SessionLease
 
     if section not in ("human", "robot"):
         raise ConfigError(f"--section is {section!r}; allowed: human, robot")
     store = open_db(db)
     length = _arm_length(store, subject, section)
+    if resume:
+        _check_resumable(store, subject, section)
+    if board == "virtual" and not realtime:
+        raise ConfigError("--board virtual needs --realtime (rehearsal at the keyboard); "
+                          "simulated subjects run with 'batak demo'")
+    if show:
+        _need_terminal()
+    lease = SessionLease(store, subject, section)
+    lease.acquire()  # before anything is written: a second host is refused here
+    try:
+        sid, status, signum = _held_session(store, lease, subject, section, board, operator,
+                                            resume, calibrate_only, show, teleop, length)
+    finally:
+        lease.release()
+    if signum is not None:
+        name = signal.Signals(signum).name
+        raise SessionStopped(f"{name}: session {sid} stopped, the trial in progress kept as "
+                             f"interrupted; 'batak resume --subject {subject} --section "
+                             f"{section}' goes on from the next trial", signum)
+    console.print(f"Session {sid}: {status}. Data in {store.where}.")
+    if status == "aborted":
+        from batak.cli.study import stopped_at
+
+        err_console.print(f"aborted by the operator at {stopped_at(store, sid)}; "
+                          "'batak status' shows the options")
+        raise typer.Exit(1)
+
+
+def _held_session(store, lease, subject, section, board, operator, resume, calibrate_only,
+                  show, teleop, length):
+    """The session proper, while this host holds the subject's lease."""
+    from batak.board.check import board_client
+    from batak.clock import WallClock
+    from batak.engine.runner import SessionRunner
+    from batak.engine.study import open_or_resume
+
+    clock = WallClock()
+    client, vboard = board_client(board, clock)
     press = None
-    if board == "virtual":
-        if not realtime:
-            raise ConfigError("--board virtual needs --realtime (rehearsal at the keyboard); "
-                              "simulated subjects run with 'batak demo'")
-        from batak.board.virtual import BoardWorld, VirtualBoard, VirtualPort
-
-        clock = WallClock()
-        vboard = VirtualBoard(clock, BoardWorld())
-        client = BoardClient(lambda: VirtualPort(vboard, clock), clock)
-
+    if vboard is not None:
         def press(i: int) -> None:
             vboard.press(i, vboard.board_us(clock.now()) + 1000)
 
-    else:
-        client = BoardClient.for_url(board, WallClock())
     hello = client.connect()
     proc = _teleop(teleop, store, subject, section)
     effector = writer = None
+    signum = None
     try:
         sid, engine = open_or_resume(
             store, subject, section, operator or getpass.getuser(),
@@ -112,14 +203,22 @@ def _session(subject: str, section: str, board: str, db: str | None, operator: s
             kw = {"effector": effector, "sample_writer": writer, "switch_mapping": switch,
                   "robot_stop": lambda on: proc.estop("operator e-stop") if on
                   else proc.reset_estop()}
-        live = LiveConsole(engine.plan, client, console=console, press=press, keyboard=show,
-                           health=effector.health if effector else None)
-        runner = SessionRunner(engine, client, store, sid, live, on_action=live.observe, **kw)
-        stop = (lambda e: e._calibrated) if calibrate_only else None
+        live = LiveConsole(engine.plan, client, engine=engine, console=console, press=press,
+                           keyboard=show, health=effector.health if effector else None)
+        runner = SessionRunner(engine, client, store, sid, live, on_action=live.observe,
+                               lease=lease, **kw)
+        signals = _Signals(live.ctrl_c)
+
+        def stop(e) -> bool:
+            return signals.stop is not None or (calibrate_only and e._calibrated)
+
         try:
-            with live:
+            with live, signals:
                 status = runner.run(stop_when=stop)
-        except KeyboardInterrupt:
+                if signals.stop is not None:
+                    signum = signals.stop
+                    runner.leave_open("interrupted")
+        except KeyboardInterrupt:  # before the console took Ctrl-C over
             runner.interrupt()
             status = "aborted"
     finally:
@@ -130,7 +229,7 @@ def _session(subject: str, section: str, board: str, db: str | None, operator: s
         if proc is not None:
             proc.stop()
         client.close()
-    console.print(f"Session {sid}: {status}. Data in {store.where}.")
+    return sid, status, signum
 
 
 # The options every session command takes, declared once.

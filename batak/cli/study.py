@@ -129,6 +129,7 @@ def status(db: str = db_option()) -> None:
     for sec in sections:
         table.add_column(sec)
     table.add_column("next")
+    notes: list[str] = []
     for subj in store.subjects():
         cells, nxt = [], None
         sessions = store.sessions(subj.code)
@@ -142,13 +143,33 @@ def status(db: str = db_option()) -> None:
                 cells.append(f"open ({n} trials)")
                 nxt = nxt or f"batak resume --subject {subj.code} --section {sec}"
             elif mine:
-                cells.append(f"{mine[-1].status} ({n} trials)")
+                last = mine[-1]
+                cells.append(f"{last.status} ({n} trials)")
                 nxt = nxt or f"batak run --subject {subj.code} --section {sec}"
+                notes.append(f"{subj.code} {sec}: session {last.id} was {last.status} at "
+                             f"{stopped_at(store, last.id)} on {(last.ended_at or '')[:19]}. "
+                             f"It cannot be resumed; 'batak run --subject {subj.code} "
+                             f"--section {sec}' starts a new session from trial 1 (the "
+                             f"{last.status} one's trials stay in the data).")
             else:
                 cells.append("-")
                 nxt = nxt or f"batak run --subject {subj.code} --section {sec}"
         table.add_row(subj.code, *cells, nxt or "done")
     console.print(table)
+    for note in notes:
+        console.print(note, soft_wrap=True)
+
+
+def stopped_at(store, session_id: str) -> str:
+    """Where a session stopped, for a person: 'part 2 (mapping K3) RxnS trial 4'."""
+    progress = store.session_progress(session_id)
+    where = "its instructions or calibration (no trial yet)"
+    for part in progress.parts:
+        for test in part.tests:
+            if test.next_number > 1:
+                mapping = f" (mapping {part.mapping_code})" if part.mapping_code else ""
+                where = f"part {part.index}{mapping} {test.name} trial {test.next_number - 1}"
+    return where
 
 
 def unblind(

@@ -19,7 +19,7 @@ from batak.board import messages as m
 from batak.board.client import BoardClient, BoardReset, LinkDown
 from batak.board.host import FramesLost, Received
 from batak.engine import events as ev
-from batak.engine.machine import ResumePoint, SessionEngine
+from batak.engine.machine import ACCEPTS, ResumePoint, SessionEngine
 from batak.store.store import Store
 
 POLL_S = 0.02
@@ -102,7 +102,7 @@ class SessionRunner:
                  sample_writer=None, on_action: Callable[[ev.Action], None] | None = None,
                  robot_stop: Callable[[bool], None] | None = None,
                  poll_s: float = POLL_S, samples_s: float = SAMPLES_S,
-                 position_s: float = POSITION_S) -> None:
+                 position_s: float = POSITION_S, lease=None) -> None:
         self.engine = engine
         self.client = client
         self.clock = client.clock
@@ -117,6 +117,7 @@ class SessionRunner:
         self.poll_s = poll_s
         self.samples_s = samples_s
         self.position_s = position_s
+        self.lease = lease  # renewed as the loop goes (batak.store.lease.SessionLease)
         self._next_samples = -float("inf")
         self.part_id: str | None = None
         self.test_id: str | None = None
@@ -127,6 +128,9 @@ class SessionRunner:
     # ------------------------------------------------------------------ loop
     def run(self, stop_when: Callable[[SessionEngine], bool] | None = None) -> str:
         """Run to the end of the session (or until ``stop_when(engine)``, leaving it open)."""
+        # The engine's clock starts at 0: tell it the time first, or a session resumed
+        # straight into a trial lights it "long ago" and times it out at the first tick.
+        self._feed(ev.Tick(self.clock.now()))
         self._do(self.engine.start())
         while not self.engine.done:
             if stop_when is not None and stop_when(self.engine):
@@ -147,14 +151,18 @@ class SessionRunner:
             for inp in board_inputs(self.client.poll(wake)):
                 self._feed(inp)
             for decision in self.operator.decisions():
-                self._feed(decision)
+                # a key the phase does not take (p while paused) is no error, just nothing
+                if decision.kind in ACCEPTS[self.engine.phase]:
+                    self._feed(decision)
             now = self.clock.now()
+            if self.lease is not None:
+                self.lease.renew(now)
             if self.effector is not None:
                 if now >= self._next_samples:
                     self._log_samples(now)
                     self._next_samples = now + self.samples_s
                 for detail in getattr(self.effector, "events", lambda _: [])(now):
-                    self.store.add_event(self.session_id, "safety", detail, part_id=self.part_id)
+                    self._do([ev.RecordEvent("safety", detail)])
                 pos = self.effector.position(now)
                 if pos is not None:
                     self._feed(ev.Effector(pos, now))
@@ -170,6 +178,15 @@ class SessionRunner:
         aborted, the trial in progress incomplete."""
         if not self.engine.done:
             self._do(self.engine.handle(ev.Operator("abort")))
+
+    def leave_open(self, reason: str) -> None:
+        """Stop with the session left open (a signal): the trial in progress ends
+        incomplete with ``reason``, the board goes dark; ``resume`` goes on from here."""
+        if self.trial_id is not None:
+            self.store.end_trial(self.trial_id, False, reason)
+            self.trial_id = None
+        for msg in (m.CancelOnset(), m.SetLeds(0), m.Arm(0)):
+            self.client.command(msg)
 
     def _feed(self, inp: ev.Input) -> None:
         if not self.engine.done:

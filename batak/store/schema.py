@@ -25,6 +25,12 @@ Two rows are coordination state rather than observations:
   row until it is resumed or ended). It can always be rebuilt from sessions without an
   end, so a merge never needs to copy it.
 
+* ``session_lease``: one row per subject while a host runs one of its sessions
+  (``batak.store.lease``): which host and process holds it, since when, and until when
+  it holds unless renewed, in the database server's clock (so hosts whose clocks differ
+  agree on when it expires). A live host renews it; a second host is refused until it
+  expires. Like ``open_session`` it is never merged.
+
 Resuming after a crash continues the *same* session (same parts, tests and trial
 numbering); ``session_resume`` rows, numbered per session, record each takeover and
 stop two processes from resuming one session at once.
@@ -159,6 +165,21 @@ open_session = sa.Table(
     sa.Column("session_id", sa.String(36), sa.ForeignKey("session.id"),
               nullable=False, unique=True),
     sa.UniqueConstraint("subject_id", "section"),
+)
+
+session_lease = sa.Table(
+    # Seconds are the database server's clock (epoch seconds), not a host's.
+    "session_lease", metadata, _id(), _ref("subject"),
+    sa.Column("section", sa.String(8), nullable=False),
+    sa.Column("token", sa.String(36), nullable=False),
+    sa.Column("host", sa.String(255), nullable=False),
+    sa.Column("pid", sa.Integer, nullable=False),
+    sa.Column("machine", sa.String(255), nullable=False),
+    sa.Column("since_s", sa.Float, nullable=False),
+    sa.Column("renewed_s", sa.Float, nullable=False),
+    sa.Column("expires_s", sa.Float, nullable=False),
+    sa.UniqueConstraint("subject_id"),
+    _in("section", SECTIONS, "section"),
 )
 
 session_end = sa.Table(

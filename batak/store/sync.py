@@ -31,8 +31,10 @@ from batak.store.store import Store, open_store
 #: teleop loop needs the mappings), subjects and the allocation with its claims.
 PULL_TABLES = ("study", "blinding_key", "blinding_seal", "subject", "allocation",
                "allocation_claim")
-#: Everything else follows the rows it refers to (FK order); open_session is rebuilt.
-PUSH_TABLES = tuple(tb.name for tb in t.metadata.sorted_tables if tb.name != "open_session")
+#: Everything else follows the rows it refers to (FK order); open_session is rebuilt and
+#: a session lease belongs to the database its host writes to (never copied).
+PUSH_TABLES = tuple(tb.name for tb in t.metadata.sorted_tables
+                    if tb.name not in ("open_session", "session_lease"))
 
 Progress = Callable[[str, int, int], None]
 

@@ -115,8 +115,12 @@ def test_run_error_paths(db):
     assert "unknown subject 'S09'" in line
     code, line = fails("run", "--subject", "S01", "--section", "arm", "--db", db)
     assert "--section is 'arm'" in line
-    code, line = fails("run", "--subject", "S01", "--section", "human", "--board",
-                       "/dev/no-such-board", "--db", db)
+    from tests.cli.terminal import Terminal  # a session needs a terminal before its board
+
+    with Terminal("run", "--subject", "S01", "--section", "human", "--board",
+                  "/dev/no-such-board", "--db", db) as term:
+        code, out = term.finish()
+    [line] = [x for x in out.splitlines() if x.strip()]
     assert code == 3 and "cannot open board port" in line
     code, line = fails("resume", "--subject", "S01", "--section", "human", "--board", "virtual",
                        "--realtime", "--db", db)

@@ -53,3 +53,32 @@ def test_a_notice_ends_when_the_engine_moves_on_but_a_question_stays():
     live.observe(ev.StartTrial(1))
     text = screen(live)
     assert "mapping K7, then confirm" in text and "Seq  trial 1 of" in text
+
+
+def test_counts_go_on_from_committed_trials_and_never_pass_the_protocol():
+    from batak.engine.machine import ResumePoint, SessionEngine
+
+    plan = SessionPlan(P, P.section("human"), (None,), 0.6, seed=1, subject="S01")
+    # Seq has 2 of its 3 complete trials, after 9 that were cut short
+    engine = SessionEngine(plan, resume={(1, "Seq"): ResumePoint(12, (300.0, 310.0))})
+    live = LiveConsole(plan, BoardClient(lambda: None), console=Console(width=120),
+                       keyboard=False, engine=engine)
+    assert "2 of 7 complete trials" in screen(live)
+    live.observe(ev.StartPart(1, None))
+    live.observe(ev.StartTest("Seq", 1))
+    live.observe(ev.StartTrial(12))
+    assert "Seq  trial 3 of 3  (no. 12)" in screen(live)
+    live.observe(ev.EndTrial(False, "timeout", None))
+    live.observe(ev.StartTrial(13))
+    assert "Seq  trial 3 of 3  (no. 13)" in screen(live)
+    live.observe(ev.EndTrial(True, None, 305.0))
+    assert "3 of 7 complete trials" in screen(live)
+
+
+def test_safety_events_count_by_kind_and_the_estop_hold_is_not_one():
+    live = console("robot", ("A", "B", "C"))
+    live.health = lambda: {"rate_hz": 1000.0, "estopped": True}
+    for kind in ("estop", "estop_reset", "accel_limit", "workspace_wall", "accel_limit"):
+        live.observe(ev.RecordEvent("safety", {"kind": kind, "reason": "..."}))
+    text = screen(live)
+    assert "safety interventions 3 (accel_limit 2, workspace_wall 1)  E-STOP held" in text

@@ -2,7 +2,7 @@
 
 ``batak run --board virtual --realtime`` runs on the wall clock in a pseudo-terminal;
 the test reads the screen and types like an operator: Enter for the instructions,
-keys 1-6 to touch the targets at calibration, then 'a' for a safe abort.
+keys 1-6 to touch the targets at calibration, then 'a' and 'y' for a safe abort.
 """
 
 import os
@@ -74,8 +74,10 @@ def test_rehearsal_console_calibrate_then_abort(tmp_path):
         assert "[c] mapping switched" in screen and "[a] abort" in screen
         assert "centre of BR" not in screen  # the calibration notice is over
         os.write(master, b"a")
+        read_until(master, "Abort the session?")
+        os.write(master, b"y")
         read_until(master, "aborted")
-        assert proc.wait(timeout=20) == 0
+        assert proc.wait(timeout=20) == 1  # an aborted session is no success
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -9,6 +9,7 @@ import sqlalchemy as sa
 from batak.store import downgrade, open_store
 from batak.store import schema as t
 from batak.store.check import check_database
+from batak.store.migrate import head_revision
 from tests.store.helpers import make_study
 
 
@@ -35,7 +36,7 @@ def test_a_healthy_study_passes(study, store_url):
     study.claim_allocation("S01")
     result = check_database(store_url)
     assert result.ok, result.problems
-    assert any(f.startswith("schema: 0002") for f in result.facts)
+    assert any(f.startswith(f"schema: {head_revision()}") for f in result.facts)
     assert "blinding key: 2 codes, sealed" in result.facts
 
 
@@ -92,7 +93,7 @@ def test_an_old_schema_asks_for_an_upgrade(store_url):
         make_study(store)
     downgrade(store_url, "0001")
     assert check_database(store_url).problems == [
-        "schema: 0001 is older than 0002; run `batak db upgrade`"]
+        f"schema: 0001 is older than {head_revision()}; run `batak db upgrade`"]
 
 
 def test_upgrade_from_0001_seals_the_existing_key(store_url):
@@ -101,5 +102,5 @@ def test_upgrade_from_0001_seals_the_existing_key(store_url):
     with open_store(store_url, create=True) as store:
         make_study(store)
     downgrade(store_url, "0001")
-    assert upgrade(store_url) == "0002"
+    assert upgrade(store_url) == head_revision()
     assert check_database(store_url).ok
