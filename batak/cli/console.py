@@ -145,7 +145,9 @@ class LiveConsole:
             else:
                 self._ask(out, pause=True)
         for key in keys:
-            if self.asking:
+            if self.asking and key.lower() == "e":
+                self.asking = False  # the e-stop is never an answer: it stops the robot
+            elif self.asking:
                 self._answer(key.lower(), out)
                 continue
             if key in "123456" and self.press is not None:

@@ -82,3 +82,13 @@ def test_safety_events_count_by_kind_and_the_estop_hold_is_not_one():
         live.observe(ev.RecordEvent("safety", {"kind": kind, "reason": "..."}))
     text = screen(live)
     assert "safety interventions 3 (accel_limit 2, workspace_wall 1)  E-STOP held" in text
+
+
+def test_the_estop_key_stops_even_while_the_abort_question_is_asked():
+    live = console()
+    live._fd, keys = None, iter(["a", "e"])
+    live._keys = lambda: next(keys)
+    assert live.decisions() == []
+    assert "abort?" in screen(live)
+    assert live.decisions() == [ev.Operator("estop")]
+    assert "abort?" not in screen(live)
