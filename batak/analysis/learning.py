@@ -1,25 +1,26 @@
-"""Learning curves and adaptation: how fast a testing combination improved, and whether it settled.
+"""Learning curves: how fast a testing combination improved, and where it was heading.
 
-The paper calls a combination adapted when its per-trial means and SDs "decrease and converge".
-We test that as: a negative robust (Theil-Sen) trend of the per-trial means and a non-positive
-one of the per-trial SDs over the test (decrease), and, for the last ten per-trial means, a
-coefficient of variation and a trend-driven drift both under a threshold (converge: a steady
-decline with little scatter has not converged). Practice curves follow the exponential or the
-power law (single learners often fit the exponential better), so both are fitted and the lower
-AIC wins.
+Practice curves follow the exponential or the power law (single learners often fit the
+exponential better), so both are fitted by bounded least squares and the lower AIC wins. A fit
+is only reported where the data determine it: a parameter at a bound of the search box, a
+half-way point past the last trial or a rate whose confidence interval reaches 0 make the fit
+"undetermined" (its numbers are least-squares artefacts, e.g. an asymptote of 0 ms or 1.8e5
+trials to half). Determined fits carry 95 % Wald intervals from the Gauss-Newton covariance
+s^2 (J'J)^-1 (t with n - 3 df); the trials-to-half interval is the rate's interval mapped
+through the (monotone) trials-to-half formula. Whether a combination adapted is
+``adaptation``'s.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, stats
 
-CV_THRESHOLD = 0.10
-"""Largest coefficient of variation of the last ten per-trial means that counts as converged."""
+LEVEL = 0.95
+"""Confidence level of every interval in the learning-curve fits."""
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,8 @@ class CurveFit:
 
     exp: g = exp(-rate (k - 1)); power: g = k**-rate; loglinear (fallback): T = a - amplitude ln k,
     asymptote and rate NaN. ``trials_to_half``: k at which half of the initial excess is gone.
+    ``status``: "fitted", or "undetermined: <why>" (then the numbers are the least-squares
+    optimum but say nothing; reports show them as undetermined), or "too few trials".
     """
 
     model: str  # exp, power, loglinear or none
@@ -37,6 +40,15 @@ class CurveFit:
     trials_to_half: float
     rmse_ms: float
     n_points: int
+    status: str = "fitted"
+    asymptote_low_ms: float = math.nan
+    asymptote_high_ms: float = math.nan
+    trials_to_half_low: float = math.nan
+    trials_to_half_high: float = math.nan
+
+    @property
+    def determined(self) -> bool:
+        return self.status == "fitted"
 
 
 RATE_MAX = 10.0
@@ -158,10 +170,53 @@ def _aic(rss: float, n: int, p: int) -> float:
     return n * math.log(max(rss, 1e-12) / n) + 2 * p
 
 
+def _half(name: str, r: float) -> float:
+    """Trials to half of the initial excess at rate ``r`` (inf at rate 0)."""
+    if not r > 0:
+        return math.inf
+    return 1.0 + math.log(2) / r if name == "exp" else 2.0 ** (1.0 / r)
+
+
+def _jacobian(name: str, k: np.ndarray, b: float, r: float) -> np.ndarray:
+    """d T(k) / d (asymptote, amplitude, rate) at the fit, one row per trial."""
+    g = _basis(name, k, r)
+    dg = -(k - 1.0) * g if name == "exp" else -np.log(k) * g
+    return np.column_stack([np.ones_like(k), g, b * dg])
+
+
+def _undetermined(name, k, y, a, b, r, rss, b_max) -> tuple[str, tuple[float, ...]]:
+    """The fit's status and its intervals (asymptote low/high, trials-to-half low/high)."""
+    nan4 = (math.nan,) * 4
+    n = len(y)
+    scale = max(float(np.max(np.abs(y))), 1.0)
+    if a <= 1e-9 * scale:
+        return "undetermined: asymptote at its bound 0 ms", nan4
+    if abs(b) >= b_max * (1 - 1e-9):
+        return "undetermined: amplitude at its bound", nan4
+    if r <= 1e-9 or r >= RATE_MAX * (1 - 1e-9):
+        return "undetermined: rate at its bound", nan4
+    if _half(name, r) > k[-1]:
+        return "undetermined: half of the excess is not gone by the last trial", nan4
+    jac = _jacobian(name, k, b, r)
+    try:
+        cov = rss / (n - 3) * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return "undetermined: parameters not separable", nan4
+    se = np.sqrt(np.diag(cov))
+    if not np.all(np.isfinite(se)):
+        return "undetermined: parameters not separable", nan4
+    q = float(stats.t.ppf(0.5 + LEVEL / 2, n - 3))
+    r_lo, r_hi = r - q * se[2], r + q * se[2]
+    if r_lo <= 0:
+        return "undetermined: rate's interval reaches 0 (no learning shown)", nan4
+    return "fitted", (a - q * se[0], a + q * se[0], _half(name, r_hi), _half(name, r_lo))
+
+
 def fit_learning_curve(k, y) -> CurveFit:
     """Fit exponential and power-law practice curves to per-trial means; fall back robustly.
 
     Bounds: asymptote >= 0, |amplitude| <= 10 x the range of the means, 0 <= rate <= 10.
+    Needs 5 trials for a fit (3 parameters and 2 df for the error), 2 for the fallback.
     """
     k = np.asarray(k, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -169,79 +224,21 @@ def fit_learning_curve(k, y) -> CurveFit:
     k, y = k[ok], y[ok]
     n = len(y)
     if n < 2:
-        return CurveFit("none", math.nan, math.nan, math.nan, math.nan, math.nan, n)
+        return CurveFit("none", math.nan, math.nan, math.nan, math.nan, math.nan, n,
+                        "too few trials")
     fits = []
+    b_max = AMPLITUDE_SPAN * (float(np.ptp(y)) or 1.0)
     if n >= 5 and np.all(k > 0):
-        b_max = AMPLITUDE_SPAN * (float(np.ptp(y)) or 1.0)
         for name in ("exp", "power"):
             a, b, r, rss = _fit_model(name, k, y, b_max)
             if math.isfinite(rss):
                 fits.append((_aic(rss, n, 3), name, (a, b, r), rss))
     if fits:
         _, name, (a, b, r), rss = min(fits, key=lambda item: item[0])
-        if r <= 0:
-            half = math.inf
-        else:
-            half = 1.0 + math.log(2) / r if name == "exp" else 2.0 ** (1.0 / r)
-        return CurveFit(name, float(a), float(b), float(r), half, math.sqrt(rss / n), n)
+        status, ci = _undetermined(name, k, y, a, b, r, rss, b_max)
+        return CurveFit(name, float(a), float(b), float(r), _half(name, r),
+                        math.sqrt(rss / n), n, status, *map(float, ci))
     slope, intercept = np.polyfit(np.log(k), y, 1)
     rss = float(np.sum((y - (intercept + slope * np.log(k))) ** 2))
     return CurveFit("loglinear", math.nan, float(-slope), math.nan, math.nan,
-                    math.sqrt(rss / n), n)
-
-
-@dataclass(frozen=True)
-class Adaptation:
-    """Whether per-trial means and SDs decreased (robust slopes) and converged (last-ten CV)."""
-
-    n_trials: int
-    mean_slope_ms: float  # ms per trial, Theil-Sen
-    sd_slope_ms: float
-    last10_cv: float
-    last10_drift: float  # |Theil-Sen slope of the last ten| x 9 / their mean
-    decreasing: bool
-    converged: bool
-
-    @property
-    def adapted(self) -> bool:
-        return self.decreasing and self.converged
-
-
-@lru_cache(maxsize=64)
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.triu_indices(n, 1)``, read-only: every combination of a size asks for the same."""
-    i, j = np.triu_indices(n, 1)
-    i.setflags(write=False)
-    j.setflags(write=False)
-    return i, j
-
-
-def _theil_sen(k: np.ndarray, y: np.ndarray) -> float:
-    """Theil-Sen slope: the median of the slopes between all pairs of points (distinct k)."""
-    ok = np.isfinite(y)
-    if ok.sum() < 3:
-        return math.nan
-    k, y = k[ok], y[ok]
-    i, j = _pairs(len(k))
-    dk = k[j] - k[i]
-    distinct = dk != 0
-    if not distinct.any():
-        return math.nan
-    return float(np.median((y[j] - y[i])[distinct] / dk[distinct]))
-
-
-def detect_adaptation(means, sds, cv_threshold: float = CV_THRESHOLD) -> Adaptation:
-    """Per-trial means and SDs in trial order -> Adaptation (needs 3 trials for any verdict)."""
-    means = np.asarray(means, dtype=float)
-    sds = np.asarray(sds, dtype=float)
-    k = np.arange(1, len(means) + 1, dtype=float)
-    mean_slope = _theil_sen(k, means)
-    sd_slope = _theil_sen(k, sds)
-    last = means[-10:]
-    last = last[np.isfinite(last)]
-    cv = float(np.std(last, ddof=1) / np.mean(last)) if len(last) >= 2 else math.nan
-    tail_slope = _theil_sen(np.arange(1, len(last) + 1, dtype=float), last)
-    drift = abs(tail_slope) * (len(last) - 1) / float(np.mean(last)) if len(last) else math.nan
-    decreasing = bool(mean_slope < 0 and (math.isnan(sd_slope) or sd_slope <= 0))
-    return Adaptation(len(means), mean_slope, sd_slope, cv, drift, decreasing,
-                      bool(cv < cv_threshold and drift < cv_threshold))
+                    math.sqrt(rss / n), n, "too few trials for a curve (log-linear trend only)")

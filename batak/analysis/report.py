@@ -6,7 +6,6 @@ figures would be, instead of failing; the same for tests or sections not run yet
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,7 +13,10 @@ import pandas as pd
 
 import batak
 from batak.analysis import fig_offsets as FO
+from batak.analysis import accuracy as A
+from batak.analysis import crossover as C
 from batak.analysis import figures as F
+from batak.analysis import report_sections as RS
 from batak.analysis import stats as S
 from batak.analysis import step_responses as SR
 from batak.analysis import tables as T
@@ -23,6 +25,8 @@ from batak.analysis.export import StudyTables
 from batak.analysis.files import atomic_folder
 from batak.analysis.load import StudyData, load_samples
 from batak.analysis.samples_table import samples_table
+from batak.engine.study import study_protocol
+from batak.errors import ConfigError
 from batak.store.bulk import store_sample_blocks
 from batak.store.store import Store
 from batak.teleop.rig import Rig, load_rig
@@ -34,24 +38,6 @@ class Report:
     figures: list[Path] = field(default_factory=list)
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-
-
-def md_table(df: pd.DataFrame, digits: int = 4) -> str:
-    """A DataFrame as a Markdown table (numbers to ``digits`` significant digits)."""
-    if df is None or not len(df):
-        return "_(no rows)_\n"
-
-    def cell(v) -> str:
-        if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)):
-            return ""
-        if isinstance(v, float):
-            return f"{v:.{digits}g}"
-        return str(v).replace("|", "\\|")
-
-    head = "| " + " | ".join(map(str, df.columns)) + " |"
-    rule = "|" + "|".join("---" for _ in df.columns) + "|"
-    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.astype(object).values]
-    return "\n".join([head, rule, *body]) + "\n"
 
 
 def _strikes_and_onsets(hits: pd.DataFrame, data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -163,14 +149,20 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
     human_steps = SR.human_step_curves(samples, human_onsets) if len(samples) else []
     robot_steps = SR.robot_step_curves(rig, human_steps)
     rep = Report(out / "report.md")
+    errors = A.error_rates(trials)
+    pct = RS.percent_rates(errors)
     rep.tables = {
         "stable": stable,
         "adaptation": adaptation,
-        "robot_vs_human": S.robot_vs_human(trials),
-        "mappings_within_subject": S.mappings_within_subject(trials),
+        "adaptation_summary": T.adaptation_summary(adaptation),
+        "error_rates": errors,
+        "robot_vs_human_across_subjects": S.robot_vs_human_across_subjects(stable),
         "mappings_across_subjects": S.mappings_across_subjects(stable),
-        "order": S.order_table(trials),
-        "order_effect": S.order_effect(trials),
+        "crossover": C.crossover_model(stable, trials),
+        "errors_robot_vs_human": RS.per_rate(pct, S.robot_vs_human_across_subjects),
+        "errors_mappings_across_subjects": RS.per_rate(pct, S.mappings_across_subjects),
+        "robot_vs_human_per_subject": S.robot_vs_human(trials),
+        "mappings_within_subject": S.mappings_within_subject(trials),
         "trajectory_metrics": TJ.trajectory_metrics(samples, strikes, trials=trials, last=last5)
         if len(last5)
         else pd.DataFrame(),
@@ -179,14 +171,19 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
     for name, df in rep.tables.items():
         df.to_csv(out / "tables" / f"{name}.csv", index=False)
     fig = out / "figures"
+    names = F.mapping_names(data)
+    per = C.periods(trials)
+    first = dict(zip(per[per["period"] == 1]["subject"], per[per["period"] == 1]["mapping"],
+                     strict=True))
+    layout = _layout(store)
     drawn = {
-        "stable_means": F.stable_means(stable, colours, fig / "stable_means"),
-        "seq_windows": F.seq_windows(trials, colours, fig / "seq_windows"),
+        "stable_means": F.stable_means(stable, colours, fig / "stable_means", first, names),
+        "seq_windows": F.seq_windows(trials, colours, fig / "seq_windows", names),
         "trajectories_frontal": F.trajectories(
-            last5, colours, "frontal", fig / "trajectories_frontal"
+            last5, colours, "frontal", fig / "trajectories_frontal", layout, names
         ),
         "trajectories_sagittal": F.trajectories(
-            last5, colours, "sagittal", fig / "trajectories_sagittal"
+            last5, colours, "sagittal", fig / "trajectories_sagittal", layout, names
         ),
         "step_responses": SR.draw(robot_steps, human_steps, fastest, fig / "step_responses"),
     }
@@ -200,78 +197,61 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
     fig9_paths, fig9_tables, fig9_md = FO.report_part(rig, data, fig, out / "tables")
     rep.figures += fig9_paths
     rep.tables.update(fig9_tables)
-    rep.page.write_text(_page(data, rep, drawn, fastest) + "\n" + fig9_md, encoding="utf-8")
+    rep.page.write_text(_page(data, rep, drawn, fastest, trials) + "\n" + fig9_md, encoding="utf-8")
     return rep
+
+
+def _layout(store: Store) -> dict[str, tuple]:
+    """Target centres and home (ndl) of the study's recorded protocol; {} without a study
+    or with a recorded protocol that no longer parses (the paths are drawn without them)."""
+    if store.study() is None:
+        return {}
+    try:
+        protocol, _ = study_protocol(store)
+    except ConfigError:
+        return {}
+    return {**protocol.targets_ndl, "home": protocol.home_ndl}
 
 
 def _figure(drawn: dict, name: str, caption: str, missing: str) -> str:
     if not drawn.get(name):
         return f"_{missing}_\n"
-    return f"![{caption}](figures/{name}.png)\n\n*{caption}* ([SVG](figures/{name}.svg))\n"
+    return f"![{name}](figures/{name}.png)\n\n*{caption}* ([SVG](figures/{name}.svg))\n"
 
 
-def _page(data: StudyData, rep: Report, drawn: dict, fastest: str | None) -> str:
+def _page(data: StudyData, rep: Report, drawn: dict, fastest: str | None,
+          trials: pd.DataFrame) -> str:
     t = rep.tables
-    adapted = (
-        t["adaptation"].drop_duplicates(T.COMBO_KEYS)[
-            [
-                *T.COMBO_KEYS,
-                "adapted",
-                "mean_slope_ms",
-                "sd_slope_ms",
-                "last10_cv",
-                "last10_drift",
-                "curve_model",
-                "curve_asymptote_ms",
-                "curve_trials_to_half",
-            ]
-        ]
-        if len(t["adaptation"])
-        else None
-    )
     blinding = (
         "**Blinded**: robot mappings are shown by their codes."
         if data.blinded
-        else "Unblinded: robot mappings are shown by name."
+        else "Unblinded: robot mappings are shown by name (" + RS.key_text(data) + ")."
     )
+    n_subjects = len(data.subjects)
     parts = [
         f"{PAGE_TITLE}{': ' + data.study_name if data.study_name else ''}\n",
         f"Source database: `{data.source}`; batak {batak.__version__}. {blinding} "
-        f"{len(data.subjects)} subjects, {len(data.sessions)} sessions.\n",
+        f"{n_subjects} subjects, {len(data.sessions)} sessions. Every table behind this page "
+        "is a CSV file under `tables/`.\n",
         *[f"> {n}\n" for n in rep.notes],
+        RS.METHODS,
         "## Stable mean reaction times\n",
-        _figure(
-            drawn,
-            "stable_means",
-            "Stable mean reaction time per testing combination",
-            "No complete trials yet.",
-        ),
-        md_table(t["stable"]),
-        "## Adaptation (sequential striking per mapping)\n",
-        _figure(
-            drawn,
-            "seq_windows",
-            "Per-trial means +- SD, first/second/last ten Seq trials",
-            "No robot-section Seq trials yet.",
-        ),
-        "Adapted = per-trial means decrease and SDs do not increase (Theil-Sen slopes) and the "
-        "last ten per-trial means vary by less than 10 % (CV) and drift by less than 10 %.\n",
-        md_table(adapted),
-        "## Robot vs human (last ten trial means, Welch t)\n",
-        md_table(t["robot_vs_human"]),
-        "## Mapping vs mapping within each subject (Welch t)\n",
-        md_table(t["mappings_within_subject"]),
-        "## Mapping vs mapping across subjects (paired t, exact Wilcoxon, d_z, g_av, 95 % CIs)\n",
-        md_table(t["mappings_across_subjects"]),
-        "## Mapping order\n",
-        md_table(t["order"]),
-        md_table(t["order_effect"]),
+        _figure(drawn, "stable_means", F.STABLE_CAPTION, "No complete trials yet."),
+        "Stable mean (ms) per subject; columns: test / mapping. All columns of every "
+        "combination: `tables/stable.csv`.\n",
+        RS.md_table(RS.stable_wide(t["stable"])),
+        *RS.speed_and_accuracy(t),
+        *RS.crossover_section(t["crossover"], C.what_it_can_show(trials)),
+        *RS.per_subject_section(t),
+        "## Adaptation\n",
+        _figure(drawn, "seq_windows", F.SEQ_CAPTION, "No robot-section Seq trials yet."),
+        *RS.adaptation_section(t["adaptation_summary"]),
         "## Nondimensional end-effector trajectories (last five trials)\n",
-        "Frontal view = y-z plane, sagittal = x-z plane (x forward, y left, z up, origin at the "
-        "shoulder); lengths divided by the arm length of the subject or the robot.\n",
-        _figure(drawn, "trajectories_frontal", "Frontal view", "No trajectory samples yet."),
-        _figure(drawn, "trajectories_sagittal", "Sagittal view", "No trajectory samples yet."),
-        md_table(t["trajectory_metrics"]),
-        SR.section(fastest, t["step_responses"], bool(drawn.get("step_responses")), md_table),
+        _figure(drawn, "trajectories_frontal", F.trajectory_caption("frontal"),
+                "No trajectory samples yet."),
+        _figure(drawn, "trajectories_sagittal", F.trajectory_caption("sagittal"),
+                "No trajectory samples yet."),
+        *RS.trajectory_section(t["trajectory_metrics"]),
+        SR.section(fastest, t["step_responses"], bool(drawn.get("step_responses")), RS.md_table),
     ]
     return "\n".join(parts)

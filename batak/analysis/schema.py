@@ -87,10 +87,16 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
     ],
     "adaptation": [
         *COMBO,
-        ("window", "str", "first10, second10 or last10 complete trials of the combination"),
+        (
+            "window",
+            "str",
+            "first10 (trials 1-10), second10 (11-20) or last10 (the last ten) usable trials; "
+            "windows are whole and never overlap: last10 from 10 usable trials, first10 from "
+            "20, second10 from 30; empty when the combination has fewer than 10",
+        ),
         ("mean_ms", "float", "mean of the window's per-trial means"),
         ("sd_ms", "float", "mean of the window's per-trial SDs"),
-        ("n_trials", "int", "trials in the window"),
+        ("n_trials", "int", "trials in the window (10, or 0 when there is no window)"),
         ("first_trial", "int", "first trial of the window"),
         ("last_trial", "int", "last trial of the window"),
         ("sd_of_means_ms", "float", "SD (n-1) of the window's per-trial means"),
@@ -100,20 +106,36 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
             "learning curve fitted to all per-trial means: exp, power, "
             "loglinear (fallback) or none",
         ),
+        ("curve_status", "str", "fitted, undetermined: <why> (curve numbers left empty), "
+         "or too few trials"),
         ("curve_asymptote_ms", "float", "fitted asymptote"),
+        ("curve_asymptote_low_ms", "float", "95 % Wald interval of the asymptote, low end"),
+        ("curve_asymptote_high_ms", "float", "95 % Wald interval of the asymptote, high end"),
         ("curve_amplitude_ms", "float", "fitted initial excess over the asymptote"),
         ("curve_rate", "float", "exp: per trial; power: exponent"),
         ("curve_trials_to_half", "float", "trial at which half the initial excess is gone"),
+        ("curve_trials_to_half_low", "float", "95 % interval of trials to half, low end"),
+        ("curve_trials_to_half_high", "float", "95 % interval of trials to half, high end"),
         ("curve_rmse_ms", "float", "root-mean-square residual of the fit"),
         ("mean_slope_ms", "float", "Theil-Sen slope of the per-trial means (ms per trial)"),
+        ("mean_slope_low_ms", "float", "its 95 % interval, low end (ms per trial)"),
+        ("mean_slope_high_ms", "float", "its 95 % interval, high end (ms per trial)"),
         ("sd_slope_ms", "float", "Theil-Sen slope of the per-trial SDs (ms per trial)"),
+        ("sd_slope_low_ms", "float", "its 95 % interval, low end (ms per trial)"),
+        ("sd_slope_high_ms", "float", "its 95 % interval, high end (ms per trial)"),
+        ("last10_slope_ms", "float", "Theil-Sen slope of the last ten per-trial means "
+         "(ms per trial)"),
         ("last10_cv", "float", "coefficient of variation of the last ten per-trial means"),
         (
             "last10_drift",
             "float",
             "change over the last ten trials by their trend, relative to their mean",
         ),
-        ("adapted", "bool", "means and SDs decreased and the last ten converged"),
+        ("verdict", "str", "adapted, settled, still_falling, rising, worsened, unsettled or "
+         "too_few (batak.analysis.adaptation)"),
+        ("adapted", "bool", "verdict adapted (means fell, then converged) or settled "
+         "(converged from the start)"),
+        ("n_combination_trials", "int", "usable trials of the combination"),
     ],
     "samples": [
         ("session_id", "str", "session id in the study database"),

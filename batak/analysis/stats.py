@@ -1,11 +1,16 @@
 """The comparisons of the paper's "Results & Discussion", as small tidy tables.
 
-Six subjects is a small sample: across subjects we report the exact Wilcoxon signed-rank test
-(no normal approximation) next to the paired t test, the effect size in two common forms
-(Cohen's d_z on the differences, Hedges' g_av on the average SD; Lakens 2013) and both a t and a
-seeded percentile-bootstrap confidence interval of the mean difference. Within a subject,
-mappings are compared with Welch's t on the last ten per-trial means. Adaptation detection and
-learning curves live in ``learning`` and are re-exported here.
+Six subjects is a small sample: across subjects (the unit of inference) we report the exact
+Wilcoxon signed-rank test (zero differences dropped, no normal approximation) next to the paired
+t test (df n - 1), the effect size in two common forms (Lakens 2013): Cohen's
+d_z = mean(d) / SD(d), and Hedges' g_av = mean(d) / ((SD_a + SD_b) / 2) x J, SDs with n - 1 and
+J = 1 - 3 / (4 (n - 1) - 1) the small-sample correction with df n - 1, and both a t interval
+(mean(d) +- t(0.975, n - 1) SD(d) / sqrt(n)) and a seeded percentile-bootstrap interval (10 000
+resamples of the subjects' differences) of the mean difference. Within a subject the last ten
+per-trial means are compared with Welch's t: descriptive only (consecutive trials of one person
+are not independent samples of the population), and Holm-adjusted over each table's rows.
+The crossover model is ``crossover``'s; adaptation detection and learning curves live in
+``adaptation`` and ``learning`` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -16,14 +21,12 @@ import math
 import numpy as np
 import pandas as pd
 from scipy import stats
+from statsmodels.stats.multitest import multipletests
 
-from batak.analysis.learning import (  # noqa: F401 - part of this module's API
-    Adaptation,
-    CurveFit,
-    detect_adaptation,
-    fit_learning_curve,
-)
-from batak.analysis.tables import COMBO_KEYS, usable_trials, windows
+from batak.analysis.adaptation import Adaptation, detect_adaptation  # noqa: F401 - API
+from batak.analysis.learning import CurveFit, fit_learning_curve  # noqa: F401 - API
+from batak.analysis.load import HUMAN_MAPPING
+from batak.analysis.tables import COMBO_KEYS, usable_trials
 
 NAN = math.nan
 
@@ -44,8 +47,26 @@ def welch(a, b) -> tuple[float, float, float]:
     return float(t), float(df), float(2 * stats.t.sf(abs(t), df))
 
 
+def holm(p) -> np.ndarray:
+    """Holm-adjusted p values (Holm 1979) of a family; NaN entries stay NaN, left out."""
+    p = np.asarray(p, dtype=float)
+    out = np.full(len(p), NAN)
+    ok = np.isfinite(p)
+    if ok.any():
+        out[ok] = multipletests(p[ok], method="holm")[1]
+    return out
+
+
+def _with_holm(rows: list[dict]) -> pd.DataFrame:
+    df = pd.DataFrame(rows)
+    if len(df):
+        df["p_holm"] = holm(df["p"])
+    return df
+
+
 def robot_vs_human(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFrame:
-    """Per subject, test and robot mapping: robot minus human on the last-ten trial means."""
+    """Per subject, test and robot mapping: robot minus human on the last-ten trial means
+    (Welch t, descriptive; ``p_holm`` adjusted over the whole table)."""
     last = last_means(trials, n_last)
     rows = []
     for (subject, test), g in last.groupby(["subject", "test"], sort=True):
@@ -68,7 +89,7 @@ def robot_vs_human(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFrame:
                     "p": p,
                 }
             )
-    return pd.DataFrame(rows)
+    return _with_holm(rows)
 
 
 def _robot_pairs(labels) -> list[tuple[str, str]]:
@@ -76,7 +97,8 @@ def _robot_pairs(labels) -> list[tuple[str, str]]:
 
 
 def mappings_within_subject(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFrame:
-    """Per subject and test, each pair of mappings: Welch t on the last-ten trial means."""
+    """Per subject and test, each pair of mappings: Welch t on the last-ten trial means
+    (descriptive; ``p_holm`` adjusted over the whole table)."""
     last = last_means(trials, n_last)
     robot = last[last["section"] == "robot"]
     rows = []
@@ -98,41 +120,26 @@ def mappings_within_subject(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFr
                     "p": p,
                 }
             )
-    return pd.DataFrame(rows)
+    return _with_holm(rows)
 
 
 def paired_comparison(
-    a, b, n_boot: int = 10_000, seed: int = 0, level: float = 0.95
+    a, b, n_boot: int = 10_000, seed: int = 0, level: float = 0.95, unit: str = "ms"
 ) -> dict[str, float]:
-    """Paired a - b: t test, exact Wilcoxon, d_z, g_av, t and bootstrap CIs of the mean."""
+    """Paired a - b: t test, exact Wilcoxon, d_z, g_av, t and bootstrap CIs of the mean
+    (formulas in the module's docstring); ``unit`` names the columns in the data's unit."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     d = a - b
     n = len(d)
-    out = {
-        "n": n,
-        "mean_diff_ms": float(np.mean(d)) if n else NAN,
-        "sd_diff_ms": float(np.std(d, ddof=1)) if n > 1 else NAN,
-    }
-    sd = out["sd_diff_ms"]
+    mean = float(np.mean(d)) if n else NAN
+    sd = float(np.std(d, ddof=1)) if n > 1 else NAN
+    out = {"n": n, f"mean_diff_{unit}": mean, f"sd_diff_{unit}": sd}
+    names = ("t", "df", "p_t", "w", "p_wilcoxon", "dz", "g_av", f"ci_low_{unit}",
+             f"ci_high_{unit}", f"boot_low_{unit}", f"boot_high_{unit}")
     if n < 2 or not sd > 0:
-        return out | dict.fromkeys(
-            (
-                "t",
-                "df",
-                "p_t",
-                "w",
-                "p_wilcoxon",
-                "dz",
-                "g_av",
-                "ci_low_ms",
-                "ci_high_ms",
-                "boot_low_ms",
-                "boot_high_ms",
-            ),
-            NAN,
-        )
+        return out | dict.fromkeys(names, NAN)
     se = sd / math.sqrt(n)
-    t = out["mean_diff_ms"] / se
+    t = mean / se
     q = stats.t.ppf(0.5 + level / 2, n - 1)
     nonzero = d[d != 0]
     if len(nonzero):
@@ -141,31 +148,23 @@ def paired_comparison(
     else:
         w, p_w = NAN, NAN
     sd_av = (np.std(a, ddof=1) + np.std(b, ddof=1)) / 2
-    hedges = 1 - 3 / (4 * (n - 1) - 1) if n > 1 else NAN
+    hedges = 1 - 3 / (4 * (n - 1) - 1)
     rng = np.random.default_rng(seed)
     boot = d[rng.integers(0, n, size=(n_boot, n))].mean(axis=1)
     lo, hi = np.quantile(boot, [0.5 - level / 2, 0.5 + level / 2])
-    return out | {
-        "t": float(t),
-        "df": float(n - 1),
-        "p_t": float(2 * stats.t.sf(abs(t), n - 1)),
-        "w": w,
-        "p_wilcoxon": p_w,
-        "dz": float(out["mean_diff_ms"] / sd),
-        "g_av": float(out["mean_diff_ms"] / sd_av * hedges) if sd_av > 0 else NAN,
-        "ci_low_ms": float(out["mean_diff_ms"] - q * se),
-        "ci_high_ms": float(out["mean_diff_ms"] + q * se),
-        "boot_low_ms": float(lo),
-        "boot_high_ms": float(hi),
-    }
+    values = (float(t), float(n - 1), float(2 * stats.t.sf(abs(t), n - 1)), w, p_w,
+              mean / sd, float(mean / sd_av * hedges) if sd_av > 0 else NAN,
+              float(mean - q * se), float(mean + q * se), float(lo), float(hi))
+    return out | dict(zip(names, values, strict=True))
 
 
-def mappings_across_subjects(stable: pd.DataFrame, **kw) -> pd.DataFrame:
-    """Per test and mapping pair: paired comparison of the subjects' stable means."""
+def mappings_across_subjects(stable: pd.DataFrame, value: str = "stable_mean_ms",
+                             **kw) -> pd.DataFrame:
+    """Per test and mapping pair: paired comparison of the subjects' ``value``."""
     robot = stable[stable["section"] == "robot"]
     rows = []
     for test, g in robot.groupby("test", sort=True):
-        wide = g.pivot_table(index="subject", columns="mapping", values="stable_mean_ms")
+        wide = g.pivot_table(index="subject", columns="mapping", values=value)
         for a, b in _robot_pairs(wide.columns):
             both = wide[[a, b]].dropna()
             rows.append(
@@ -175,71 +174,16 @@ def mappings_across_subjects(stable: pd.DataFrame, **kw) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def order_table(trials: pd.DataFrame) -> pd.DataFrame:
-    """Per subject and test: the first two robot mappings and what the switch cost.
-
-    transfer_ms = mean of the second mapping's first ten trials minus the mean of the first
-    mapping's last ten (positive: slower after the switch); second_minus_first_ms compares
-    the two stable (last-ten) means.
-    """
-    ok = usable_trials(trials)
-    robot = ok[ok["section"] == "robot"]
+def robot_vs_human_across_subjects(stable: pd.DataFrame, value: str = "stable_mean_ms",
+                                   **kw) -> pd.DataFrame:
+    """Per test and robot mapping: paired robot - human of the subjects' ``value``."""
     rows = []
-    for (subject, test), g in robot.groupby(["subject", "test"], sort=True):
-        parts = g.sort_values("part")["mapping"].drop_duplicates().tolist()
-        if len(parts) < 2:
+    for test, g in stable.groupby("test", sort=True):
+        wide = g.pivot_table(index="subject", columns="mapping", values=value)
+        if HUMAN_MAPPING not in wide:
             continue
-        first, second = (g[g["mapping"] == m] for m in parts[:2])
-        w1, w2 = windows(first), windows(second)
-        rows.append(
-            {
-                "subject": subject,
-                "test": test,
-                "first_mapping": parts[0],
-                "second_mapping": parts[1],
-                "transfer_ms": w2["first10"]["mean_ms"].mean() - w1["last10"]["mean_ms"].mean(),
-                "second_minus_first_ms": w2["last10"]["mean_ms"].mean()
-                - w1["last10"]["mean_ms"].mean(),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def order_effect(trials: pd.DataFrame) -> pd.DataFrame:
-    """Compare subjects grouped by their first mapping: exact Mann-Whitney U and Welch t."""
-    per = order_table(trials)
-    rows = []
-    if not len(per):
-        return pd.DataFrame(rows)
-    for (test, metric), g in per.melt(
-        id_vars=["subject", "test", "first_mapping"],
-        value_vars=["transfer_ms", "second_minus_first_ms"],
-        var_name="metric",
-    ).groupby(["test", "metric"], sort=True):
-        by = {m: x["value"].dropna().to_numpy(float) for m, x in g.groupby("first_mapping")}
-        for a, b in itertools.combinations(sorted(by), 2):
-            xa, xb = by[a], by[b]
-            if len(xa) and len(xb):
-                res = stats.mannwhitneyu(xa, xb, method="exact")
-                u, p_u = float(res.statistic), float(res.pvalue)
-            else:
-                u, p_u = NAN, NAN
-            t, df, p = welch(xa, xb)
-            rows.append(
-                {
-                    "test": test,
-                    "metric": metric,
-                    "first_a": a,
-                    "first_b": b,
-                    "n_a": len(xa),
-                    "n_b": len(xb),
-                    "mean_a_ms": float(np.mean(xa)) if len(xa) else NAN,
-                    "mean_b_ms": float(np.mean(xb)) if len(xb) else NAN,
-                    "u": u,
-                    "p_mannwhitney": p_u,
-                    "t": t,
-                    "df": df,
-                    "p_welch": p,
-                }
-            )
+        for m in sorted(c for c in wide.columns if c != HUMAN_MAPPING):
+            both = wide[[m, HUMAN_MAPPING]].dropna()
+            rows.append({"test": test, "mapping": m}
+                        | paired_comparison(both[m], both[HUMAN_MAPPING], **kw))
     return pd.DataFrame(rows)

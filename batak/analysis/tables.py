@@ -14,7 +14,8 @@ from itertools import pairwise
 import numpy as np
 import pandas as pd
 
-from batak.analysis.learning import detect_adaptation, fit_learning_curve
+from batak.analysis.adaptation import detect_adaptation
+from batak.analysis.learning import fit_learning_curve
 from batak.analysis.load import StudyData
 from batak.analysis.schema import conform
 
@@ -197,39 +198,73 @@ def _frame(rows: list[dict]) -> pd.DataFrame:
 
 
 def windows(g: pd.DataFrame, size: int = 10) -> dict[str, pd.DataFrame]:
-    """first10 / second10 / last10 of a combination's usable trials (empty ones left out)."""
+    """first10 / second10 / last10 of a combination's usable trials (see ``_window_slices``)."""
     return {name: g.iloc[w] for name, w in _window_slices(len(g), size).items()}
 
 
 def _window_slices(n: int, size: int = 10) -> dict[str, slice]:
-    """``windows`` as slices of a combination's ``n`` usable trials."""
-    out = zip(WINDOWS, (slice(0, size), slice(size, 2 * size), slice(max(n - size, 0), n)),
-              strict=True)
-    return {name: w for name, w in out if len(range(n)[w])}
+    """The windows of a combination's ``n`` usable trials, each whole and none overlapping:
+    last10 (the stable window) from ``size`` trials on, first10 from ``2 size`` (before that
+    it would share trials with last10), second10 from ``3 size``."""
+    out = {}
+    if n >= 2 * size:
+        out["first10"] = slice(0, size)
+    if n >= 3 * size:
+        out["second10"] = slice(size, 2 * size)
+    if n >= size:
+        out["last10"] = slice(n - size, n)
+    return out
+
+
+def adaptation_columns(means: np.ndarray, sds: np.ndarray) -> dict:
+    """A combination's learning curve and adaptation verdict, as adaptation-table columns.
+
+    An undetermined fit keeps its model and error but not its numbers (``curve_status`` says
+    why), so no one quotes an asymptote of 0 ms or 1.8e5 trials to half.
+    """
+    fit = fit_learning_curve(np.arange(1.0, len(means) + 1), means)  # k: the rank
+    ad = detect_adaptation(means, sds)
+    shown = fit.determined
+    return dict(
+        curve_model=fit.model,
+        curve_status=fit.status,
+        curve_asymptote_ms=fit.asymptote_ms if shown else math.nan,
+        curve_asymptote_low_ms=fit.asymptote_low_ms,
+        curve_asymptote_high_ms=fit.asymptote_high_ms,
+        curve_amplitude_ms=fit.amplitude_ms if shown else math.nan,
+        curve_rate=fit.rate if shown else math.nan,
+        curve_trials_to_half=fit.trials_to_half if shown else math.nan,
+        curve_trials_to_half_low=fit.trials_to_half_low,
+        curve_trials_to_half_high=fit.trials_to_half_high,
+        curve_rmse_ms=fit.rmse_ms,
+        mean_slope_ms=ad.means.value,
+        mean_slope_low_ms=ad.means.low,
+        mean_slope_high_ms=ad.means.high,
+        sd_slope_ms=ad.sds.value,
+        sd_slope_low_ms=ad.sds.low,
+        sd_slope_high_ms=ad.sds.high,
+        last10_slope_ms=ad.last10.value,
+        last10_cv=ad.last10_cv,
+        last10_drift=ad.last10_drift,
+        verdict=ad.verdict,
+        adapted=ad.adapted,
+        n_combination_trials=len(means),
+    )
 
 
 def adaptation_table(trials: pd.DataFrame) -> pd.DataFrame:
-    """Window means and SDs, plus the combination's learning curve and adaptation verdict."""
+    """Window means and SDs, plus the combination's learning curve and adaptation verdict.
+
+    One row per window; a combination with no whole window (under ten usable trials) still
+    has one row, its window empty, so its verdict is not lost.
+    """
     rows = []
     for key, c in _combinations(trials):
-        means = c["mean_ms"]
-        fit = fit_learning_curve(np.arange(1.0, len(means) + 1), means)  # k: the rank
-        ad = detect_adaptation(means, c["sd_ms"])
-        common = dict(
-            key,
-            curve_model=fit.model,
-            curve_asymptote_ms=fit.asymptote_ms,
-            curve_amplitude_ms=fit.amplitude_ms,
-            curve_rate=fit.rate,
-            curve_trials_to_half=fit.trials_to_half,
-            curve_rmse_ms=fit.rmse_ms,
-            mean_slope_ms=ad.mean_slope_ms,
-            sd_slope_ms=ad.sd_slope_ms,
-            last10_cv=ad.last10_cv,
-            last10_drift=ad.last10_drift,
-            adapted=ad.adapted,
-        )
-        for name, w in _window_slices(len(means)).items():
+        common = dict(key, **adaptation_columns(c["mean_ms"], c["sd_ms"]))
+        slices = _window_slices(len(c["mean_ms"]))
+        if not slices:
+            rows.append(dict(common, window=None, n_trials=0))
+        for name, w in slices.items():
             s = _summary({col: v[w] for col, v in c.items()})
             rows.append(
                 dict(
@@ -244,6 +279,18 @@ def adaptation_table(trials: pd.DataFrame) -> pd.DataFrame:
                 )
             )
     return conform(_frame(rows), "adaptation")
+
+
+def adaptation_summary(adaptation: pd.DataFrame) -> pd.DataFrame:
+    """One row per combination of the adaptation table (its per-combination columns)."""
+    if not len(adaptation):
+        return adaptation
+    per = [c for c in adaptation.columns if c not in WINDOW_COLUMNS]
+    return adaptation.drop_duplicates(COMBO_KEYS)[per].reset_index(drop=True)
+
+
+WINDOW_COLUMNS = ("window", "mean_ms", "sd_ms", "n_trials", "first_trial", "last_trial",
+                  "sd_of_means_ms")
 
 
 # -- samples ------------------------------------------------------------------------------

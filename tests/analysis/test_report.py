@@ -1,5 +1,7 @@
 """write_report on a small real study (engine + virtual board) and on the known study."""
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -104,3 +106,74 @@ def test_bench_reports_both_keys(real_db):
     assert out["export_tables_s"] > 0 and out["report_s"] > 0 and out["figures"] == 6
     assert np.isfinite([out["export_tables_s"], out["report_s"]]).all()
     assert out["kernel_start_s"] >= 0  # the kernels loaded before the clock starts
+
+
+def page_tables(page: str) -> list[list[str]]:
+    """The Markdown tables of a page, each as its lines."""
+    tables, current = [], []
+    for line in page.splitlines():
+        if line.startswith("|"):
+            current.append(line)
+        elif current:
+            tables.append(current)
+            current = []
+    return tables + ([current] if current else [])
+
+
+def test_page_says_what_a_paper_quotes(known, tmp_path):
+    rep = write_report(known[0], tmp_path)
+    page = rep.page.read_text()
+    for heading in ("## Statistics used", "## Robot vs human across subjects",
+                    "## Accuracy: wrong-target, anticipation and miss rates",
+                    "## The crossover: mapping, period and carry-over",
+                    "## Per-subject tests (descriptive)"):
+        assert heading in page
+    assert "J = 1 - 3 / (4 (n - 1) - 1)" in page and "d_z = mean(d) / SD(d)" in page
+    assert "order_effect" not in rep.tables and "transfer_ms" not in page
+    assert "order effect" not in page.lower()
+    for name in ("error_rates", "robot_vs_human_across_subjects", "crossover",
+                 "adaptation_summary", "errors_robot_vs_human"):
+        assert (tmp_path / "tables" / f"{name}.csv").exists(), name
+    assert "p_holm" in rep.tables["mappings_within_subject"]
+    # rounded to their precision: no number in a table carries more than three decimals
+    cells = [c.strip() for t in page_tables(page) for line in t[2:] for c in line.split("|")]
+    assert not [c for c in cells if re.fullmatch(r"-?\d+\.\d{4,}", c)]
+    assert "joint" not in page and "A = " not in page  # blinded: codes only
+
+
+def test_no_long_table_in_the_page(known, tmp_path):
+    rep = write_report(known[0], tmp_path)
+    tables = page_tables(rep.page.read_text())
+    assert tables and max(len(t) for t in tables) <= 40
+    stable = pd.read_csv(tmp_path / "tables" / "stable.csv")
+    assert len(stable) == len(rep.tables["stable"])  # the whole table is in the file
+
+
+def test_unblinded_page_and_figures_give_codes_and_names(known_unblinded, tmp_path):
+    from batak.analysis import figures as F
+    from batak.analysis.load import load_study
+
+    store, _ = known_unblinded
+    rep = write_report(store, tmp_path)
+    page = rep.page.read_text()
+    assert "A = joint" in page and "B = task" in page
+    names = F.mapping_names(load_study(store))
+    assert names["joint"] == "robot A (joint)" and names["none"] == "human section"
+
+
+def test_blinded_figure_names_are_codes(known):
+    from batak.analysis import figures as F
+    from batak.analysis.load import load_study
+
+    names = F.mapping_names(load_study(known[0]))
+    assert names == {"none": "human section", "A": "robot A", "B": "robot B"}
+
+
+def test_page_numbers_round_by_their_column():
+    from batak.analysis.report_sections import cell
+
+    assert cell(892.8990600000001, "mean_diff_ms") == "892.9"
+    assert cell(0.0004, "p_wilcoxon") == "<0.001" and cell(0.03125, "p_t") == "0.031"
+    assert cell(1.41306, "dz") == "1.41" and cell(5.0, "df") == "5.0"
+    assert cell(0.09563, "robot_rise_s") == "0.096" and cell(6, "n") == "6"
+    assert cell(float("nan"), "t") == "" and cell(True, "adapted") == "yes"

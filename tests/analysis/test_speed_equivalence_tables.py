@@ -85,17 +85,17 @@ def old_stable(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFrame:
 
 
 def old_adaptation(trials: pd.DataFrame) -> pd.DataFrame:
+    """The adaptation table by a groupby per combination (the per-combination columns are
+    ``T.adaptation_columns``, one implementation, so only the grouping is compared)."""
     rows = []
     for key, g in T.usable_trials(trials).groupby(T.COMBO_KEYS, sort=True):
-        fit = L.fit_learning_curve(g["rank"], g["mean_ms"])
-        ad = L.detect_adaptation(g["mean_ms"], g["sd_ms"])
-        common = dict(zip(T.COMBO_KEYS, key, strict=True), curve_model=fit.model,
-                      curve_asymptote_ms=fit.asymptote_ms, curve_amplitude_ms=fit.amplitude_ms,
-                      curve_rate=fit.rate, curve_trials_to_half=fit.trials_to_half,
-                      curve_rmse_ms=fit.rmse_ms, mean_slope_ms=ad.mean_slope_ms,
-                      sd_slope_ms=ad.sd_slope_ms, last10_cv=ad.last10_cv,
-                      last10_drift=ad.last10_drift, adapted=ad.adapted)
-        for name, w in T.windows(g).items():
+        common = dict(zip(T.COMBO_KEYS, key, strict=True),
+                      **T.adaptation_columns(g["mean_ms"].to_numpy(float),
+                                             g["sd_ms"].to_numpy(float)))
+        wins = T.windows(g)
+        if not wins:
+            rows.append(dict(common, window=None, n_trials=0))
+        for name, w in wins.items():
             s = old_summary(w)
             rows.append(dict(common, window=name, mean_ms=s["mean"], sd_ms=s["mean_sd"],
                              n_trials=s["n_trials"], first_trial=s["first_trial"],

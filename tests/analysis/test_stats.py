@@ -51,16 +51,6 @@ def test_learning_curve_recovers_exponential_and_power():
     assert S.fit_learning_curve([1], [300]).model == "none"
 
 
-def test_detect_adaptation():
-    k = np.arange(1, 31)
-    ok = S.detect_adaptation(300 + 200 * np.exp(-0.3 * (k - 1)), 80 * np.exp(-0.1 * k) + 20)
-    assert ok.adapted and ok.decreasing and ok.converged and ok.last10_cv < 0.01
-    flat = S.detect_adaptation(np.full(30, 300.0) + np.tile([-5, 5], 15), np.full(30, 30.0))
-    assert not flat.decreasing and flat.converged and not flat.adapted
-    rising_sd = S.detect_adaptation(400 - 2 * k, 10 + 3 * k)
-    assert not rising_sd.decreasing
-
-
 def test_mappings_across_subjects_pairs_by_subject():
     stable = pd.DataFrame({
         "subject": [f"S{i}" for i in range(6)] * 2, "section": "robot", "test": "Seq",
@@ -90,32 +80,31 @@ def test_robot_vs_human_and_within_subject(trials):
     assert seq.df == pytest.approx(18.0)
     rx = ws.loc[("S02", "RxnS")]
     assert rx.diff_ms == 10.0 and math.isnan(rx.t)  # zero variance: no test
+    for table in (S.robot_vs_human(trials), S.mappings_within_subject(trials)):
+        np.testing.assert_allclose(table["p_holm"], S.holm(table["p"]))
+        ok = table["p"].notna()
+        assert (table["p_holm"][ok] >= table["p"][ok]).all()
 
 
-def test_order_table_and_effect(trials):
-    order = S.order_table(trials).set_index(["subject", "test"])
-    s1 = order.loc[("S01", "Seq")]
-    assert (s1.first_mapping, s1.second_mapping) == ("A", "B")
-    assert s1.transfer_ms == 305.0 - 325.0 and s1.second_minus_first_ms == 285.0 - 325.0
-    s2 = order.loc[("S02", "Seq")]
-    assert (s2.first_mapping, s2.transfer_ms) == ("B", 365.0 - 305.0)
-    eff = S.order_effect(trials)
-    row = eff[(eff.test == "Seq") & (eff.metric == "transfer_ms")].iloc[0]
-    assert (row.first_a, row.first_b, row.n_a, row.n_b) == ("A", "B", 1, 1)
-    assert (row.mean_a_ms, row.mean_b_ms) == (-20.0, 60.0)
-    assert row.p_mannwhitney == pytest.approx(1.0)
+def test_holm_hand_numbers():
+    np.testing.assert_allclose(S.holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
+    got = S.holm([0.5, np.nan, 0.01])
+    assert math.isnan(got[1]) and got[2] == pytest.approx(0.02) and got[0] == 0.5
 
 
-def test_theil_sen_is_the_median_pairwise_slope():
-    from batak.analysis.learning import _theil_sen
-    rng = np.random.default_rng(1)
-    for n in (4, 11, 60):
-        k = np.arange(1, n + 1, dtype=float)
-        y = rng.normal(size=n) + 0.1 * k
-        y[n // 2] = np.nan
-        ok = np.isfinite(y)
-        assert _theil_sen(k, y) == pytest.approx(stats.theilslopes(y[ok], k[ok]).slope)
-    assert math.isnan(_theil_sen(np.arange(3.0), np.array([1.0, np.nan, 2.0])))
+def test_robot_vs_human_across_subjects_pairs_by_subject():
+    subjects = [f"S{i}" for i in range(6)]
+    stable = pd.DataFrame({
+        "subject": subjects * 3, "section": ["human"] * 6 + ["robot"] * 12, "test": "RxnS",
+        "mapping": ["none"] * 6 + ["A"] * 6 + ["B"] * 6,
+        "stable_mean_ms": [9, 10, 11, 12, 13, 14, 10, 12, 14, 16, 18, 20,
+                           9, 10, 11, 12, 13, 14]})
+    r = S.robot_vs_human_across_subjects(stable).set_index("mapping")
+    assert r.loc["A"].n == 6 and r.loc["A"].mean_diff_ms == 3.5
+    assert r.loc["A"].p_wilcoxon == pytest.approx(2 / 64)
+    assert r.loc["B"].mean_diff_ms == 0 and math.isnan(r.loc["B"].t)  # identical: no test
+    pct = S.paired_comparison([1, 2, 4], [0, 0, 1], unit="pct")
+    assert pct["mean_diff_pct"] == 2.0 and "ci_low_pct" in pct and "mean_diff_ms" not in pct
 
 
 @pytest.mark.parametrize("seed", range(6))

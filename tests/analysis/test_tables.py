@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from batak.analysis import tables as T
@@ -114,21 +115,26 @@ def test_stable_means(trials):
 
 
 def test_adaptation_windows_and_curve(trials):
+    """S01 robot A Seq: 12 usable trials, 400 - 10 k: only the last ten form a window (a
+    first ten would share eight of its trials); the decline goes on, so not adapted."""
     ad = T.adaptation_table(trials)
     g = ad[(ad.subject == "S01") & (ad.mapping == "A") & (ad.test == "Seq")].set_index("window")
-    assert g.loc["first10"].mean_ms == 345.0 and g.loc["second10"].mean_ms == 285.0
-    assert g.loc["last10"].mean_ms == 325.0
-    assert (g.loc["first10"].first_trial, g.loc["first10"].last_trial) == (1, 10)
-    assert (g.loc["second10"].n_trials, g.loc["last10"].first_trial) == (2, 3)
-    assert np.allclose(g["sd_ms"], SD5)
-    assert g.loc["last10"].sd_of_means_ms == pytest.approx(30.276503540974915)
-    assert g["mean_slope_ms"].iloc[0] == pytest.approx(-10.0)
-    assert g["sd_slope_ms"].iloc[0] == pytest.approx(0.0, abs=1e-9)
-    assert g["last10_cv"].iloc[0] == pytest.approx(30.276503540974915 / 325.0)
-    assert g["last10_drift"].iloc[0] == pytest.approx(10.0 * 9 / 325.0)
-    assert not g["adapted"].iloc[0]  # a steady decline: CV 9.3 % but drift 28 %
+    assert g.index.tolist() == ["last10"]
+    last = g.loc["last10"]
+    assert last.mean_ms == 325.0 and (last.first_trial, last.last_trial) == (3, 12)
+    assert last.n_trials == 10 and last.n_combination_trials == 12
+    assert last.sd_ms == pytest.approx(SD5)
+    assert last.sd_of_means_ms == pytest.approx(30.276503540974915)
+    assert last.mean_slope_ms == pytest.approx(-10.0)
+    assert last.mean_slope_low_ms == pytest.approx(-10.0)  # exact line: a point interval
+    assert last.sd_slope_ms == pytest.approx(0.0, abs=1e-9)
+    assert last.last10_slope_ms == pytest.approx(-10.0)
+    assert last.last10_cv == pytest.approx(30.276503540974915 / 325.0)
+    assert last.last10_drift == pytest.approx(10.0 * 9 / 325.0)
+    assert last.verdict == "still_falling" and not last.adapted  # CV 9.3 % but drift 28 %
     human = ad[(ad.subject == "S01") & (ad.section == "human") & (ad.test == "Seq")]
-    assert human["window"].tolist() == ["first10", "last10"]  # no second ten trials
+    assert len(human) == 1 and pd.isna(human["window"].iloc[0])  # 3 trials: no window
+    assert human["verdict"].iloc[0] == "too_few"
 
 
 def test_samples_nondimensional_and_trials(data, known):
