@@ -180,21 +180,6 @@ def seq_windows(trials: pd.DataFrame, colours: dict[str, str], stem: Path,
     return save(fig, stem)
 
 
-MAX_PATH_POINTS = 1000
-"""Points drawn per path: every k-th sample (time order, last one kept), k the smallest step
-that keeps a path under this; at 200 Hz that is k <= 3 for trials under 15 s."""
-
-
-def plotted(t: np.ndarray, max_points: int = MAX_PATH_POINTS) -> np.ndarray:
-    """Row indices of one path to draw: in time order, thinned to at most ``max_points``."""
-    order = np.argsort(t, kind="stable")
-    step = -(-len(order) // max_points) if len(order) > max_points else 1
-    keep = order[::step]
-    if len(order) and keep[-1] != order[-1]:
-        keep = np.append(keep, order[-1])
-    return keep
-
-
 SUBJECT_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02",
                    "#a6761d", "#666666")
 VIEW_TEXT = {
@@ -206,47 +191,43 @@ VIEW_TEXT = {
 
 
 def trajectory_caption(view: str) -> str:
-    return (f"Nondimensional end-effector paths of the last five trials of each testing "
-            f"combination, {VIEW_TEXT[view]}; lengths over the arm length L of whoever strikes "
-            "(the subject in the human section, the robot in the robot section). One colour "
-            "per subject; solid: the subject's hand; dashed: the robot's end-effector. "
-            "Squares: target centres; cross: the home position. Equal scales on both axes.")
+    return (f"Mean nondimensional end-effector paths, {VIEW_TEXT[view]}; lengths over the arm "
+            "length L of whoever strikes (the subject in the human section, the robot in the "
+            "robot section). Each line: one subject's mean path toward one target over the "
+            "last five trials of the combination (movements from the onset to the strike in "
+            "RxnS and RxnM, from the previous strike in Seq; each resampled at 50 equal time "
+            "steps, then averaged; returns home not drawn). One colour per subject; solid: the "
+            "subject's hand; dashed: the robot's end-effector. Squares: target centres; cross: "
+            "the home position. Equal scales on both axes.")
 
 
-def trajectories(last5: pd.DataFrame, colours: dict[str, str], view: str,
+def trajectories(paths: pd.DataFrame, colours: dict[str, str], view: str,
                  stem: Path, layout: dict[str, tuple] | None = None,
                  names: dict[str, str] | None = None) -> list[Path]:
-    """Nondimensional paths of the last five trials: rows = tests, columns = mappings, one
-    colour per subject; ``layout``: name -> (x, y, z) of the targets and "home" (ndl)."""
-    if not len(last5):
+    """Mean paths (``trajectories.mean_paths``): rows = tests, columns = mappings, one colour
+    per subject; ``layout``: name -> (x, y, z) of the targets and "home" (ndl)."""
+    if not len(paths):
         return []
     names, layout = names or {}, layout or {}
     h, v = VIEWS[view]
     hi, vi = "xyz".index(h), "xyz".index(v)
-    used = set(last5["mapping"].unique())
+    used = set(paths["mapping"].unique())
     labels = [m for m in colours if m in used]
-    subjects = sorted(last5["subject"].unique())
+    subjects = sorted(paths["subject"].unique())
     tint = {s: SUBJECT_COLOURS[i % len(SUBJECT_COLOURS)] for i, s in enumerate(subjects)}
     fig, axes = plt.subplots(len(TESTS), len(labels), figsize=(3.2 * len(labels), 8.5),
                              squeeze=False, sharex=True, sharey=True)
-    cols = ["t_s", *ndl_columns("human", h + v), *ndl_columns("robot", h + v)]
-    panels = dict(iter(last5.groupby(["test", "mapping"], sort=False)))
+    hand, arm = ndl_columns("human", h + v), ndl_columns("robot", h + v)
+    panels = dict(iter(paths.groupby(["test", "mapping"], sort=False)))
     for i, test in enumerate(TESTS):
         for j, m in enumerate(labels):
             ax = axes[i, j]
-            g = panels.get((test, m), last5.iloc[:0])
-            robot = m != HUMAN_MAPPING
-            for subject, sg in g.groupby("subject", sort=True):
-                paths: list[list[np.ndarray]] = [[], [], [], []]  # hx, hz, rx, rz
-                for _, tr in sg.groupby(["part", "trial"]):
-                    t, *xy = (tr[c].to_numpy(float) for c in cols)
-                    keep = plotted(t)
-                    for path, values in zip(paths, xy, strict=True):
-                        path += [values[keep], [np.nan]]  # NaN: one line per trial
-                hx, hz, rx, rz = (np.concatenate(p) for p in paths)
-                ax.plot(hx, hz, lw=0.6, color=tint[subject], alpha=0.8)
-                if robot:
-                    ax.plot(rx, rz, lw=0.6, color=tint[subject], ls="--", alpha=0.8)
+            g = panels.get((test, m), paths.iloc[:0])
+            for (subject, _), p in g.groupby(["subject", "target"], sort=True):
+                p = p.sort_values("point")
+                ax.plot(p[hand[0]], p[hand[1]], lw=0.9, color=tint[subject])
+                if m != HUMAN_MAPPING:
+                    ax.plot(p[arm[0]], p[arm[1]], lw=0.9, color=tint[subject], ls="--")
             for name, p in layout.items():
                 home = name == "home"
                 ax.plot(p[hi], p[vi], marker="x" if home else "s", ms=6 if home else 5,
@@ -268,5 +249,5 @@ def trajectories(last5: pd.DataFrame, colours: dict[str, str], view: str,
                 plt.Line2D([], [], color="k", marker="x", ls="", label="home")]
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 6), fontsize=7,
                bbox_to_anchor=(0.5, -0.04))
-    _title(fig, f"Nondimensional end-effector paths, last five trials ({view} view)")
+    _title(fig, f"Mean nondimensional end-effector paths, last five trials ({view} view)")
     return save(fig, stem)

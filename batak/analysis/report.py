@@ -176,14 +176,16 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
     first = dict(zip(per[per["period"] == 1]["subject"], per[per["period"] == 1]["mapping"],
                      strict=True))
     layout = _layout(store)
+    paths = TJ.mean_paths(last5, TJ.movements(
+        hits, lambda sid, b: T.to_host_s(sid, b, data.clock_sync)))
     drawn = {
         "stable_means": F.stable_means(stable, colours, fig / "stable_means", first, names),
         "seq_windows": F.seq_windows(trials, colours, fig / "seq_windows", names),
         "trajectories_frontal": F.trajectories(
-            last5, colours, "frontal", fig / "trajectories_frontal", layout, names
+            paths, colours, "frontal", fig / "trajectories_frontal", layout, names
         ),
         "trajectories_sagittal": F.trajectories(
-            last5, colours, "sagittal", fig / "trajectories_sagittal", layout, names
+            paths, colours, "sagittal", fig / "trajectories_sagittal", layout, names
         ),
         "step_responses": SR.draw(robot_steps, human_steps, fastest, fig / "step_responses"),
     }
@@ -239,7 +241,7 @@ def _page(data: StudyData, rep: Report, drawn: dict, fastest: str | None,
         _figure(drawn, "stable_means", F.STABLE_CAPTION, "No complete trials yet."),
         "Stable mean (ms) per subject; columns: test / mapping. All columns of every "
         "combination: `tables/stable.csv`.\n",
-        RS.md_table(RS.stable_wide(t["stable"])),
+        RS.md_table(RS.stable_wide(t["stable"], data.labels())),
         *RS.speed_and_accuracy(t),
         *RS.crossover_section(t["crossover"], C.what_it_can_show(trials)),
         *RS.per_subject_section(t),

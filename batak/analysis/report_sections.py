@@ -96,14 +96,16 @@ def key_text(data) -> str:
 
 # -- tables shaped for the page ------------------------------------------------------------
 
-def stable_wide(stable: pd.DataFrame) -> pd.DataFrame:
-    """Stable means, one row per subject, one column per test / mapping, and a mean row."""
+def stable_wide(stable: pd.DataFrame, labels: list[str] = ()) -> pd.DataFrame:
+    """Stable means, one row per subject, one column per test / mapping (the human section,
+    then ``labels``, the robot mappings in code order), and a mean row."""
     if not len(stable):
         return stable
     wide = stable.pivot_table(index="subject", columns=["test", "mapping"],
                               values="stable_mean_ms")
-    wide = wide.reindex(sorted(wide.columns, key=lambda c: (TEST_ORDER.get(c[0], 9), c[1])),
-                        axis=1)
+    rank = {m: i for i, m in enumerate(["none", *labels])}
+    wide = wide.reindex(sorted(wide.columns, key=lambda c: (TEST_ORDER.get(c[0], 9),
+                                                            rank.get(c[1], 99), c[1])), axis=1)
     wide.loc["mean"] = wide.mean()
     wide.columns = [f"{test} / {m}_ms" for test, m in wide.columns]
     return wide.reset_index()

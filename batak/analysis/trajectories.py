@@ -142,3 +142,69 @@ def trajectory_metrics(samples: pd.DataFrame, strikes_s: pd.DataFrame | None = N
                                          if len(paths) == 2 else math.nan)
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+# -- mean paths ------------------------------------------------------------------------------
+
+MEAN_PATH_POINTS = 50
+
+
+def movements(hits: pd.DataFrame, to_host_s) -> pd.DataFrame:
+    """One row per valid timed hit: the movement toward its target, [hit - rt, hit] in host
+    seconds (reaction tests: from the onset; Seq: from the previous strike).
+
+    ``to_host_s(session_ids, board_us)``: the board-to-host conversion (``tables.to_host_s``
+    with the study's clock syncs).
+    """
+    ok = hits[hits["valid"].fillna(False).astype(bool) & hits["rt_ms"].notna()
+              & hits["board_us"].notna()]
+    board = ok["board_us"].astype(float)
+    end = to_host_s(ok["session_id"], board)
+    start = to_host_s(ok["session_id"], board - 1000 * ok["rt_ms"].astype(float))
+    out = ok[[*COMBO_KEYS, "part", "trial", "session_id", "target"]].copy()
+    out["start_s"], out["end_s"] = start.to_numpy(float), end.to_numpy(float)
+    return out.reset_index(drop=True)
+
+
+def mean_paths(last: pd.DataFrame, moves: pd.DataFrame,
+               n_points: int = MEAN_PATH_POINTS) -> pd.DataFrame:
+    """Per subject x section x mapping x test x target: the mean path toward that target.
+
+    Each movement of the ``last`` trials (``last_trials``) is resampled at ``n_points``
+    equal steps of its own duration (linear interpolation of each ndl coordinate), and
+    the movements toward one target averaged point by point. Columns: the keys, target,
+    n_moves, point (0 .. n_points - 1) and the human and robot ndl coordinates.
+    """
+    keys = [*COMBO_KEYS, "part", "trial"]
+    coords = [*ndl_columns("human"), *ndl_columns("robot")]
+    if not len(last) or not len(moves):
+        return pd.DataFrame(columns=[*COMBO_KEYS, "target", "n_moves", "point", *coords])
+    moves = moves.merge(last[keys].drop_duplicates().astype(
+        {"part": "Int64", "trial": "Int64"}), on=keys)
+    u = np.linspace(0.0, 1.0, n_points)
+    paths: dict[tuple, list[np.ndarray]] = {}
+    for key, g in last.groupby(keys, sort=False):
+        g = g.sort_values("t_s")
+        t = g["t_s"].to_numpy(float)
+        values = g[coords].to_numpy(float)
+        mine = moves
+        for k, v in zip(keys, key, strict=True):
+            mine = mine[mine[k] == v]
+        for _, mv in mine.iterrows():
+            inside = (t >= mv["start_s"]) & (t <= mv["end_s"])
+            if inside.sum() < 2:
+                continue
+            tt = (t[inside] - mv["start_s"]) / (mv["end_s"] - mv["start_s"])
+            path = np.column_stack([np.interp(u, tt, values[inside, c])
+                                    for c in range(len(coords))])
+            paths.setdefault((*key[:4], mv["target"]), []).append(path)
+    rows = []
+    for key, group in paths.items():
+        mean = np.stack(group).mean(axis=0)
+        frame = pd.DataFrame(mean, columns=coords)
+        frame.insert(0, "point", np.arange(n_points))
+        frame.insert(0, "n_moves", len(group))
+        for name, value in zip([*COMBO_KEYS, "target"][::-1], key[::-1], strict=True):
+            frame.insert(0, name, value)
+        rows.append(frame)
+    return pd.concat(rows, ignore_index=True) if rows else mean_paths(last.iloc[:0], moves)

@@ -144,7 +144,9 @@ def test_page_says_what_a_paper_quotes(known, tmp_path):
 def test_no_long_table_in_the_page(known, tmp_path):
     rep = write_report(known[0], tmp_path)
     tables = page_tables(rep.page.read_text())
-    assert tables and max(len(t) for t in tables) <= 40
+    rows = max(len(t) - 2 for t in tables)  # header and rule
+    assert tables and rows <= 40
+    assert rows < len(rep.tables["stable"])  # no table of one row per combination
     stable = pd.read_csv(tmp_path / "tables" / "stable.csv")
     assert len(stable) == len(rep.tables["stable"])  # the whole table is in the file
 

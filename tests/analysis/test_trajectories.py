@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from batak.analysis import tables as T
@@ -53,3 +54,49 @@ def test_metrics_on_known_samples(known):
     assert row.robot_peak_height_ndl == pytest.approx(0.05 / L_R, rel=1e-6)
     assert row.offset_frontal_deg == pytest.approx(ANGLE_DEG, abs=1e-3)
     assert math.isnan(row.offset_sagittal_deg)  # the human path is a point in x-z
+
+
+def synthetic_last(segments):
+    """Samples of one trial (S01 robot A RxnM, trial 1): each segment (t0, t1, n, start,
+    end) a straight ndl path at constant speed, human and robot alike (robot shifted by 1)."""
+    rows = []
+    for t0, t1, n, p0, p1 in segments:
+        for s in np.linspace(0, 1, n):
+            p = np.asarray(p0) + s * (np.asarray(p1) - np.asarray(p0))
+            row = {"subject": "S01", "section": "robot", "mapping": "A", "test": "RxnM",
+                   "part": 1, "trial": 1, "session_id": "s1", "t_s": t0 + s * (t1 - t0)}
+            row |= dict(zip(TJ.ndl_columns("human"), p, strict=True))
+            row |= dict(zip(TJ.ndl_columns("robot"), p + 1, strict=True))
+            rows.append(row)
+    return pd.DataFrame(rows).astype({"part": "Int64", "trial": "Int64"})
+
+
+def test_mean_paths_average_movements_in_their_own_time():
+    last = synthetic_last([(0.0, 0.4, 40, (0, 0, 0), (0, 1, 0)),  # toward TR, slow
+                           (1.0, 1.2, 9, (0, 0, 0), (0, 1, 0)),  # toward TR, fast
+                           (2.0, 2.3, 30, (0, 0, 0), (0, 0, 1)),  # toward TM
+                           (3.0, 3.001, 1, (0, 0, 0), (0, 0, 1))])  # one sample: skipped
+    moves = pd.DataFrame({"subject": "S01", "section": "robot", "mapping": "A",
+                          "test": "RxnM", "part": [1] * 4, "trial": [1] * 4,
+                          "session_id": "s1", "target": ["TR", "TR", "TM", "TM"],
+                          "start_s": [0.0, 1.0, 2.0, 3.0], "end_s": [0.4, 1.2, 2.3, 3.001]})
+    moves = moves.astype({"part": "Int64", "trial": "Int64"})
+    paths = TJ.mean_paths(last, moves, n_points=11)
+    tr = paths[paths["target"] == "TR"].sort_values("point")
+    assert len(tr) == 11 and (tr["n_moves"] == 2).all()
+    np.testing.assert_allclose(tr["human_ee_y_ndl"], np.linspace(0, 1, 11), atol=1e-12)
+    np.testing.assert_allclose(tr["robot_ee_y_ndl"], np.linspace(1, 2, 11), atol=1e-12)
+    tm = paths[paths["target"] == "TM"]
+    assert (tm["n_moves"] == 1).all() and tm["human_ee_z_ndl"].max() == pytest.approx(1.0)
+    assert TJ.mean_paths(last.iloc[:0], moves).empty
+
+
+def test_movements_run_from_hit_minus_time_to_the_hit():
+    hits = pd.DataFrame({"subject": "S01", "section": "robot", "mapping": "A", "test": "RxnM",
+                         "part": [1, 1, 1], "trial": [1, 1, 1], "session_id": "s1",
+                         "target": ["TR", "TM", "BL"], "valid": [True, True, False],
+                         "rt_ms": [250.0, np.nan, 300.0],
+                         "board_us": [2_000_000, 3_000_000, 4_000_000]})
+    mv = TJ.movements(hits, lambda sid, b: b / 1e6)
+    assert len(mv) == 1 and mv["target"].iloc[0] == "TR"
+    assert (mv["start_s"].iloc[0], mv["end_s"].iloc[0]) == pytest.approx((1.75, 2.0))
