@@ -182,22 +182,24 @@ def mean_paths(last: pd.DataFrame, moves: pd.DataFrame,
     moves = moves.merge(last[keys].drop_duplicates().astype(
         {"part": "Int64", "trial": "Int64"}), on=keys)
     u = np.linspace(0.0, 1.0, n_points)
+    by_trial = {key: g for key, g in moves.groupby(keys, sort=False)}
     paths: dict[tuple, list[np.ndarray]] = {}
     for key, g in last.groupby(keys, sort=False):
+        mine = by_trial.get(key)
+        if mine is None:
+            continue
         g = g.sort_values("t_s")
         t = g["t_s"].to_numpy(float)
         values = g[coords].to_numpy(float)
-        mine = moves
-        for k, v in zip(keys, key, strict=True):
-            mine = mine[mine[k] == v]
-        for _, mv in mine.iterrows():
-            inside = (t >= mv["start_s"]) & (t <= mv["end_s"])
-            if inside.sum() < 2:
+        starts, ends = mine["start_s"].to_numpy(float), mine["end_s"].to_numpy(float)
+        lo, hi = np.searchsorted(t, starts, "left"), np.searchsorted(t, ends, "right")
+        for target, a, b, t0, t1 in zip(mine["target"], lo, hi, starts, ends, strict=True):
+            if b - a < 2:
                 continue
-            tt = (t[inside] - mv["start_s"]) / (mv["end_s"] - mv["start_s"])
-            path = np.column_stack([np.interp(u, tt, values[inside, c])
+            tt = (t[a:b] - t0) / (t1 - t0)
+            path = np.column_stack([np.interp(u, tt, values[a:b, c])
                                     for c in range(len(coords))])
-            paths.setdefault((*key[:4], mv["target"]), []).append(path)
+            paths.setdefault((*key[:4], target), []).append(path)
     rows = []
     for key, group in paths.items():
         mean = np.stack(group).mean(axis=0)
