@@ -1,10 +1,12 @@
 """Analysis and export: the paper's tables, statistics and figures from the study database.
 
 Modules: ``load`` (the one DB read), ``tables`` (tidy tables), ``learning`` (learning
-curves, adaptation), ``stats`` (comparisons), ``trajectories`` (nondimensional
-paths), ``step_responses`` (Fig. 7), ``fig_offsets`` (Fig. 9), ``export`` + ``bids``
-(files), ``figures`` + ``report`` (the page),
-``bench`` (``batak bench export``). Everything except ``load``, ``export``, ``report``
+curves), ``adaptation`` (the adapted verdict), ``stats`` (paired comparisons across
+subjects, per-subject Welch tests), ``crossover`` (the 2x2 mixed model), ``accuracy`` (error
+rates), ``trajectories`` (nondimensional paths, mean paths), ``step_responses`` (Fig. 7),
+``fig_offsets`` (Fig. 9), ``export`` + ``bids`` (files), ``figures`` + ``report`` +
+``report_sections`` (the page), ``bench`` (``batak bench export``). Everything except
+``load``, ``export``, ``report``
 and ``bench`` is pure functions over DataFrames.
 """
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import pandas as pd
 
 import batak
-from batak.analysis import fig_offsets as FO
 from batak.analysis import accuracy as A
 from batak.analysis import crossover as C
+from batak.analysis import fig_offsets as FO
 from batak.analysis import figures as F
 from batak.analysis import report_sections as RS
 from batak.analysis import stats as S
