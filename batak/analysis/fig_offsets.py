@@ -193,7 +193,7 @@ def write_fig9(rig: Rig, subjects: pd.DataFrame | None, fig_dir: Path, table_dir
 
 
 def _section(human: ArmGeometry, heights: pd.DataFrame, offsets: pd.DataFrame) -> str:
-    from batak.analysis.report import md_table  # the page's one table format
+    from batak.analysis.report_sections import md_table  # the page's one table format
 
     arm_text = (f"mean subject arm: L1 {human.L1:.3f} m, upper arm {human.upper:.3f} m, "
                 f"forearm {human.forearm:.3f} m")

@@ -3,7 +3,8 @@
 Rounding follows what a number can carry, read from the column's name: times in ms to 0.1 ms
 (the board resolves 1 us, but a mean of a few noisy strikes is not better than that), p values
 to three decimals ("<0.001" below), test statistics and effect sizes to two, rates in percent
-to 0.1, degrees to 0.1, seconds to 1 ms, nondimensional lengths to three decimals.
+to 0.1, degrees to 0.1, seconds to 1 ms, nondimensional lengths and fractions of a step to
+three decimals.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ DIGITS = (  # (column-name test, decimals), the first match wins
     (lambda c: c.startswith("n_") or c in ("n", "trials"), 0),
     (lambda c: c.endswith(("_ms", "_pct", "_deg")) or c == "df", 1),
     (lambda c: c.endswith("_s"), 3),
-    (lambda c: c.endswith(("_ndl", "_cv", "_drift", "overshoot")), 3),
+    (lambda c: c.endswith(("_ndl", "_cv", "_drift", "overshoot", "steady_state_error")), 3),
     (lambda c: c.startswith("half"), 1),
     (lambda c: c in ("t", "w", "dz", "g_av", "ratio") or c.endswith("straightness"), 2),
 )

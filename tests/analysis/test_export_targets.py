@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from batak.analysis import figures as F
+from batak.analysis import step_responses as SR
 from batak.analysis.export import ExportError, export_bids
 from batak.analysis.report import write_report
 from batak.store import open_store
@@ -144,7 +144,7 @@ def test_report_is_moved_into_place_whole_or_not_at_all(db, tmp_path, monkeypatc
         def interrupted(*args, **kwargs):
             raise KeyboardInterrupt
 
-        monkeypatch.setattr(F, "step_responses", interrupted)
+        monkeypatch.setattr(SR, "draw", interrupted)
         with pytest.raises(KeyboardInterrupt):
             write_report(store, out)
         with pytest.raises(KeyboardInterrupt):
