@@ -3,8 +3,10 @@
 A thin adapter: it moves bytes between the port and the pure protocol, waits for
 answers, keeps the board's watchdog fed, and turns serial exceptions into
 ``BoardError``s. An unplugged cable is survived by reopening the port and shaking
-hands again; frames the board sent meanwhile are recovered from its ring buffer,
-and a reboot is detected from the boot counter.
+hands again; frames the board sent meanwhile are recovered from its ring buffer.
+A board that rebooted (however the protocol noticed it) is greeted again and given
+back its LEDs, arming and proximity distances; the command it lost is sent again,
+except an onset, whose time base went with the reboot. ``BoardReset`` says so.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from dataclasses import dataclass
 import serial
 
 from batak.board import messages as m
-from batak.board.host import COMMAND_TIMEOUT_S, FramesLost, HostProtocol, Received
+from batak.board.host import COMMAND_TIMEOUT_S, FramesLost, HostProtocol, Received, ResetSeen
 from batak.board.timesync import SyncEstimate, SyncSample, estimate
 from batak.clock import Clock, WallClock
 from batak.errors import BoardError, BoardNotFound, BoardTimeout, BoardVersionError
@@ -26,11 +28,18 @@ READ_SLICE_S = 0.25
 """Longest blocking read; shorter when a resend or a heartbeat falls due sooner."""
 
 
+RECOVER_TRIES = 5
+"""Handshakes tried after a reset before the client gives up (each with its own retries)."""
+
+
 @dataclass(frozen=True, slots=True)
 class BoardReset:
-    """The board rebooted (its boot counter changed); its clock restarted."""
+    """The board rebooted; its clock restarted (times go on from ``offset_us`` on the
+    session's axis) and its state was restored. ``detected_by``: see ``ResetSeen``."""
 
     boot_count: int
+    detected_by: str = "boot_count"
+    offset_us: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +78,9 @@ class BoardClient:
         self.reconnects = 0
         self.sync_samples: list[SyncSample] = []
         self._pong: m.Pong | None = None
+        self.recoveries = 0  # handshakes after a reset
+        self._reset_seen: str | None = None  # a reset noticed, not yet recovered from
+        self._greeting = False  # inside connect's own handshake
 
     @classmethod
     def for_url(cls, url: str, clock: Clock | None = None, **kw) -> BoardClient:
@@ -87,8 +99,11 @@ class BoardClient:
         """Open the port and shake hands; checks protocol and firmware versions."""
         if self.port is None:
             self._open()
-        resets = self.proto.resets
-        hello = self._ask(m.Hello(m.PROTOCOL_VERSION, self.watchdog_ms, self.heartbeat_ms))
+        self._greeting = True
+        try:
+            hello = self._ask(m.Hello(m.PROTOCOL_VERSION, self.watchdog_ms, self.heartbeat_ms))
+        finally:
+            self._greeting = False
         assert isinstance(hello, m.HelloReply)
         if hello.protocol != m.PROTOCOL_VERSION:
             raise BoardVersionError(
@@ -98,9 +113,28 @@ class BoardClient:
             raise BoardVersionError(
                 f"board firmware {'.'.join(map(str, fw))} is too old: batak needs "
                 f">= {'.'.join(map(str, MIN_FIRMWARE))}")
-        if self.proto.resets != resets:
-            self._events.append(BoardReset(hello.boot_count))
+        if self._reset_seen is not None:
+            how, self._reset_seen = self._reset_seen, None
+            self._restore()
+            self._events.append(BoardReset(hello.boot_count, how, self.proto.unwrap.offset))
         return hello
+
+    def _recover(self) -> None:
+        """Greet a board that rebooted and give it back its state (``connect`` restores)."""
+        last: Exception | None = None
+        for _ in range(RECOVER_TRIES):
+            self.recoveries += 1
+            try:
+                self.connect()
+                return
+            except BoardTimeout as exc:  # it rebooted again, or is still booting
+                last = exc
+        raise BoardTimeout(f"board reset and did not come back after {RECOVER_TRIES} "
+                           f"handshakes: {last}")
+
+    def _restore(self) -> None:
+        for cmd in self.proto.settings.commands():
+            self.command(cmd)
 
     def _open(self) -> None:
         try:
@@ -145,8 +179,9 @@ class BoardClient:
             return
         self._last_sent = self.clock.now()
 
-    def _pump(self, timeout: float) -> None:
-        """Read for up to ``timeout`` seconds (returns early when bytes arrive)."""
+    def _pump(self, timeout: float) -> bool:
+        """Read for up to ``timeout`` seconds (returns early when bytes arrive); True when
+        a board reset was seen (and, unless saying HELLO, recovered from)."""
         now = self.clock.now()
         due = [now + timeout, now + READ_SLICE_S]
         if self.watchdog_ms:
@@ -161,12 +196,16 @@ class BoardClient:
                 data += self.port.read(self.port.in_waiting)
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
             self._reconnect(f"read failed: {exc}")
-            return
+            return False
         now = self.clock.now()
+        reset = False
         if data:
             got, reply = self.proto.receive(data, now)
             for ev in got:
-                if isinstance(ev, Received) and isinstance(ev.msg, m.Pong):
+                if isinstance(ev, ResetSeen):
+                    self._reset_seen = self._reset_seen or ev.how
+                    reset = True
+                elif isinstance(ev, Received) and isinstance(ev.msg, m.Pong):
                     self._pong = ev.msg
                     self.sync_samples.append(SyncSample(self._ping_sent, now, ev.board_us))
                 elif isinstance(ev, Received) and isinstance(ev.msg, m.Heartbeat):
@@ -174,24 +213,40 @@ class BoardClient:
                 else:
                     self._events.append(ev)
             self._write(reply)
+        if reset and not self._greeting:
+            self._recover()
+            return True
         self._write(self.proto.poll(now))
         if self.watchdog_ms and now >= self._last_sent + self.watchdog_ms / 3000:
             self._write(self.proto.send(m.HostHeartbeat(), now))
+        return reset
 
-    def _ask(self, msg: m.Message) -> m.Message:
-        self._write(self.proto.send(msg, self.clock.now()))
+    def _answer(self, msg: m.Message) -> m.Message | None:
+        return self.proto.command_answer() if isinstance(msg, m.COMMANDS) \
+            else self.proto.query_answer()
+
+    def _ask(self, msg: m.Message) -> m.Message | None:
+        """Send and wait for the answer. Across a board reset the question is asked again
+        once the board is restored; an onset is not (``None``): its time base is gone."""
         while True:
-            ans = self.proto.query_answer() if not isinstance(msg, m.COMMANDS) \
-                else self.proto.command_answer()
-            if ans is not None:
-                return ans
-            self._pump(COMMAND_TIMEOUT_S)
+            recoveries = self.recoveries
+            self._write(self.proto.send(msg, self.clock.now()))
+            while True:
+                ans = self._answer(msg)
+                if ans is not None:
+                    return ans
+                reset = self._pump(COMMAND_TIMEOUT_S)
+                if self.recoveries != recoveries or (reset and self._answer(msg) is None):
+                    break  # restored (or, saying HELLO, the board rebooted meanwhile)
+            if isinstance(msg, m.ScheduleOnset):
+                return None
 
     # ------------------------------------------------------------------ API
     def command(self, msg: m.Message) -> None:
         """Send one command and wait for its ACK; ``BoardNack`` if it is refused."""
-        self._ask(msg)
-        self.proto.check_command()
+        ans = self._ask(msg)
+        if ans is not None:
+            self.proto.check_command(ans)
 
     def status(self) -> m.Status:
         ans = self._ask(m.StatusRequest())

@@ -18,6 +18,8 @@ from batak.board.codec import FrameDecoder, encode
 RING_SIZE = 64
 DEBOUNCE_US = 20_000
 STUCK_US = 5_000_000
+DEFAULT_HEARTBEAT_US = 100_000
+"""Heartbeat period from boot until a HELLO sets another (PROTOCOL.md section 4)."""
 U32 = 0xFFFFFFFF
 
 
@@ -43,7 +45,8 @@ class _Target:
 class BoardCore:
     """The protocol state of one board; times are board microseconds (unbounded ints)."""
 
-    def __init__(self, firmware: Firmware = Firmware(), boot_count: int = 1) -> None:
+    def __init__(self, firmware: Firmware = Firmware(), boot_count: int = 1,
+                 boot_us: int = 0) -> None:
         self.firmware = firmware
         self.boot_count = boot_count
         self._decoder = FrameDecoder()
@@ -57,9 +60,9 @@ class BoardCore:
         self.last_hit_us = 0
         self.ready = False
         self.watchdog_us = 0
-        self.heartbeat_us = 0
+        self.heartbeat_us = DEFAULT_HEARTBEAT_US
         self.last_host_us = 0
-        self.next_heartbeat_us = 0
+        self.next_heartbeat_us = boot_us + DEFAULT_HEARTBEAT_US
         self.watchdog_tripped = False  # since the last HELLO
         self._awaiting_host = False  # tripped and no host frame since
         self.last_cmd: tuple[int, m.Message] | None = None  # (seq, answer) of last command
@@ -220,9 +223,9 @@ class BoardCore:
     def next_deadline(self) -> int | None:
         """The next board time at which ``step`` has something to do."""
         best = self.pending[1] if self.pending else None  # the earliest of these (hot path)
+        if self.heartbeat_us and (best is None or self.next_heartbeat_us < best):
+            best = self.next_heartbeat_us
         if self.ready:
-            if self.heartbeat_us and (best is None or self.next_heartbeat_us < best):
-                best = self.next_heartbeat_us
             if self.watchdog_us and not self._awaiting_host:
                 due = self.last_host_us + self.watchdog_us
                 if best is None or due < best:
@@ -273,7 +276,7 @@ class BoardCore:
             if t.in_hit and not t.closed and t.open_since + DEBOUNCE_US == due:
                 t.in_hit = False
                 return
-        if self.ready and self.heartbeat_us and self.next_heartbeat_us == due:
+        if self.heartbeat_us and self.next_heartbeat_us == due:
             self._send(m.Heartbeat(due & U32))
             self.next_heartbeat_us = due + self.heartbeat_us
             return

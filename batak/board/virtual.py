@@ -148,13 +148,19 @@ class VirtualBoard:
     def press(self, target: int, at_board_us: int, hold_us: int = 80_000,
               source: int = m.Source.BUTTON) -> None:
         """Close a switch at a board time and open it ``hold_us`` later."""
-        self.at(self.host_t(at_board_us), lambda: self._edge(target, source, True, at_board_us))
-        end = at_board_us + hold_us
-        self.at(self.host_t(end), lambda: self._edge(target, source, False, end))
+        self.hold(target, source, True, at_board_us)
+        self.hold(target, source, False, at_board_us + hold_us)
 
     def hold(self, target: int, source: int, closed: bool, at_board_us: int) -> None:
-        """One switch edge at a board time (a stuck switch is a close with no open)."""
-        self.at(self.host_t(at_board_us), lambda: self._edge(target, source, closed, at_board_us))
+        """One switch edge at a board time (a stuck switch is a close with no open). An
+        edge planned before a reset happens at its host time, on the new boot's clock."""
+        host_t, boot = self.host_t(at_board_us), self.core
+
+        def edge() -> None:
+            at = at_board_us if self.core is boot else self.board_us(host_t)
+            self._edge(target, source, closed, at)
+
+        self.at(host_t, edge)
 
     def effector(self, position, host_t: float) -> None:
         """The end-effector is at ``position`` at ``host_t``: proximity edges follow."""
@@ -176,9 +182,9 @@ class VirtualBoard:
         t = self.clock.now() if host_t is None else host_t
 
         def boot() -> None:
-            self.core = self._boot(self.core.boot_count + 1)
             self._boot_host_t = t
             self._start_us = 0
+            self.core = self._boot(self.core.boot_count + 1)
             self._inside = [False] * self.world.firmware.n_targets
             self._notify(t)
 
@@ -188,7 +194,7 @@ class VirtualBoard:
         return tuple(t.proximity_mm for t in self.core.targets)
 
     def _boot(self, boot_count: int) -> BoardCore:
-        core = BoardCore(self.world.firmware, boot_count)
+        core = BoardCore(self.world.firmware, boot_count, self._start_us)
         core.trace = self._trace
         return core
 

@@ -36,6 +36,16 @@ class Fault:
 
 
 @dataclass(frozen=True, slots=True)
+class BoardReset:
+    """The board rebooted and the client restored it (LEDs, arming, proximity distances);
+    ``detected_by`` says how the reset showed, ``offset_us`` where its new clock starts."""
+
+    boot_count: int
+    detected_by: str
+    offset_us: int
+
+
+@dataclass(frozen=True, slots=True)
 class Effector:
     """The striking end-effector (fist or robot) at ``host_t``, metres in the shoulder frame."""
 
@@ -57,7 +67,7 @@ class Operator:
     code: str | None = None
 
 
-Input = Onset | Hit | Fault | Effector | Tick | Operator
+Input = Onset | Hit | Fault | BoardReset | Effector | Tick | Operator
 
 # ----------------------------------------------------------------------- outputs
 

@@ -190,6 +190,8 @@ class SessionEngine:
             return self._on_hit(inp)
         if isinstance(inp, ev.Fault):
             return self._on_fault(inp)
+        if isinstance(inp, ev.BoardReset):
+            return self._on_reset(inp)
         raise EngineError(f"unknown engine input {inp!r}")
 
     # ------------------------------------------------------- operator inputs
@@ -383,11 +385,26 @@ class SessionEngine:
     def _on_fault(self, fault: ev.Fault) -> list[ev.Action]:
         out: list[ev.Action] = [ev.RecordEvent("board_fault", {
             "code": fault.code, "target": fault.target, "board_us": fault.board_us})]
-        if fault.code in TIMEBASE_LOST and self.phase in _ACTIVE - {Phase.REST}:
-            # Times before and after cannot be compared: the trial cannot be completed.
-            out += [*self._interrupt(fault.code), ev.Board(m.Arm(ALL_TARGETS))]
-            self.phase = Phase.REST
-            self.rest_until = self.now + self.timing.inter_trial_s
+        if fault.code in TIMEBASE_LOST:
+            out += self._timebase_lost(fault.code)
+        return out
+
+    def _on_reset(self, reset: ev.BoardReset) -> list[ev.Action]:
+        """A board reboot: recorded; a trial in progress ends incomplete, the next follows.
+        Elsewhere (instructions, calibration, switch, rest, pause) the session goes on
+        where it was: the client has given the board back its LEDs and arming."""
+        out: list[ev.Action] = [ev.RecordEvent("board_reset", {
+            "boot_count": reset.boot_count, "detected_by": reset.detected_by,
+            "offset_us": reset.offset_us, "phase": self.phase.value})]
+        return out + self._timebase_lost("board_reset")
+
+    def _timebase_lost(self, reason: str) -> list[ev.Action]:
+        if self.phase not in _ACTIVE - {Phase.REST}:
+            return []
+        # Times before and after cannot be compared: the trial cannot be completed.
+        out = [*self._interrupt(reason), ev.Board(m.Arm(ALL_TARGETS))]
+        self.phase = Phase.REST
+        self.rest_until = self.now + self.timing.inter_trial_s
         return out
 
     def _on_position(self) -> list[ev.Action]:

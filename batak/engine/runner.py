@@ -86,7 +86,7 @@ def board_inputs(events) -> list[ev.Input]:
         elif isinstance(e, FramesLost):
             out.append(ev.Fault("frames_lost", None, None))
         elif isinstance(e, BoardReset):
-            out.append(ev.Fault("board_reset", None, None))
+            out.append(ev.BoardReset(e.boot_count, e.detected_by, e.offset_us))
         elif isinstance(e, LinkDown):
             out.append(ev.Fault("link_down", None, None))
     return out

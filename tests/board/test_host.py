@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from batak.board import messages as m
 from batak.board.codec import FrameDecoder, encode
-from batak.board.host import FramesLost, HostProtocol, Received, Unwrapper
+from batak.board.host import FramesLost, HostProtocol, Received, ResetSeen, Unwrapper
 
 
 def connected(seq=10) -> HostProtocol:
@@ -79,4 +79,52 @@ def test_reset_is_detected_from_the_boot_count():
     p = connected()
     p.send(m.Hello(), 5.0)
     got, _ = p.receive(encode(1, m.HelloReply(1, 1, 0, 0, 1, 6, 10**6, 2, 50)), 5.0)
-    assert p.resets == 1 and got[0].board_us == 50
+    assert p.resets == 1 and got[0] == ResetSeen("boot_count")
+    # the new boot's times go on from where the old ones were (1000 us at host 0 s)
+    assert got[1].board_us == 1000 + 5_000_000 and p.unwrap.offset == 5_001_000 - 50
+
+
+def test_reset_is_detected_from_an_unasked_hello_reply():
+    p = connected()
+    got, _ = p.receive(encode(1, m.HelloReply(1, 1, 0, 0, 1, 6, 10**6, 2, 50)), 1.0)
+    assert got[0] == ResetSeen("boot_count") and p.resets == 1
+
+
+def test_reset_is_detected_from_not_ready_and_the_command_is_dropped():
+    """The rebooted board NACKs the command with its new seq 1: once a 'duplicate'
+    (an old seq) that the host dropped until it gave up; now a reset."""
+    p = connected(seq=153)
+    wire = p.send(m.Arm(0x3F), 1.0)
+    host_seq = FrameDecoder().feed(wire)[0].seq
+    got, _ = p.receive(encode(1, m.Nack(host_seq, m.NackCode.NOT_READY)), 1.01)
+    assert got == [ResetSeen("not_ready")] and p.resets == 1
+    assert not p.command_pending and p.poll(5.0) == b""  # not resent to a board not greeted
+    got, _ = p.receive(encode(2, m.Hit(0, 1, 7000)), 1.02)
+    assert got == []  # nothing counts until the next handshake
+
+
+def test_reset_is_detected_from_a_heartbeat_whose_seq_went_back():
+    p = connected(seq=30)
+    assert p.receive(encode(30, m.Heartbeat(2000)), 0.1)[0][0].board_us == 2000
+    got, _ = p.receive(encode(0, m.Heartbeat(100_000)), 0.2)
+    assert got == [ResetSeen("sequence")]
+
+
+def test_a_frame_older_than_the_ring_is_a_reset_a_resent_one_is_not():
+    p = connected(seq=200)
+    p.receive(encode(201, m.Hit(0, 1, 2000)), 0.1)
+    assert p.receive(encode(201, m.Hit(0, 1, 2000)), 0.2)[0] == []  # a duplicate
+    assert p.stats.duplicates == 1
+    assert p.receive(encode(3, m.Hit(1, 1, 5000)), 0.3)[0] == [ResetSeen("sequence")]
+
+
+def test_settings_follow_the_acks_and_a_watchdog_trip():
+    p = connected()
+    for k, cmd in enumerate((m.SetProximity(2, 40), m.Arm(0x3F), m.SetLeds(4),
+                             m.SetProximity(2, 60), m.SetLeds(1))):
+        wire = p.send(cmd, 1.0)
+        if k < 4:  # the last one is never acknowledged
+            p.receive(encode(11 + k, m.Ack(FrameDecoder().feed(wire)[0].seq)), 1.0)
+    assert p.settings.commands() == [m.SetProximity(2, 60), m.Arm(0x3F), m.SetLeds(4)]
+    p.receive(encode(15, m.Fault(m.FaultCode.WATCHDOG, m.NO_TARGET, 9000)), 2.0)
+    assert p.settings.commands() == [m.SetProximity(2, 60), m.Arm(0), m.SetLeds(0)]
