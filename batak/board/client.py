@@ -24,6 +24,8 @@ from batak.clock import Clock, WallClock
 from batak.errors import BoardError, BoardNotFound, BoardTimeout, BoardVersionError
 
 MIN_FIRMWARE = (1, 0, 0)
+SYNC_BUDGET_S = 5.0
+"""How much longer than its pings' spacing a clock sync may keep pinging for lost ones."""
 READ_SLICE_S = 0.25
 """Longest blocking read; shorter when a resend or a heartbeat falls due sooner."""
 
@@ -78,6 +80,8 @@ class BoardClient:
         self.reconnects = 0
         self.sync_samples: list[SyncSample] = []
         self._pong: m.Pong | None = None
+        self._ping_token = 0
+        self._ping_sent = 0.0
         self.recoveries = 0  # handshakes after a reset
         self._reset_seen: str | None = None  # a reset noticed, not yet recovered from
         self._greeting = False  # inside connect's own handshake
@@ -206,6 +210,8 @@ class BoardClient:
                     self._reset_seen = self._reset_seen or ev.how
                     reset = True
                 elif isinstance(ev, Received) and isinstance(ev.msg, m.Pong):
+                    if ev.msg.token != self._ping_token or self._pong is not None:
+                        continue  # late: the answer to a ping given up on
                     self._pong = ev.msg
                     self.sync_samples.append(SyncSample(self._ping_sent, now, ev.board_us))
                 elif isinstance(ev, Received) and isinstance(ev.msg, m.Heartbeat):
@@ -269,21 +275,32 @@ class BoardClient:
         self._pong = None
         n = len(self.sync_samples)
         self._ping_sent = self.clock.now()
-        token = n & 0xFFFFFFFF
-        self._write(self.proto.send(m.Ping(token), self._ping_sent))
+        self._ping_token = (self._ping_token + 1) & 0xFFFFFFFF
+        self._write(self.proto.send(m.Ping(self._ping_token), self._ping_sent))
         deadline = self._ping_sent + timeout
         while self._pong is None and self.clock.now() < deadline:
             self._pump(deadline - self.clock.now())
         return self.sync_samples[-1] if len(self.sync_samples) > n else None
 
-    def sync(self, n: int = 20, spacing_s: float = 0.01) -> SyncEstimate:
-        """Ping ``n`` times and fit board time against host time."""
-        for _ in range(n):
-            self.ping()
-            self.clock.sleep_until(self.clock.now() + spacing_s)
-        if len(self.sync_samples) < 2:
-            raise BoardTimeout("clock sync failed: fewer than 2 pongs came back")
-        return estimate(self.sync_samples[-n:])
+    def sync(self, n: int = 20, spacing_s: float = 0.01, budget_s: float | None = None,
+             ping_timeout_s: float = 0.25) -> SyncEstimate:
+        """Fit board time against host time from ``n`` round trips: pings go on (a lost
+        one is pinged again) until ``n`` pongs are back or ``budget_s`` (by default
+        SYNC_BUDGET_S more than the n pings' spacing) has passed; fewer than 2 by then
+        is a ``BoardTimeout``. A fixed count of pings failed at start-up under heavy loss
+        (1 start in 21 at 15 % loss each way)."""
+        if budget_s is None:
+            budget_s = SYNC_BUDGET_S + n * spacing_s
+        start = len(self.sync_samples)
+        deadline = self.clock.now() + budget_s
+        while len(self.sync_samples) - start < n and self.clock.now() < deadline:
+            self.ping(min(ping_timeout_s, max(0.0, deadline - self.clock.now())))
+            self.clock.sleep_until(min(self.clock.now() + spacing_s, deadline))
+        got = self.sync_samples[start:]
+        if len(got) < 2:
+            raise BoardTimeout(f"clock sync failed: {len(got)} of {n} pongs came back "
+                               f"within {budget_s:g} s")
+        return estimate(got)
 
     def __enter__(self) -> BoardClient:
         self.connect()

@@ -142,14 +142,20 @@ class BoardCore:
                                 1_000_000, self.boot_count & 0xFFFF, now_us & U32))
 
     def _resend(self, seq: int, msg: m.Resend) -> None:
-        wanted = [(msg.first_seq + i) & 0xFFFF for i in range(msg.count)]
-        if not 1 <= msg.count <= RING_SIZE or wanted[0] not in self._ring:
-            self._send(m.Nack(seq, m.NackCode.GONE if msg.count else m.NackCode.BAD_ARG))
+        """The requested frames still held, byte for byte, then one NACK(GONE) if any
+        was not (PROTOCOL.md section 3)."""
+        if not 1 <= msg.count <= RING_SIZE:
+            self._send(m.Nack(seq, m.NackCode.BAD_ARG))
             return
-        for s in wanted:
-            wire = self._ring.get(s)
-            if wire is not None:
+        gone = False
+        for i in range(msg.count):
+            wire = self._ring.get((msg.first_seq + i) & 0xFFFF)
+            if wire is None:
+                gone = True
+            else:
                 self._out += wire
+        if gone:
+            self._send(m.Nack(seq, m.NackCode.GONE))
 
     def _command(self, seq: int, msg: m.Message, now_us: int) -> m.Message:
         n = self.firmware.n_targets

@@ -73,7 +73,8 @@ void board_init(board_t *b, const board_hal_t *hal, uint32_t board_id, uint16_t 
     b->hal = *hal;
     b->board_id = board_id;
     b->boot_count = boot_count;
-    b->heartbeat_ms = DEFAULT_HEARTBEAT_MS;
+    b->heartbeat_ms = DEFAULT_HEARTBEAT_MS;  /* from boot: a reset shows as a seq going back */
+    b->next_heartbeat_us = DEFAULT_HEARTBEAT_MS * 1000UL;
     b->pending_target = NO_TARGET;
     for (uint8_t i = 0; i < N_TARGETS; i++)
         b->t[i].proximity_mm = DEFAULT_PROXIMITY_MM;
@@ -98,25 +99,29 @@ static void pump_resend(board_t *b)
             uint8_t len = frame_encode(b->ring[slot], b->ring_len[slot], wire, sizeof wire);
             if (!b->hal.tx(b->hal.ctx, wire, len))
                 return;  /* no room now: continue from here at the next poll */
+        } else {
+            b->resend_gone = 1;
         }
         b->resend_next++;
         b->resend_left--;
+    }
+    if (b->resend_gone) {  /* after the frames still held, one NACK for those gone */
+        b->resend_gone = 0;
+        send_ack(b, b->resend_host_seq, NACK_GONE);
     }
 }
 
 static void do_resend(board_t *b, uint16_t host_seq, uint16_t first, uint8_t count)
 {
-    if (count == 0) {
+    if (count == 0 || count > RING_SIZE) {
         send_ack(b, host_seq, NACK_BAD_ARG);
-        return;
-    }
-    if (count > RING_SIZE || !in_ring(b, first)) {
-        send_ack(b, host_seq, NACK_GONE);
         return;
     }
     /* Byte for byte as before: the stored body re-encodes to the same wire bytes. */
     b->resend_next = first;
     b->resend_left = count;
+    b->resend_gone = 0;
+    b->resend_host_seq = host_seq;
     pump_resend(b);
 }
 
@@ -409,10 +414,10 @@ void board_poll(board_t *b, uint32_t now)
             s->in_hit = 0;
         }
     }
-    if (b->ready && b->heartbeat_ms && ELAPSED(now, b->next_heartbeat_us) >= 0) {
+    if (b->heartbeat_ms && ELAPSED(now, b->next_heartbeat_us) >= 0) {  /* from boot on */
         uint8_t p[4];
         uint32_t period = (uint32_t)b->heartbeat_ms * 1000UL;
-        put32(p, b->next_heartbeat_us);
+        put32(p, now);  /* the board time it is sent, not the time it was due */
         send(b, T_HEARTBEAT, p, 4);
         b->next_heartbeat_us += period;
         if (ELAPSED(now, b->next_heartbeat_us) >= 0)

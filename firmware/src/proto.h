@@ -70,6 +70,8 @@ typedef struct {
     /* a resend in progress, paced by the room in the transmit buffer */
     uint16_t resend_next;
     uint8_t resend_left;
+    uint8_t resend_gone;        /* a requested frame was not in the ring: NACK(GONE) at the end */
+    uint16_t resend_host_seq;
     /* host state */
     uint8_t ready;
     uint16_t watchdog_ms, heartbeat_ms;

@@ -161,10 +161,12 @@ static void test_hello_reply(void)
     reset_board(7);
     hello(1, 1000, 100, 123456);
     take();
-    CHECK_EQ(n_frames, 1);
-    CHECK_EQ(frames[0].body[0], T_HELLO_REPLY);
-    CHECK_EQ(fseq(0), 1);
-    const uint8_t *p = frames[0].body + 3;
+    CHECK_EQ(n_frames, 2);  /* the boot heartbeat at 100 ms (seq 0), then the reply (seq 1) */
+    CHECK_EQ(frames[0].body[0], T_HEARTBEAT);
+    CHECK_EQ(fseq(0), 0);
+    CHECK_EQ(frames[1].body[0], T_HELLO_REPLY);
+    CHECK_EQ(fseq(1), 1);
+    const uint8_t *p = frames[1].body + 3;
     CHECK_EQ(p[0], 1);
     CHECK_EQ(u32(p + 4), 42);
     CHECK_EQ(p[8], 6);
@@ -250,7 +252,10 @@ static void test_hits_debounce_and_stuck(void)
             if (hits == 2) { CHECK_EQ(frames[i].body[4], SRC_PROXIMITY); CHECK_EQ(u32(frames[i].body + 5), 43001); }
         }
     CHECK_EQ(hits, 2);
-    /* proximity held 5 s: stuck, suppressed, released */
+    /* proximity held 5 s: stuck (at 5 s exactly, not before), suppressed, released */
+    board_poll(&B, 43001 + 5000000 - 1);
+    take();
+    CHECK_EQ(n_frames, 0);
     board_poll(&B, 43001 + 5000000);
     board_switch(&B, 0, SRC_PROXIMITY, 0, 43001 + 6000000);
     take();
@@ -278,7 +283,7 @@ static void test_watchdog_and_heartbeat(void)
     CHECK_EQ(frames[1].body[0], T_FAULT);
     CHECK_EQ(frames[1].body[3], FAULT_WATCHDOG);
     CHECK_EQ(u32(frames[1].body + 5), 200000);
-    CHECK_EQ(u32(frames[2].body + 3), 200000);
+    CHECK_EQ(u32(frames[2].body + 3), 250000);  /* stamped when sent, not when due */
     CHECK_EQ(fake_leds, 0);
     CHECK_EQ(fake_armed_target, -1);
     CHECK_EQ(B.armed, 0);
@@ -322,6 +327,77 @@ static void test_resend_and_gone(void)
     CHECK_EQ(n_frames, 1);
     CHECK_EQ(fseq(0), lost);
     CHECK_EQ(frames[0].body[0], T_ACK);
+}
+
+/* PROTOCOL.md section 3: per frame, then one NACK(GONE); count outside 1..64 is BAD_ARG. */
+static void test_resend_partly_gone_and_bad_counts(void)
+{
+    reset_board(1);
+    hello(1, 0, 0, 0);
+    for (int i = 0; i < 70; i++)
+        cmd1(T_ARM, (uint16_t)(2 + i), 0, 0);  /* board seqs 2..71; the ring holds 8..71 */
+    take();
+    uint8_t rs[] = {T_RESEND, 100, 0, 4, 0, 8};  /* seqs 4..11: 4..7 gone, 8..11 held */
+    host_send(rs, sizeof rs, 0);
+    take();
+    CHECK_EQ(n_frames, 5);
+    CHECK_EQ(fseq(0), 8);
+    CHECK_EQ(fseq(3), 11);
+    CHECK_EQ(frames[4].body[0], T_NACK);
+    CHECK_EQ(frames[4].body[3] | frames[4].body[4] << 8, 100);
+    CHECK_EQ(frames[4].body[5], NACK_GONE);
+    uint8_t zero[] = {T_RESEND, 101, 0, 10, 0, 0};
+    uint8_t many[] = {T_RESEND, 102, 0, 10, 0, 65};
+    host_send(zero, sizeof zero, 0);
+    host_send(many, sizeof many, 0);
+    take();
+    CHECK_EQ(n_frames, 2);
+    CHECK_EQ(frames[0].body[5], NACK_BAD_ARG);
+    CHECK_EQ(frames[1].body[5], NACK_BAD_ARG);
+}
+
+/* Heartbeats from boot at the default period, before any HELLO. */
+static void test_heartbeat_before_hello(void)
+{
+    reset_board(1);
+    board_poll(&B, 99999);
+    take();
+    CHECK_EQ(n_frames, 0);
+    board_poll(&B, 100003);
+    take();
+    CHECK_EQ(n_frames, 1);
+    CHECK_EQ(frames[0].body[0], T_HEARTBEAT);
+    CHECK_EQ(fseq(0), 0);  /* no sequenced frame yet: the first one will be seq 1 */
+    CHECK_EQ(u32(frames[0].body + 3), 100003);
+}
+
+/* A board type sent to the board: NACK(BAD_TYPE), a valid frame (rx_frames, not
+ * rx_errors) that feeds the watchdog; mask bits 6-7 are BAD_TARGET for ARM too. */
+static void test_board_type_frame_and_mask_bits(void)
+{
+    reset_board(1);
+    hello(1, 200, 0, 0);
+    take();
+    uint16_t frames0 = B.rx_frames, errors0 = B.rx_errors;
+    uint8_t boardtype[] = {T_HEARTBEAT, 2, 0, 1, 2, 3, 4};
+    host_send(boardtype, sizeof boardtype, 150000);
+    CHECK_EQ(B.rx_frames, frames0 + 1);
+    CHECK_EQ(B.rx_errors, errors0);
+    board_poll(&B, 349999);
+    take();
+    CHECK_EQ(n_frames, 1);
+    CHECK_EQ(frames[0].body[5], NACK_BAD_TYPE);
+    board_poll(&B, 350000);
+    take();
+    CHECK_EQ(n_frames, 1);
+    CHECK_EQ(frames[0].body[3], FAULT_WATCHDOG);
+    hello(3, 0, 0, 360000);
+    cmd1(T_ARM, 4, 0x80, 360000);
+    take();
+    CHECK_EQ(n_frames, 3);  /* HOST_RETURNED, HELLO_REPLY, the NACK */
+    CHECK_EQ(frames[2].body[0], T_NACK);
+    CHECK_EQ(frames[2].body[5], NACK_BAD_TARGET);
+    CHECK_EQ(B.armed, 0);
 }
 
 static void test_malformed_counted(void)
@@ -369,5 +445,8 @@ int main(void)
     RUN(test_watchdog_and_heartbeat);
     RUN(test_resend_and_gone);
     RUN(test_malformed_counted);
+    RUN(test_resend_partly_gone_and_bad_counts);
+    RUN(test_heartbeat_before_hello);
+    RUN(test_board_type_frame_and_mask_bits);
     return TT_DONE();
 }

@@ -9,7 +9,7 @@ from batak.board.client import BoardClient, BoardReset, LinkDown
 from batak.board.host import Received
 from batak.board.virtual import BoardWorld, LinkModel, VirtualBoard, VirtualPort
 from batak.clock import VirtualClock
-from batak.errors import BoardNack, BoardVersionError
+from batak.errors import BoardNack, BoardTimeout, BoardVersionError
 
 IMPAIRED = LinkModel(latency_s=0.001, jitter_s=0.009, corrupt=0.005, drop=0.005)
 
@@ -144,3 +144,19 @@ def test_clock_sync_estimates_drift():
     assert est.residual_us < 100
     t = clock.now()
     assert abs(est.board_from_host(t) - board.board_us(t)) < 200
+
+
+def test_clock_sync_under_heavy_loss_keeps_pinging_within_its_budget():
+    """At start-up under 30 % loss each way a fixed count of pings brought back about
+    half as many pongs (and under 15 % once fewer than 2): now every round trip asked
+    for comes back, and a dead link fails within the budget, saying how many did."""
+    lossy = LinkModel(latency_s=0.001, jitter_s=0.02, drop=0.3)
+    clock, board, client = rig(down=lossy, up=lossy, seed=21)
+    est = client.sync(n=10, spacing_s=0.02)
+    assert est.n_samples == 10
+    assert abs(est.board_from_host(clock.now()) - board.board_us(clock.now())) < 25_000
+    board._down.model = LinkModel(drop=1.0)  # the link goes dead: nothing comes back
+    start = clock.now()
+    with pytest.raises(BoardTimeout, match="0 of 10 pongs came back within 2 s"):
+        client.sync(n=10, spacing_s=0.02, budget_s=2.0)
+    assert 2.0 <= clock.now() - start < 2.5
