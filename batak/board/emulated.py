@@ -325,6 +325,7 @@ class ScriptedPresser:
         self.hold = hold_cycles
         self.source = source
         self._armed = [0] * 6
+        self._resets = 0
         board.before_run.append(self._arm)
 
     def _arm(self) -> None:
@@ -333,6 +334,10 @@ class ScriptedPresser:
             for e in self.board.input_edges:
                 if e.value == 0 and e.source == self.source:
                     released[e.target] += 1
+            resets = len(self.board.resets)
+        if resets != self._resets:  # a reset drops the harness's planned presses
+            self._resets = resets
+            self._armed = released
         for t in range(6):
             if self._armed[t] <= released[t]:
                 self.board.press(t, self.source, after_led_cycles=self.delay)

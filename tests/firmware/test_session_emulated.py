@@ -129,3 +129,46 @@ def test_hits_and_onsets_at_timer5_overflows():
             assert abs((led - c0) / CYCLES_PER_US - at_us) <= 1.0
             client.command(m.SetLeds(0))
         client.close()
+
+
+def test_a_reset_mid_section_on_the_emulated_firmware(tmp_path):
+    """The firmware reset (external reset: RAM lost, boot counter kept in EEPROM) while a
+    reaction stimulus is lit: the host sees it, greets the board again and restores it;
+    that trial ends incomplete, the section completes with the protocol's counts, and
+    every reaction time is still the injected one to within 1 us."""
+    from batak.engine import events as ev
+
+    store = open_store(str(tmp_path / "study.sqlite"), create=True)
+    protocol = load_protocol("short")
+    create_study(store, protocol, seed=5, n_slots=1)
+    store.add_subject("S01", 0.06, 0.27, 0.33)
+    with EmulatedBoard(step=True) as board:
+        clock = EmulatedClock(board)
+        ScriptedPresser(board, DELAY_US * CYCLES_PER_US)
+        client = BoardClient(lambda: EmulatedPort(board, clock), clock)
+        first = client.connect().boot_count
+        sid, engine = open_or_resume(store, "S01", "human", "tester", "simavr", 0.6,
+                                     track_home=False)
+        onsets = []
+
+        def on_action(a) -> None:
+            if isinstance(a, ev.RecordStimulus) and a.onset_board_us is not None:
+                onsets.append(a)
+                if len(onsets) == 6:  # the second stimulus of the second RxnS trial
+                    board.reset()
+
+        status = SessionRunner(engine, client, store, sid, ScriptedOperator(),
+                               on_action=on_action).run()
+        client.close()
+    assert status == "complete" and client.hello.boot_count == first + 1
+    events = store.events(sid)
+    assert (events["kind"] == "board_reset").sum() == 1
+    trials = store.trials()
+    broken = trials[~trials["complete"].astype(bool)]
+    assert broken["reason"].tolist() == ["board_reset"] and broken["test"].tolist() == ["RxnS"]
+    done = trials[trials["complete"].astype(bool)]
+    assert done.groupby("test").size().to_dict() == {"Seq": 3, "RxnS": 2, "RxnM": 2}
+    hits = store.hits()
+    rxn = hits[hits["stimulus_id"].notna() & hits["rt_us"].notna()]
+    assert np.abs(rxn["rt_us"].astype(float).to_numpy() - DELAY_US).max() <= 1.0
+    assert np.all(np.diff(hits["board_us"].dropna().astype(float).to_numpy()) > 0)
