@@ -63,6 +63,18 @@ def cache_dir() -> str | None:
 _CACHE_DIR = cache_dir()
 
 
+def cache_is_cold(module: str = "sim/kernels.py") -> bool:
+    """Whether ``module``'s compiled functions are not in the cache yet (a new install or
+    changed sources): a first run then spends some seconds compiling them, with nothing
+    else to show, so a command can say so. Unknown (``NUMBA_CACHE_DIR``) counts as warm;
+    no cache at all as cold."""
+    if _CACHE_DIR is None:
+        return False
+    if _CACHE_DIR == "":
+        return True
+    return not any(Path(_CACHE_DIR).rglob(f"{Path(module).stem}.*.nbi"))
+
+
 def jit(fn=None, *, inline: bool = False):
     """``numba.njit(nogil=True)``, cached in ``cache_dir()`` (IEEE arithmetic in source
     order: no fast-math, so the compiled code gives the Python code's results).
@@ -86,4 +98,4 @@ def jit(fn=None, *, inline: bool = False):
         numba.config.CACHE_DIR = old
 
 
-__all__ = ["SOURCES", "cache_dir", "jit", "source_tag"]
+__all__ = ["SOURCES", "cache_dir", "cache_is_cold", "jit", "source_tag"]

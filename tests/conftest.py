@@ -9,6 +9,11 @@ SQLite and once on PostgreSQL. The PostgreSQL server is named by ``$BATAK_TEST_P
 (an SQLAlchemy URL of a database whose user may CREATE DATABASE; `.ci/pg-start`
 starts one). Without a reachable server those runs are skipped with the reason,
 except in CI (``CI=true``), where a missing server fails them.
+
+Parallel runs (pytest-xdist, ``-n auto`` in pyproject's addopts): each worker gets its own
+folder under the run's tmpfs folder, and tests share no file, port or database; the
+firmware tests, which build into ``firmware/build/`` in the checkout, run in one worker
+(``xdist_group``). numba's cache is written atomically by each process that compiles.
 """
 
 from __future__ import annotations
@@ -36,6 +41,9 @@ def pytest_configure(config):
         config.option.basetemp = tempfile.mkdtemp(prefix="batak-pytest-", dir=shm)
         _SHM_BASETEMP.append(config.option.basetemp)
     config.addinivalue_line("markers", "pg: needs a PostgreSQL server ($BATAK_TEST_PG)")
+    config.addinivalue_line(
+        "markers", "slow: a long end-to-end or firmware run, left out of the default run "
+        "(pyproject's -m 'not slow'); `-m slow` runs them, `-m ''` everything, as .ci/run does")
 
 
 def pytest_unconfigure(config):

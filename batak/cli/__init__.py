@@ -11,7 +11,7 @@ import sys
 import typer
 
 from batak import __version__
-from batak.cli import bench, board, db, demo, export, session, study, teleop
+from batak.cli import bench, board, db, demo, export, protocol, session, study, teleop
 from batak.errors import BatakError
 
 app = typer.Typer(
@@ -36,6 +36,7 @@ app.command("report")(export.report)
 app.add_typer(board.app, name="board")
 app.add_typer(teleop.app, name="teleop")
 app.add_typer(bench.app, name="bench")
+app.add_typer(protocol.app, name="protocol")
 app.add_typer(db.app, name="db")
 
 

@@ -8,6 +8,8 @@ from rich.console import Console
 DB_HELP = ("Study database: a file path or an SQLAlchemy URL"
            " (default: $BATAK_DB or data/study.sqlite).")
 
+PROTOCOL_HELP = "A protocol file, or a built-in protocol's name (batak protocol list)."
+
 
 def db_option():
     return typer.Option(None, "--db", help=DB_HELP, show_default=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shlex
 import sqlite3
 import time
 from pathlib import Path
@@ -11,11 +12,13 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from batak.cli.common import console
+from batak.cli.common import PROTOCOL_HELP, console
 from batak.errors import BatakError, StoreError
 
 DEMO_DB = Path("data") / "demo.sqlite"
 SIDE_FILES = ("-wal", "-shm", "-lock")
+COMPILE_NOTICE = ("First run of this install: the simulator's kernels are compiled first "
+                  "(about 15 s on two cores, once; they are cached for the next runs).")
 
 
 class DemoInterrupted(BatakError):
@@ -47,7 +50,7 @@ def demo(
     db: str = typer.Option(
         None, "--db",
         help=f"Where to put the demo study (default: {DEMO_DB}, replaced on each run)."),
-    protocol: str = typer.Option("wang2021", help="Protocol file, or a name under protocols/."),
+    protocol: str = typer.Option("wang2021", help=PROTOCOL_HELP),
     subjects: int = typer.Option(6, min=1, max=6,
                                  help="How many of the simulated subjects S01-S06."),
     seed: int = typer.Option(0, help="Seed: the same seed gives the same study."),
@@ -94,14 +97,19 @@ def demo(
 
 
 def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None):
+    from batak.jit import cache_is_cold
     from batak.sim.demo import run_demo
 
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn())
+    start = "simulating"
+    if cache_is_cold():  # nothing would move on screen while they compile
+        console.print(COMPILE_NOTICE)
+        start = "compiling kernels (once)"
     # refreshed by the callback, not by a thread of its own: the demo's workers are forked
     # from this process when it runs a single thread (see sim.demo.worker_context)
     with Progress(*columns, console=console, auto_refresh=False) as bar:
-        task = bar.add_task("simulating", total=None)
+        task = bar.add_task(start, total=None)
         shown = [0.0]
 
         def progress(done: int, total: int, label: str) -> None:
@@ -112,25 +120,42 @@ def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None):
             if due:
                 shown[0] = now
 
-        return run_demo(db, protocol, subjects, seed, progress,
-                        workers=workers or os.cpu_count() or 1)
+        result = run_demo(db, protocol, subjects, seed, progress,
+                          workers=workers or os.cpu_count() or 1)
+        # the total was an estimate (a stable stopping rule ends when it ends): the last
+        # frame shows what ran, complete
+        done = bar.tasks[0].completed
+        bar.update(task, total=done, completed=done, description="simulated", refresh=True)
+        return result
 
 
 def _show(result, seed: int, target: str) -> None:
-    combos = sorted({(r["section"], r["mapping_code"], r["test"]) for r in result.summary},
-                    key=lambda c: (c[0] != "human", c[1], ("Seq", "RxnS", "RxnM").index(c[2])))
-    table = Table(title=f"stable mean reaction times, ms (last ten trials) - seed {seed}")
-    table.add_column("subject")
-    for section, code, test in combos:
-        table.add_column(f"{'human' if section == 'human' else code} {test}", justify="right")
+    """The stable means, one row per part x test and one column per subject (six subjects
+    fit 80 columns however many mappings a protocol has); then what to run next."""
+    parts = sorted({(r["section"], r["mapping_code"]) for r in result.summary},
+                   key=lambda p: (p[0] != "human", p[1]))
+    tests = [t for t in ("Seq", "RxnS", "RxnM") if any(r["test"] == t for r in result.summary)]
+    subjects = sorted({r["subject"] for r in result.summary})
     by = {(r["subject"], r["section"], r["mapping_code"], r["test"]): r for r in result.summary}
-    for subject in sorted({r["subject"] for r in result.summary}):
-        row = [subject]
-        for section, code, test in combos:
-            r = by.get((subject, section, code, test))
-            row.append("-" if r is None or r["stable_mean_ms"] is None
-                       else f"{r['stable_mean_ms']:.0f}")
-        table.add_row(*row)
+    table = Table()
+    table.add_column("part")
+    table.add_column("test")
+    for subject in subjects:
+        table.add_column(subject, justify="right")
+    for section, code in parts:
+        for test in tests:
+            row = []
+            for subject in subjects:
+                r = by.get((subject, section, code, test))
+                row.append("-" if r is None or r["stable_mean_ms"] is None
+                           else f"{r['stable_mean_ms']:.0f}")
+            table.add_row("human" if section == "human" else f"robot {code}", test, *row)
+    console.print(f"Stable mean reaction times, ms (last ten trials), seed {seed}:")
     console.print(table)
-    console.print(f"Robot-section mappings are shown by their blinded codes. "
-                  f"{result.sim_s / 3600:.1f} h of sessions simulated. Database: {target}")
+    console.print(f"{result.sim_s / 3600:.1f} h of sessions simulated. Robot mappings are shown "
+                  "by their blinded codes.", soft_wrap=True)
+    console.print(f"Database: {target}. Next, on it:", soft_wrap=True)
+    db = shlex.quote(target)
+    for command in (f"batak status --db {db}", f"batak report --db {db}",
+                    f"batak export hits --db {db}"):
+        console.print(f"  {command}", soft_wrap=True)

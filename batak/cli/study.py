@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from batak.cli.common import console, db_option, open_db
+from batak.cli.common import PROTOCOL_HELP, console, db_option, open_db
 from batak.errors import BatakError, ConfigError, EngineError, StoreError
 
 subject_app = typer.Typer(help="Subjects: add them from subject files or options, list them.",
@@ -18,7 +18,7 @@ subject_app = typer.Typer(help="Subjects: add them from subject files or options
 
 
 def init(
-    protocol: str = typer.Option("wang2021", help="Protocol file, or a name under protocols/."),
+    protocol: str = typer.Option("wang2021", help=PROTOCOL_HELP),
     seed: int = typer.Option(
         None, help="Seed of the allocation and stimuli (default: random, recorded)."),
     slots: int = typer.Option(6, min=1, max=10_000,
@@ -69,9 +69,13 @@ def subject_add(
                               ("--forearm", forearm)) if v is None]
     if missing:
         raise ConfigError(f"subject add needs {', '.join(missing)} (or --file)")
-    for name, v in (("--l1", l1), ("--upper-arm", upper_arm), ("--forearm", forearm)):
-        if not 0.0 <= v <= 1.0:
-            raise ConfigError(f"{name} is {v} m; allowed: 0 to 1 m")
+    from batak.sim.subject_file import LENGTHS_M
+
+    for name, key, v in (("--l1", "l1_m", l1), ("--upper-arm", "upper_arm_m", upper_arm),
+                         ("--forearm", "forearm_m", forearm)):
+        lo, hi = LENGTHS_M[key]
+        if not lo <= v <= hi:
+            raise ConfigError(f"{name} is {v} m; allowed: {lo} to {hi} m (as in a subject file)")
     store = open_db(db)
     store.add_subject(code, l1, upper_arm, forearm, source_sha256=source_hash)
     console.print(f"Subject {code} added (L = {upper_arm + forearm:.3f} m).")

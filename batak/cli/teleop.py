@@ -13,7 +13,7 @@ from batak.cli.common import console
 
 app = typer.Typer(help="Teleoperation: mapping offsets and robot step responses for a rig.",
                   no_args_is_help=True)
-RIG_HELP = "Rig file (default: protocols/rig_default.toml)."
+RIG_HELP = "Rig file (default: the built-in rig_default.toml)."
 
 
 @app.command("offsets")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from batak.board.messages import TARGETS
+from batak.builtin import PROTOCOLS_DIR
 from batak.errors import ConfigError
 from batak.textfile import config_text
 
@@ -22,8 +23,8 @@ TESTS = ("Seq", "RxnS", "RxnM")
 SECTIONS = ("human", "robot")
 MAPPINGS = ("joint", "task", "task3d")
 STOP_RULES = ("fixed", "stable")
-PROJECT_PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
-"""The repository's ``protocols/`` folder (found by name when not in the working dir)."""
+PROJECT_PROTOCOLS = PROTOCOLS_DIR
+"""The built-in protocols (``batak.protocols``, edited in the checkout's ``protocols/``)."""
 REACH_NDL = 1.0
 """Layout coordinates are in arm lengths L from the shoulder: a target or the home the
 striker cannot reach (further than one L from the shoulder) would never be hit."""
@@ -292,24 +293,20 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
 
 
 def load_protocol(path: str | Path) -> Protocol:
-    """Read and validate a protocol file (a path, or a name under ``protocols/``)."""
+    """Read and validate a protocol file (a path, or the name of a built-in protocol)."""
     p = Path(path)
-    if not p.exists() and not p.suffix:
-        for root in (Path("protocols"), PROJECT_PROTOCOLS):
-            if (root / f"{p}.toml").exists():
-                p = root / f"{p}.toml"
-                break
+    if not p.exists() and p.name == str(path) and p.name in known_protocols():
+        p = PROJECT_PROTOCOLS / f"{p.name}.toml"
     try:
         data = p.read_bytes()
     except OSError as exc:
         known = ", ".join(known_protocols()) or "none"
         raise ConfigError(f"cannot read protocol file {str(p)!r}: {exc.strerror} "
-                          f"(known protocols: {known})") from exc
+                          f"(known protocols: {known}, built in at {PROJECT_PROTOCOLS})") from exc
     return parse_protocol(config_text(data, str(p)), str(p))
 
 
 def known_protocols() -> tuple[str, ...]:
-    """Names ``load_protocol`` finds under ``protocols/`` (the rig file is not a protocol)."""
-    names = {f.stem for root in (Path("protocols"), PROJECT_PROTOCOLS) if root.is_dir()
-             for f in root.glob("*.toml") if not f.name.startswith("rig")}
-    return tuple(sorted(names))
+    """The built-in protocols ``load_protocol`` finds by name (the rig file is not one)."""
+    return tuple(sorted(f.stem for f in PROJECT_PROTOCOLS.glob("*.toml")
+                        if not f.name.startswith("rig")))

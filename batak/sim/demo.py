@@ -29,6 +29,7 @@ import numpy as np
 
 from batak.board.client import BoardClient
 from batak.board.virtual import BoardWorld, VirtualBoard, VirtualPort
+from batak.builtin import SUBJECTS_DIR
 from batak.clock import VirtualClock
 from batak.engine.protocol import load_protocol
 from batak.engine.runner import ScriptedOperator, SessionRunner
@@ -42,7 +43,6 @@ from batak.store import open_store
 from batak.store.sample_writer import SampleWriter
 from batak.teleop.rig import load_rig
 
-SUBJECTS_DIR = Path(__file__).resolve().parents[2] / "subjects"
 STABLE_WINDOW = 10
 """Stable mean: mean of the last ten complete trials' means (the paper's definition)."""
 

@@ -24,6 +24,12 @@ SKILLS = ("human", "joint", "task", "task3d")
 CURVE_MODELS = ("power", "exponential")
 
 
+LENGTHS_M = {"l1_m": (0.0, 0.15), "upper_arm_m": (0.18, 0.40), "forearm_m": (0.22, 0.45)}
+"""The arm lengths batak accepts, in metres, from a subject file and from ``batak subject add``
+alike (one rule): an adult's, generously; outside them a length is a typo or a wrong unit.
+The database adds that each is above zero."""
+
+
 @dataclass(frozen=True)
 class Anthropometrics:
     """Topological arm of the paper: O->D offset, upper arm D->E, forearm E->fist (m)."""
@@ -238,9 +244,7 @@ def parse_subject(data: dict[str, Any], path: Path) -> SubjectParams:
 
     a = top.sub("anthropometrics")
     anthro = Anthropometrics(
-        l1_m=a.number("l1_m", 0.0, 0.15, "m"),
-        upper_arm_m=a.number("upper_arm_m", 0.18, 0.40, "m"),
-        forearm_m=a.number("forearm_m", 0.22, 0.45, "m"),
+        **{key: a.number(key, lo, hi, "m") for key, (lo, hi) in LENGTHS_M.items()},
     )
     a.done()
 

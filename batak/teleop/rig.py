@@ -11,6 +11,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from batak.builtin import PROTOCOLS_DIR
 from batak.errors import ConfigError
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDGains
@@ -19,7 +20,8 @@ from batak.teleop.safety import SafetyLimits
 from batak.teleop.transmission import Transmission
 from batak.textfile import config_text
 
-DEFAULT_RIG = Path(__file__).resolve().parents[2] / "protocols" / "rig_default.toml"
+DEFAULT_RIG = PROTOCOLS_DIR / "rig_default.toml"
+"""The built-in rig file (``batak.protocols``, edited in the checkout's ``protocols/``)."""
 
 
 @dataclass(frozen=True)

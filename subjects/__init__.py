@@ -1,0 +1,1 @@
+"""The simulated subjects, installed as ``batak.subjects`` (see batak/builtin.py)."""
