@@ -150,7 +150,7 @@ def _show(result, seed: int, target: str) -> None:
                 row.append("-" if r is None or r["stable_mean_ms"] is None
                            else f"{r['stable_mean_ms']:.0f}")
             table.add_row("human" if section == "human" else f"robot {code}", test, *row)
-    console.print(f"Stable mean reaction times, ms (last ten trials), seed {seed}:")
+    console.print(f"stable mean reaction times, ms (last ten trials), seed {seed}:")
     console.print(table)
     console.print(f"{result.sim_s / 3600:.1f} h of sessions simulated. Robot mappings are shown "
                   "by their blinded codes.", soft_wrap=True)

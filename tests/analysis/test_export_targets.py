@@ -41,6 +41,7 @@ def test_bids_replaces_an_earlier_export_but_no_other_folder_or_file(db, tmp_pat
     assert (bids / "participants.tsv").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", ["", "-wal", "-journal", "-lock"])
 def test_exports_refuse_the_database_and_its_companions(db, suffix):
     for args in (("export", "hits"), ("export", "bids"), ("report",)):
@@ -106,6 +107,7 @@ def test_a_file_and_its_sidecar_commit_together(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.meta.json"]
 
 
+@pytest.mark.slow
 def test_unusable_out_paths_fail_in_one_line(db, tmp_path):
     afile = tmp_path / "afile"
     afile.write_text("x")

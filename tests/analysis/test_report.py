@@ -101,6 +101,7 @@ def test_report_decodes_only_the_samples_it_uses(known, tmp_path):
     pd.testing.assert_frame_equal(rep.tables["trajectory_metrics"], full)
 
 
+@pytest.mark.slow
 def test_bench_reports_both_keys(real_db):
     out = run_bench(real_db)
     assert out["export_tables_s"] > 0 and out["report_s"] > 0 and out["figures"] == 6

@@ -21,6 +21,7 @@ from tests.board.boards import BOARDS, open_board
 from tests.board.virtual_process import VirtualBoardProcess
 
 WRAP_START_US = 2**32 - 3_000_000
+pytestmark = pytest.mark.xdist_group("firmware")  # it builds into firmware/build/ too
 
 
 @pytest.fixture(params=BOARDS)

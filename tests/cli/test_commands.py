@@ -152,6 +152,7 @@ def test_exports_and_report_on_a_study(db, tmp_path):
     assert (tmp_path / "report" / "report.md").exists()
 
 
+@pytest.mark.slow
 def test_demo_runs_a_study_and_prints_the_summary(tmp_path):
     db = str(tmp_path / "demo.sqlite")
     out = ok("demo", "--protocol", "short", "--subjects", "2", "--seed", "3", "--db", db)

@@ -109,6 +109,7 @@ def test_demo_checks_the_protocol_before_replacing_the_old_demo(tmp_path, monkey
     assert digest(old) == before
 
 
+@pytest.mark.slow
 def test_demo_interrupted_leaves_the_old_database_as_it_was(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     ok("demo", "--protocol", "short", "--subjects", "1", "--seed", "3")

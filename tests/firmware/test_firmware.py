@@ -21,8 +21,9 @@ from batak.board.emulated import (
 )
 
 _missing = missing_tools()
-pytestmark = pytest.mark.skipif(
-    bool(_missing), reason=f"avr-gcc/simavr not installed (missing: {', '.join(_missing)})")
+pytestmark = [pytest.mark.skipif(
+    bool(_missing), reason=f"avr-gcc/simavr not installed (missing: {', '.join(_missing)})"),
+    pytest.mark.slow, pytest.mark.xdist_group("firmware")]
 
 
 class Host:

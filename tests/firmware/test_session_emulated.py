@@ -23,8 +23,9 @@ from batak.engine.study import create_study, open_or_resume
 from batak.store import open_store
 
 _missing = missing_tools()
-pytestmark = pytest.mark.skipif(
-    bool(_missing), reason=f"avr-gcc/simavr not installed (missing: {', '.join(_missing)})")
+pytestmark = [pytest.mark.skipif(
+    bool(_missing), reason=f"avr-gcc/simavr not installed (missing: {', '.join(_missing)})"),
+    pytest.mark.slow, pytest.mark.xdist_group("firmware")]
 
 DELAY_US = 213_457  # not a round number: no alignment with ticks, overflows or heartbeats
 

@@ -20,7 +20,7 @@ from batak.store import open_store
 from batak.store.check import check_database
 from tests.engine.rig import SUBJECTS
 
-pytestmark = pytest.mark.pg
+pytestmark = [pytest.mark.pg, pytest.mark.slow]
 
 
 def test_two_rigs_six_subjects_one_database(pg_server, tmp_path):

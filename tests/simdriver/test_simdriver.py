@@ -37,6 +37,7 @@ def fast_and_step(tmp_path_factory):
     return fast, step
 
 
+@pytest.mark.slow
 def test_fast_path_and_stepwise_loop_give_the_same_hits_and_samples(fast_and_step):
     (rf, sf), (rs, ss) = fast_and_step
     hf, hs = _hits(sf), _hits(ss)

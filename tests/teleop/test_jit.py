@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from batak import jit
 
 
@@ -16,6 +18,7 @@ def test_cache_is_named_after_the_sources_it_compiles():
         assert where.endswith(f"numba-{jit.source_tag()}") and os.access(where, os.W_OK)
 
 
+@pytest.mark.slow
 def test_kinematics_compile_with_no_writable_cache_anywhere():
     """A read-only install, a read-only home and temp: compiled, just not cached."""
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
