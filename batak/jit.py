@@ -26,7 +26,9 @@ SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py", "analysis/csvk
 
 
 def source_tag(sources: tuple[str, ...] = SOURCES) -> str:
-    h = hashlib.sha256(numba.__version__.encode())
+    # where batak is installed, too: numba keys its cache files by the source's path, so
+    # another install's files would be of no use here and would hide a cold cache
+    h = hashlib.sha256(f"{numba.__version__} {_PACKAGE}".encode())
     for rel in sources:
         h.update((_PACKAGE / rel).read_bytes())
     return h.hexdigest()[:16]

@@ -18,7 +18,7 @@ from batak.errors import BatakError, StoreError
 DEMO_DB = Path("data") / "demo.sqlite"
 SIDE_FILES = ("-wal", "-shm", "-lock")
 COMPILE_NOTICE = ("First run of this install: the simulator's kernels are compiled first "
-                  "(about 15 s on two cores, once; they are cached for the next runs).")
+                  "(10-15 s on two cores, once; they are cached for the next runs).")
 
 
 class DemoInterrupted(BatakError):

@@ -6,6 +6,9 @@ import re
 import subprocess
 import sys
 
+import pytest
+
+from batak.cli.demo import COMPILE_NOTICE
 from batak.store import open_store
 
 
@@ -31,3 +34,21 @@ def test_demo_output_fits_80_columns_ends_complete_and_says_what_next(tmp_path):
     assert re.search(r"human +│ Seq +│ +\d+", table)
     for command in ("status", "report", "export hits"):
         assert f"batak {command} --db {db}" in proc.stdout
+
+
+@pytest.mark.slow
+def test_a_cold_kernel_cache_is_announced_once(tmp_path):
+    """A new install (here: an empty cache folder) says that the kernels compile first;
+    the next run, with them cached, does not."""
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache"), "COLUMNS": "80"}
+    env.pop("NUMBA_CACHE_DIR", None)
+    outs = []
+    for db in ("a.sqlite", "b.sqlite"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "batak", "demo", "--protocol", "short", "--subjects", "1",
+             "--db", db], cwd=tmp_path, env=env, capture_output=True, text=True,
+            timeout=900, check=False)
+        assert proc.returncode == 0, proc.stderr
+        outs.append(proc.stdout)
+    assert COMPILE_NOTICE in " ".join(outs[0].split())
+    assert "compiled first" not in outs[1]
