@@ -90,6 +90,7 @@ class _Trial:
     valid: int = 0
     times_ms: list[float] = field(default_factory=list)
     target: str | None = None  # the current stimulus (reaction) or the next target (Seq)
+    plan: tuple[str, ...] = ()  # reaction tests: the target of each valid hit, planned up front
     delay_us: int | None = None
     onset_us: int | None = None
     lit_at: float = 0.0
@@ -307,19 +308,38 @@ class SessionEngine:
         self.trial = None
         return [ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)), ev.Finished(status)]
 
-    def _trial_rng(self, number: int) -> np.random.Generator:
-        key = f"{self.plan.subject}/{self.plan.section.name}/{self.part_index + 1}/" \
-              f"{self.test.name}/{number}"
+    def _rng(self, key: str) -> np.random.Generator:
+        key = f"{self.plan.subject}/{self.plan.section.name}/{self.part_index + 1}/{key}"
         return np.random.default_rng([self.plan.seed, zlib.crc32(key.encode())])
+
+    def _trial_rng(self, number: int) -> np.random.Generator:
+        return self._rng(f"{self.test.name}/{number}")
+
+    def _target_plan(self, number: int) -> tuple[str, ...]:
+        """The targets of trial ``number``'s valid hits: its stretch of one sequence per test
+        made of shuffled blocks holding each target once (permuted blocks), so every target
+        is tested equally often in a test whatever the errors, and a block runs across
+        trials. From the seed and the test alone: a resumed session gets the same plan."""
+        spec = self.test
+        n = len(spec.targets)
+        end = number * spec.hits
+        rng = self._rng(f"{spec.name}/targets")
+        order = np.concatenate([rng.permutation(n) for _ in range(-(-end // n))])
+        return tuple(spec.targets[int(i)] for i in order[end - spec.hits:end])
 
     def _begin_trial(self) -> list[ev.Action]:
         number = self._number
         self._number += 1
-        self.trial = _Trial(number, rng=self._trial_rng(number))
+        plan = () if self.test.name == "Seq" else self._target_plan(number)
+        self.trial = _Trial(number, rng=self._trial_rng(number), plan=plan)
         return [ev.StartTrial(number), *self._next_stimulus()]
 
     def _next_stimulus(self) -> list[ev.Action]:
         self.phase = Phase.HOME
+        # A position read before this moment says where the striker was before the
+        # response (the runner reads it once per wake-up): the home check waits for a
+        # newer one, or a striker still on its way out would pass it (see TRIALS.md).
+        self.position = None
         return self._on_position()
 
     def _at_home(self) -> bool:
@@ -341,7 +361,10 @@ class SessionEngine:
             return [ev.Board(m.SetLeds(1 << m.target_index(t.target)))]
         lo, hi = self.timing.delay_s
         t.delay_us = round(t.rng.uniform(lo, hi) * 1e6)
-        t.target = spec.targets[int(t.rng.integers(len(spec.targets)))]
+        # The planned target stays until it gets a valid hit: an anticipation, a wrong
+        # target or a miss re-presents it (a fresh delay), so the valid hits keep the
+        # planned mix whatever the errors (see TRIALS.md).
+        t.target = t.plan[t.valid]
         t.onset_us = None
         self.phase = Phase.SCHEDULED
         # Home-gated: the delay runs from now on the board (the subject is home).

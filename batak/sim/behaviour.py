@@ -13,7 +13,7 @@ time the driver sees is the robot's, not the ``hit_s`` reported here.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -34,6 +34,9 @@ from batak.sim.subject_file import SubjectParams, load_subject
 
 SECTIONS = ("human", "robot")
 ResponseKind = Literal["hit", "anticipation", "wrong_target", "miss"]
+Pace = Callable[[np.ndarray, np.ndarray], float]
+"""The shortest duration (s) a stroke from one fist position to another may take: in the
+robot section, what the robot can follow (``SimulatedRig.robot_pace``); None: no floor."""
 
 MIN_REACTION_S = 0.100
 """Below this a response cannot be a reaction to the stimulus (it is an anticipation)."""
@@ -249,6 +252,7 @@ class SimulatedSubject:
         width_m: float,
         radius_m: float,
         trial: TrialState,
+        pace: Pace | None = None,
     ) -> Movement:
         """Aimed punch with endpoint scatter; a corrective submovement if it lands off target."""
         mv = self.params.movement
@@ -256,19 +260,23 @@ class SimulatedSubject:
             center + self._rng.normal(0.0, mv.endpoint_sd_m, 3) if mv.endpoint_sd_m > 0 else center
         )
         factor = trial.movement_factor * trial.speed_factor
-        primary = self._segment(start, end, onset_s, width_m, factor)
+        primary = self._segment(start, end, onset_s, width_m, factor, pace)
         if primary.path.entry_time(center, radius_m) is not None:
             return Movement((primary,))
         corr_onset = primary.end_s + CORRECTION_LATENCY_S * trial.speed_factor
-        return Movement((primary, self._segment(end, center, corr_onset, width_m, factor)))
+        return Movement((primary, self._segment(end, center, corr_onset, width_m, factor, pace)))
 
-    def _segment(self, start, end, onset_s: float, width_m: float, factor: float) -> Segment:
+    def _segment(self, start, end, onset_s: float, width_m: float, factor: float,
+                 pace: Pace | None = None) -> Segment:
+        """A minimum-jerk stroke in Fitts time; never faster than ``pace`` allows (a
+        teleoperator does not outrun the robot: see ``SimulatedRig.robot_pace``)."""
         mv = self.params.movement
         distance = float(np.linalg.norm(end - start))
         base = fitts_duration(distance, width_m, mv.fitts_a_s, mv.fitts_b_s_per_bit)
-        return Segment(
-            onset_s, MinJerkPath(start, end, max(base * factor * self._duration_noise(), 1e-3))
-        )
+        duration = max(base * factor * self._duration_noise(), 1e-3)
+        if pace is not None:
+            duration = max(duration, pace(start, end))
+        return Segment(onset_s, MinJerkPath(start, end, duration))
 
     def _simple_rt(self, trial: TrialState) -> ExGaussian:
         r = self.params.reaction
@@ -310,6 +318,7 @@ class SimulatedSubject:
         *,
         target_width_m: float | None = None,
         timeout_s: float | None = None,
+        pace: Pace | None = None,
     ) -> Response:
         """React to ``target`` lighting (RxnS: n_alternatives=1, RxnM: 6).
 
@@ -340,14 +349,15 @@ class SimulatedSubject:
 
         if kind == "anticipation":
             hit_s = float(self._rng.uniform(*ANTICIPATION_WINDOW_S))
-            probe = self._stroke(start, points[aimed], 0.0, width, detect_radius_m, trial)
+            probe = self._stroke(start, points[aimed], 0.0, width, detect_radius_m, trial, pace)
             shift = hit_s - (probe.entry_time(points[aimed], detect_radius_m) or probe.end_s)
             movement = Movement(tuple(Segment(s.onset_s + shift, s.path) for s in probe.segments))
         else:
             onset = max(dist.sample(self._rng), MIN_REACTION_S)
             if self._rng.random() < r.lapse_p:
                 onset += float(self._rng.exponential(r.lapse_mean_s)) if r.lapse_mean_s > 0 else 0.0
-            movement = self._stroke(start, points[aimed], onset, width, detect_radius_m, trial)
+            movement = self._stroke(start, points[aimed], onset, width, detect_radius_m, trial,
+                                    pace)
         hit = movement.entry_time(points[aimed], detect_radius_m)
         hit_target = aimed if hit is not None else None
         if hit is None or (timeout_s is not None and hit > timeout_s):
@@ -363,6 +373,7 @@ class SimulatedSubject:
         *,
         previous: Response | None = None,
         target_width_m: float | None = None,
+        pace: Pace | None = None,
     ) -> Response:
         """The next stroke of a Seq trial. The target is known, so there is no decision
         stage: after ``previous`` the fist finishes its stroke, dwells briefly and moves
@@ -380,14 +391,14 @@ class SimulatedSubject:
                 raise ValueError("previous Seq stroke has no hit; repeat it before moving on")
             dwell = self.params.movement.seq_dwell_s * trial.reaction_factor * trial.speed_factor
             onset = previous.movement.end_s - previous.hit_s + dwell * self._duration_noise()
-        movement = self._stroke(start, points[target], onset, width, detect_radius_m, trial)
+        movement = self._stroke(start, points[target], onset, width, detect_radius_m, trial, pace)
         hit = movement.entry_time(points[target], detect_radius_m)
         kind: ResponseKind = "hit" if hit is not None else "miss"
         return Response(
             kind, target, target, target if hit is not None else None, onset, hit, movement
         )
 
-    def return_home(self, response: Response, home_pos) -> Movement:
+    def return_home(self, response: Response, home_pos, pace: Pace | None = None) -> Movement:
         """Back to the initial position after a stroke, in the response's time base."""
         trial = self._require(TESTS)
         home = as_point(home_pos, "home_pos")
@@ -399,6 +410,7 @@ class SimulatedSubject:
             onset,
             HOME_WIDTH_M,
             trial.movement_factor * trial.speed_factor,
+            pace,
         )
         return Movement((seg,))
 

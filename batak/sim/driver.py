@@ -46,6 +46,11 @@ SETTLE_POINT_M = 0.005
 """A resting fist closer than this to where it should be does not move again."""
 REST_AFTER_S = 1e-6
 """Past its end by this much, every stroke of a movement is at s > 1 whatever the rounding."""
+PACE_SHARE = 0.8
+"""The most of a joint's velocity and acceleration limit a simulated teleoperator's stroke
+asks for (``SimulatedRig.robot_pace``): below the limits, with room for the PD's lag."""
+PACE_SAMPLES = 48
+"""Points along a stroke at which its joint commands are evaluated for the pace."""
 
 
 class FistPlan:
@@ -152,6 +157,7 @@ class SimulatedRig:
         self.board_home = np.array(protocol.home_ndl) * self.striker_length
         self.t_start = clock.now() if session_start_s is None else session_start_s
         self.mapping = None
+        self.pace = self.robot_pace if section == "robot" else None
         if section == "robot":
             self.mapping = make_mapping(CALIBRATION_MAPPING, self.human, self.rig.robot)
         self._fist_points()
@@ -193,6 +199,31 @@ class SimulatedRig:
                                    np.array([NATURAL_SWIVEL]), 1.0, 0.0)
         cmd = self.mapping.command_batch(th)
         return arm.end_effector_batch(self.rig.robot, cmd)[0]
+
+    def robot_pace(self, start, end) -> float:
+        """The shortest stroke from fist ``start`` to ``end`` that the robot follows along its
+        path: the mapped joint commands of the minimum-jerk stroke stay within PACE_SHARE of
+        the safety layer's velocity and acceleration limits.
+
+        Faster, the limiter holds back the slow joints (the differential shoulder, 3 rad/s)
+        while the others run on, and the end-effector leaves the straight path: towards TR
+        and BR it swept through TM's and BM's detection spheres, so about half of those
+        presentations ended as wrong-target hits no subject decided on. A teleoperator sees
+        the robot and moves at a pace it can follow (the paper's subjects named the robot's
+        speed as what kept them from moving faster)."""
+        tau = np.linspace(0.0, 1.0, PACE_SAMPLES + 1)
+        fist = MinJerkPath(start, end, 1.0).position(tau)
+        th = arm.ik_position_batch(self.human, fist, np.full(len(tau), NATURAL_SWIVEL), 1.0, 0.0)
+        cmd = self.mapping.command_batch(th)
+        rate = np.gradient(cmd, tau, axis=0)  # d theta / d tau for a stroke of 1 s
+        accel = np.gradient(rate, tau, axis=0)
+        lim = self.rig.safety
+        t_v = np.max(np.abs(rate), axis=0) / (PACE_SHARE * np.asarray(lim.velocity))
+        t_a = np.sqrt(np.max(np.abs(accel), axis=0) / (PACE_SHARE * np.asarray(lim.acceleration)))
+        return float(max(t_v.max(), t_a.max()))
+
+    def _floor(self, start, end, duration: float) -> float:
+        return duration if self.pace is None else max(duration, self.pace(start, end))
 
     def _invert(self, guess, goal) -> np.ndarray:
         """Fist position whose mapped robot end-effector is ``goal`` (Newton, numeric Jacobian)."""
@@ -266,7 +297,8 @@ class SimulatedRig:
         if dist < SETTLE_POINT_M:
             return
         mv = self.subject.params.movement
-        dur = 2.0 * fitts_duration(dist, 0.05, mv.fitts_a_s, mv.fitts_b_s_per_bit)
+        dur = self._floor(start, point,
+                          2.0 * fitts_duration(dist, 0.05, mv.fitts_a_s, mv.fitts_b_s_per_bit))
         move = Movement((Segment(delay_s, MinJerkPath(start, np.asarray(point, float), dur)),))
         self._commit(now, move, now, None, None)
 
@@ -290,7 +322,7 @@ class SimulatedRig:
             self._now_trial("Seq", host_t)
             self._seq = {"pos": 0, "corrections": 0}
             r = self.subject.seq_movement(target, self.fist_targets, self.plan.rest,
-                                          self.fist_radius)
+                                          self.fist_radius, pace=self.pace)
             self._seq_commit(host_t, r, host_t)
         elif test in ("RxnS", "RxnM") and self._prepared is not None:
             _, prep_target, response, committed = self._prepared
@@ -315,12 +347,13 @@ class SimulatedRig:
         self._seq["pos"] += 1
         self._seq["corrections"] = 0
         if self._seq["pos"] >= len(order):
-            back = self.subject.return_home(prev, self.fist_home)
+            back = self.subject.return_home(prev, self.fist_home, self.pace)
             self._commit(t_ref, back, t_hit, None, None)
             self._seq = None
             return
         nxt = self.subject.seq_movement(order[self._seq["pos"]], self.fist_targets,
-                                        self.plan.rest, self.fist_radius, previous=prev)
+                                        self.plan.rest, self.fist_radius, previous=prev,
+                                        pace=self.pace)
         # the next stroke is timed from this hit; the subject needs to see it first
         self._seq_commit(t_hit, nxt, t_hit)
 
@@ -342,7 +375,8 @@ class SimulatedRig:
         mv = self.subject.params.movement
         dist = float(np.linalg.norm(goal - start))
         dur = 1.5 * fitts_duration(dist, 2 * self.fist_radius, mv.fitts_a_s, mv.fitts_b_s_per_bit)
-        move = Movement((Segment(0.15, MinJerkPath(start, goal, max(dur, 0.05))),))
+        move = Movement((Segment(0.15, MinJerkPath(start, goal,
+                                                   self._floor(start, goal, max(dur, 0.05)))),))
         return Response("hit", target, target, target, 0.15, None, move)
 
     # --- RxnS / RxnM -----------------------------------------------------------------
@@ -365,7 +399,7 @@ class SimulatedRig:
         start = self.plan.position(t_on) if self.plan.end_time <= t_on else self.plan.rest
         r = self.subject.respond(target, {t: self.fist_targets[t] for t in self._choices()},
                                  start, n_alt, self.fist_radius,
-                                 timeout_s=self.protocol.timing.miss_timeout_s)
+                                 timeout_s=self.protocol.timing.miss_timeout_s, pace=self.pace)
         if r.kind == "anticipation":
             self._prepared = (due_us, target, r, True)
             self._reaction_commit(t_on, r, now)
@@ -386,7 +420,8 @@ class SimulatedRig:
         self.watch = None
         t = k / RATE_HZ
         t_ref, r = self._rx["last"]
-        back = self.subject.return_home(dataclasses.replace(r, hit_s=t - t_ref), self.fist_home)
+        back = self.subject.return_home(dataclasses.replace(r, hit_s=t - t_ref), self.fist_home,
+                                        self.pace)
         self._commit(t_ref, back, t, None, None)
 
     def _reaction_miss(self, k: int) -> None:

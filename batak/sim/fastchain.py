@@ -23,6 +23,8 @@ and recomputed from there when the subject changes its plan (a new stroke).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from batak.sim import kernels
@@ -295,5 +297,40 @@ def inside_targets(positions: np.ndarray, radii_mm: np.ndarray, p: np.ndarray) -
                         np.ascontiguousarray(radii_mm, float), np.ascontiguousarray(p, float))
 
 
+def switch_edges(board, k: int, rate: float, before: np.ndarray, inside: np.ndarray,
+                 prev, cur) -> list[tuple[int, bool, int]]:
+    """The proximity edges between tick k - 1 and tick k, each stamped when it happens.
+
+    ``before``/``inside``: the switches at the two ticks; ``prev``/``cur``: the striker there
+    (``prev`` None: no earlier tick, the edge is stamped at tick k). A real board samples its
+    switches far faster than the chain's 1 kHz and stamps an edge in microseconds, so the
+    moment is where the straight segment between the two positions crosses the detection
+    sphere, rounded to the board's microsecond: (target, closed, board_us) in target order.
+    """
+    out = []
+    t1 = k / rate
+    for c in np.flatnonzero(before != inside).tolist():
+        closed = bool(inside[c])
+        frac = 1.0 if prev is None else crossing_fraction(
+            prev, cur, board.positions[c], board.core.targets[c].proximity_mm / 1000.0, closed)
+        out.append((c, closed, board.board_us(t1 - (1.0 - frac) / rate)))
+    return out
+
+
+def crossing_fraction(p0, p1, centre, radius_m: float, entering: bool) -> float:
+    """Where (0..1] on the segment p0 -> p1 it enters (or leaves) the sphere: the root of
+    |p0 + s (p1 - p0) - centre| = radius nearest the side it ends on."""
+    a = np.asarray(p0, float) - np.asarray(centre, float)
+    d = np.asarray(p1, float) - np.asarray(p0, float)
+    qa, qb, qc = float(d @ d), 2.0 * float(a @ d), float(a @ a) - radius_m * radius_m
+    disc = qb * qb - 4.0 * qa * qc
+    if qa <= 0.0 or disc < 0.0:
+        return 1.0
+    root = math.sqrt(disc)
+    s = (-qb - root) / (2.0 * qa) if entering else (-qb + root) / (2.0 * qa)
+    return min(1.0, max(s, 1e-6))
+
+
 __all__ = ["Blend", "RobotIntegrator", "RobotSide", "approximator_batch", "inside_targets",
-           "phi_dot_from_theta_dot", "phi_from_theta", "safety_batch", "theta_from_phi"]
+           "phi_dot_from_theta_dot", "phi_from_theta", "safety_batch", "switch_edges",
+           "theta_from_phi"]

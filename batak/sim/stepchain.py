@@ -2,8 +2,10 @@
 
 Every millisecond of virtual time: the fist's planned position -> human IK (natural swivel)
 -> ``TeleopLoop.tick`` (mapping, blend, velocity approximator, safety, ``SimulatedRobot``)
--> robot end-effector -> ``board.effector(position, t)``. Slow on purpose: it is the
-reference the fast path is tested against, and what a hardware-in-the-loop run looks like.
+-> robot end-effector -> the board's proximity switches (each edge stamped where the
+striker crossed the sphere since the last tick, ``fastchain.switch_edges``). Slow on
+purpose: it is the reference the fast path is tested against, and what a
+hardware-in-the-loop run looks like.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from batak.board import messages as m
+from batak.sim import fastchain as fc
 from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
@@ -40,6 +43,7 @@ class StepChain:
         self.k = ctx.k0
         self.rows_buf: list[tuple[int, list[float]]] = []
         self._pos = None
+        self._inside = np.zeros(6, bool)
         self._since = 0
         self.loop = None
         if ctx.board.positions is None:
@@ -82,13 +86,17 @@ class StepChain:
             phi, _ = self.loop.robot.read(t)
             th_r = ctx.rig.transmission.theta_from_phi(phi)
             pos = np.array(arm.end_effector(ctx.rig.robot, th_r))
+        board = ctx.board
+        radii = np.array([tg.proximity_mm for tg in board.core.targets], float)
+        inside = fc.inside_targets(board.positions, radii, np.asarray(pos, float)[None])[0]
+        for c, closed, b in fc.switch_edges(board, k, self.rate, self._inside, inside,
+                                            self._pos, pos):
+            board.hold(c, m.Source.PROXIMITY, closed, b)
+        self._inside = inside
         self._pos = pos
-        ctx.board.effector(pos, t)
         w = ctx.watch
         if w is not None and k >= w.k_start:
-            radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
-            d = np.linalg.norm(ctx.board.positions - np.asarray(pos, float), axis=1) * 1000.0
-            if d[w.target] <= radii[w.target]:
+            if inside[w.target]:
                 w.on_hit(k)
             elif k >= w.k_check:
                 w.on_miss(k)

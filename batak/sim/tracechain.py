@@ -89,6 +89,7 @@ class FastChain:
         self.win = Window({**{k: (n, float) for k, n in fields.items()},
                            "inside": (6, bool), "flags": (0, np.uint32)})
         self.inside = np.zeros(6, bool)
+        self.last_striker = None  # the striker at the tick before the window's end
         self.live: dict[int, int] = {}  # scheduled item id -> tick
         self._ids = 0
         self._wake_at = None
@@ -146,7 +147,7 @@ class FastChain:
                 row[logged, col:col + a.shape[1]] = a[logged]
                 col += a.shape[1]
         out["row"] = row
-        self._edges(ka, inside)
+        self._edges(ka, inside, out["striker"])
         self.win.append(out)
         self.H = kb
         self._schedule_wake()
@@ -159,16 +160,18 @@ class FastChain:
         th = arm.ik_position_batch(human, fist, NATURAL_SWIVEL, 1.0, 0.0)
         return th, arm.end_effector_batch(human, th)
 
-    def _edges(self, ka: int, inside: np.ndarray) -> None:
+    def _edges(self, ka: int, inside: np.ndarray, striker: np.ndarray) -> None:
         prev = np.vstack([self.inside[None], inside[:-1]])
-        rows, cols = np.nonzero(prev != inside)
         board = self.ctx.board
-        for r, c in sorted(zip(rows.tolist(), cols.tolist(), strict=True)):
+        for r in np.flatnonzero(np.any(prev != inside, axis=1)).tolist():
             k = ka + r
-            closed = bool(inside[r, c])
-            self._at(k, lambda k=k, c=c, closed=closed: board.hold(
-                c, m.Source.PROXIMITY, closed, board.board_us(k / self.rate)))
+            before = striker[r - 1] if r else self.last_striker
+            for c, closed, b in fc.switch_edges(board, k, self.rate, prev[r], inside[r],
+                                                before, striker[r]):
+                self._at(k, lambda c=c, closed=closed, b=b: board.hold(
+                    c, m.Source.PROXIMITY, closed, b))
         self.inside = inside[-1].copy()
+        self.last_striker = striker[-1].copy()
 
     def _at(self, k: int, action) -> int:
         self._ids += 1
@@ -274,6 +277,7 @@ class FastChain:
                 self.blend = fc.Blend(pair[0], pair[1], self.blend_step, self.blend_max, alpha) \
                     if alpha < 1.0 else None
         self.inside = w["inside"][i - 1].copy()
+        self.last_striker = w["striker"][i - 1].copy()
         self.win.truncate(i)
         for item, kk in list(self.live.items()):
             if kk >= k:
