@@ -152,6 +152,8 @@ def _show(result, seed: int, target: str) -> None:
             table.add_row("human" if section == "human" else f"robot {code}", test, *row)
     console.print(f"stable mean reaction times, ms (last ten trials), seed {seed}:")
     console.print(table)
+    console.print("Mapping effects are the subject files' assumptions, not findings.",
+                  soft_wrap=True)
     console.print(f"{result.sim_s / 3600:.1f} h of sessions simulated. Robot mappings are shown "
                   "by their blinded codes.", soft_wrap=True)
     console.print(f"Database: {target}. Next, on it:", soft_wrap=True)

@@ -46,9 +46,11 @@ SETTLE_POINT_M = 0.005
 """A resting fist closer than this to where it should be does not move again."""
 REST_AFTER_S = 1e-6
 """Past its end by this much, every stroke of a movement is at s > 1 whatever the rounding."""
-PACE_SHARE = 0.8
-"""The most of a joint's velocity and acceleration limit a simulated teleoperator's stroke
-asks for (``SimulatedRig.robot_pace``): below the limits, with room for the PD's lag."""
+PACE_SHARE = 1.0
+"""How much of a joint's velocity and acceleration limit a simulated teleoperator's stroke
+asks for at most (``SimulatedRig.robot_pace``): up to the limits, not into the limiter
+(at 1.25 the limiter bent the strokes to TR through TM's sphere again: 74 % of TR
+presentations were wrong-target hits in a six-subject demo)."""
 PACE_SAMPLES = 48
 """Points along a stroke at which its joint commands are evaluated for the pace."""
 

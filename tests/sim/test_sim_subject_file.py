@@ -48,7 +48,7 @@ def write(tmp_path, text, name="S09.toml"):
         (
             'model = "exponential"',
             'model = "sigmoid"',
-            "learning.task.model",
+            "learning.joint.model",
             "'power', 'exponential'",
         ),
         ("joint_to_task = 0.55", "joint_to_task = true", "transfer.joint_to_task", "[0.0, 1.0]"),

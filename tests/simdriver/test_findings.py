@@ -1,0 +1,69 @@
+"""The default simulated subjects reproduce the paper's findings (issue 14, part 3), measured
+on a six-subject wang2021 demo run through the CLI; see batak/sim/ASSUMPTIONS.md."""
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.simdriver.findings import measure
+
+SEED = 7
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    db = str(tmp_path_factory.mktemp("findings") / "demo.sqlite")
+    proc = subprocess.run([sys.executable, "-m", "batak", "demo", "--db", db, "--seed",
+                           str(SEED)], capture_output=True, text=True, check=True)
+    return proc.stdout, measure(db)
+
+
+def test_demo_says_its_mapping_effects_are_assumptions(demo):
+    out, _ = demo
+    [line] = [x for x in out.splitlines() if "assumptions" in x]
+    assert "subject files" in line and "not findings" in line
+
+
+@pytest.mark.parametrize("test", ["Seq", "RxnM"])
+def test_after_adaptation_the_mapping_does_not_change_the_stable_means(demo, test):
+    _, f = demo
+    assert f[f"paired_p_{test}"] > 0.05, f
+
+
+def test_rxns_stable_means_are_close_for_the_two_mappings(demo):
+    """Close, not always non-significant: the rig's differential shoulder (3 rad/s) paces
+    the joint mapping's strokes to TM a little (ASSUMPTIONS.md, 'Known differences')."""
+    _, f = demo
+    assert abs(f["joint_over_task_RxnS"] - 1.0) < 0.06, f
+
+
+@pytest.mark.parametrize("mapping", ["joint", "task"])
+def test_robot_rxns_stable_means_almost_match_the_human_section(demo, mapping):
+    _, f = demo
+    assert 0.85 <= f[f"robot_over_human_RxnS_{mapping}"] <= 1.15, f
+
+
+def test_the_task_mapping_is_learnt_faster(demo):
+    _, f = demo
+    assert f["first10_gap_task"] < f["first10_gap_joint"], f
+
+
+def test_joint_first_subjects_adapt_to_the_second_mapping_more_quickly_and_smoothly(demo):
+    _, f = demo
+    assert f["second_gap_joint_first"] < f["second_gap_task_first"], f
+    assert f["second_sd_joint_first"] < f["second_sd_task_first"], f
+
+
+def test_joint_mapping_paths_are_higher_than_the_robots_and_task_paths_closer(demo):
+    _, f = demo
+    joint = f["joint_human_peak_height_ndl"] - f["joint_robot_peak_height_ndl"]
+    task = f["task_human_peak_height_ndl"] - f["task_robot_peak_height_ndl"]
+    assert joint > 0 and abs(task) < abs(joint), f
+
+
+@pytest.mark.xfail(strict=True, reason="not modelled: a subject that plans the robot's path "
+                   "(batak/sim/ASSUMPTIONS.md, 'Not modelled')")
+def test_joint_mapping_paths_are_less_straight_than_the_robots(demo):
+    _, f = demo
+    assert f["joint_human_straightness"] > f["joint_robot_straightness"], f
