@@ -121,10 +121,13 @@ def test_lapses_past_the_timeout_are_misses():
 
 
 def test_robot_section_slower_and_the_slowdown_shrinks_with_practice():
+    """Slow at first; adapted, about as fast as in the human section (ASSUMPTIONS.md)."""
     s = subject("S04", 1)
     human = np.mean([r.hit_s for _ in range(20) for r in seq_trial(s)[1:]])
     robot = [np.mean([r.hit_s for r in seq_trial(s, "robot", "joint")[1:]]) for _ in range(60)]
-    assert np.mean(robot[:5]) > np.mean(robot[-10:]) > human
+    assert np.mean(robot[:5]) > 1.5 * human
+    assert np.mean(robot[:5]) > np.mean(robot[-10:]) > 0.85 * human
+    assert np.mean(robot[-10:]) < 1.15 * human
     assert np.std(robot[-10:]) < np.std(robot[:10])  # adaptation: per-trial means converge
 
 

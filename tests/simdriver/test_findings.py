@@ -25,17 +25,11 @@ def test_demo_says_its_mapping_effects_are_assumptions(demo):
     assert "subject files" in line and "not findings" in line
 
 
-@pytest.mark.parametrize("test", ["Seq", "RxnM"])
+@pytest.mark.parametrize("test", ["Seq", "RxnS", "RxnM"])
 def test_after_adaptation_the_mapping_does_not_change_the_stable_means(demo, test):
     _, f = demo
     assert f[f"paired_p_{test}"] > 0.05, f
-
-
-def test_rxns_stable_means_are_close_for_the_two_mappings(demo):
-    """Close, not always non-significant: the rig's differential shoulder (3 rad/s) paces
-    the joint mapping's strokes to TM a little (ASSUMPTIONS.md, 'Known differences')."""
-    _, f = demo
-    assert abs(f["joint_over_task_RxnS"] - 1.0) < 0.06, f
+    assert abs(f[f"joint_over_task_{test}"] - 1.0) < 0.05, f
 
 
 @pytest.mark.parametrize("mapping", ["joint", "task"])
