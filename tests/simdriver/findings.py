@@ -77,7 +77,7 @@ def _paths(store, tables, key, trials) -> dict:
     data = tables.data
     strikes, _ = R._strikes_and_onsets(tables["hits"], data)
     raw = tables["trials"]
-    windows = R.report_windows(data, raw, strikes.iloc[:0].assign(onset_s=[]))
+    windows = R.report_windows(data, raw, strikes.iloc[:0].assign(onset_s=[], hit_s=[]))
     samples = samples_table(load_samples(store, data, windows), data, load_rig().robot.length)
     m = TJ.trajectory_metrics(samples, strikes, trials=raw)
     m = m[m["section"] == "robot"].assign(mapping=lambda d: d["mapping"].map(key))
