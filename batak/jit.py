@@ -20,8 +20,7 @@ from pathlib import Path
 import numba
 
 _PACKAGE = Path(__file__).resolve().parent
-SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py", "analysis/csvkernel.py",
-           "analysis/shortest.py", "analysis/words.py")
+SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py")
 """Every module with compiled functions, or whose names they compile in."""
 
 

@@ -1,4 +1,9 @@
-"""``batak bench export``: how long all exports and the report take for one database."""
+"""``batak bench export``: how long the exports and the report take for one database.
+
+The goals (issue 18): the Parquet export of the six-subject demo study in under 2 s, and
+batak's CSV writer no slower than pyarrow's own CSV writer on the same samples table in
+the same run (both are given, from the same frame, the Arrow conversion included).
+"""
 
 from __future__ import annotations
 
@@ -6,43 +11,45 @@ import tempfile
 import time
 from pathlib import Path
 
-import pandas as pd
 import pyarrow as pa
+import pyarrow.csv as pcsv
 
-from batak.analysis.csvkernel import warm_up
-from batak.analysis.export import StudyTables, csv_arrow_table, export_all
+from batak.analysis.export import StudyTables, export_all, write_csv
 from batak.analysis.report import write_report
-from batak.analysis.schema import COLUMNS, conform
 from batak.store.store import open_store
 
-
-def _samples_layout() -> pa.Table:
-    """Two empty rows with the samples table's columns as a CSV export has them (values
-    logged as float32)."""
-    values = [c for c, kind, _ in COLUMNS["samples"] if kind == "value"]
-    return csv_arrow_table(conform(pd.DataFrame(index=range(2)), "samples", values))
+PARQUET_GOAL_S = 2.0
 
 
-def run_bench(db: str, fmt: str = "csv") -> dict:
-    """Seconds for every tidy table + the BIDS tree (``export_tables_s``) and the report.
+def run_bench(db: str, fmt: str | None = None) -> dict:
+    """Seconds for every tidy table + the BIDS tree, per format (``export_<fmt>_s``: each
+    from a fresh read of the database, as a lab's one export would be), the report, and
+    the samples table's CSV by batak's writer and by pyarrow's.
 
-    One run as a lab would do it: export everything, then the report, sharing the tables
-    built from the one database read (``StudyTables``), so ``report_s`` is the report's own
-    work: reading the samples it plots, statistics, figures and the page. Like the
-    imports, the compiled kernels' start-up in a new process (numba's runtime and its
-    cache, or their compilation on a new install; a constant, whatever the study's size)
-    comes before the clock starts, and is given as ``kernel_start_s``.
+    ``fmt``: one format only (default: parquet and csv). The report shares the tables of
+    the last export (``StudyTables``), so ``report_s`` is the report's own work.
     """
-    t = time.perf_counter()
-    warm_up(_samples_layout())
-    kernel_start = time.perf_counter() - t
+    formats = (fmt,) if fmt else ("parquet", "csv")
+    figures: dict = {}
     with open_store(db) as store, tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name in formats:
+            t0 = time.perf_counter()
+            tables = StudyTables(store)
+            files = export_all(store, tmp / f"export-{name}", name, tables=tables)
+            figures[f"export_{name}_s"] = round(time.perf_counter() - t0, 4)
         t0 = time.perf_counter()
-        tables = StudyTables(store)
-        files = export_all(store, Path(tmp) / "export", fmt, tables=tables)
+        report = write_report(store, tmp / "report", tables=tables)
+        figures["report_s"] = round(time.perf_counter() - t0, 4)
+        samples = tables["samples"]
+        t0 = time.perf_counter()
+        write_csv(samples, tmp / "batak.csv")
         t1 = time.perf_counter()
-        report = write_report(store, Path(tmp) / "report", tables=tables)
+        pcsv.write_csv(pa.Table.from_pandas(samples, preserve_index=False), tmp / "arrow.csv")
         t2 = time.perf_counter()
-    return {"export_tables_s": round(t1 - t0, 4), "report_s": round(t2 - t1, 4),
-            "kernel_start_s": round(kernel_start, 4),
-            "format": fmt, "files": len(files), "figures": len(report.figures), "db": db}
+    figures |= {"samples_csv_s": round(t1 - t0, 4), "samples_csv_pyarrow_s": round(t2 - t1, 4),
+                "samples_rows": len(samples)}
+    if "export_parquet_s" in figures:
+        figures["parquet_goal_met"] = figures["export_parquet_s"] < PARQUET_GOAL_S
+    figures["csv_goal_met"] = figures["samples_csv_s"] <= figures["samples_csv_pyarrow_s"]
+    return figures | {"files": len(files), "figures": len(report.figures), "db": db}

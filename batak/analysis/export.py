@@ -7,12 +7,9 @@ parquet and the top-level ``meta`` object for JSON. ``read_table`` reads any of 
 back with the table's column types, so the formats compare equal.
 
 ``StudyTables`` builds each table once per run (export_all, the bench, a report). CSV text
-is Arrow's CSV writer's, in row pieces formatted on worker threads; the millions of sample
-rows make float formatting the cost of a CSV export, so a big table's piece is written by
-a compiled kernel that gives the same bytes in about half the time (``csvkernel``), and
-by Arrow where the kernel declines it (runs of repeated values formatted once:
-``float_text``).
-A big table's file is written past the page cache (``directio``).
+is Arrow's CSV writer's (``pyarrow.csv``), a big table's in row pieces formatted on worker
+threads. Parquet is the format to choose for the samples table: typed, compressed, and
+several times quicker to write and read than its CSV.
 ``export_all`` writes the samples table on a thread of its own while it does the other
 tables and the BIDS tree (``frame_writer``).
 """
@@ -29,11 +26,8 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from datetime import UTC, datetime
-from functools import partial
 from pathlib import Path
-from queue import Empty, SimpleQueue
 
-import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -43,8 +37,6 @@ import pyarrow.parquet as pq
 import batak
 from batak.analysis import tables as T
 from batak.analysis.bids import is_bids_export, write_bids
-from batak.analysis.csvkernel import KernelTable
-from batak.analysis.directio import DirectWriter
 from batak.analysis.files import ExportError, check_target, make_parent, umask
 from batak.analysis.load import StudyData, load_samples, load_study
 from batak.analysis.samples_table import samples_table
@@ -181,9 +173,7 @@ def _json_value(v):
 
 
 _CSV_SPECIAL = (",", '"', "\n", "\r")
-CSV_CHUNK_ROWS = 50_000  # rows per piece of text one thread formats
-CSV_THREADED_ROWS = 200_000  # below this, one thread
-CSV_KERNEL_ROWS = 200_000  # below this, Arrow alone (the kernel's first use compiles it)
+CSV_PIECE_ROWS = 100_000  # rows of text one thread formats at a time
 JSON_CHUNK_ROWS = 20_000  # rows turned into dicts at a time
 
 
@@ -192,148 +182,45 @@ def _needs_quote(text: str) -> bool:
 
 
 def csv_arrow_table(df: pd.DataFrame) -> pa.Table:
-    """The frame as the Arrow table ``write_csv`` writes: booleans as ``True``/``False``.
-
-    Arrow's ``from_pandas``, but numpy float columns are taken as they are, with a
-    validity bitmap only when they hold NaN (``from_pandas`` checks each value for NaN
-    and copies the column: 7 ms for each of a samples export's 29); a big frame's on
-    threads."""
-    floats = {c for c, t in df.dtypes.items()
-              if isinstance(t, np.dtype) and t.kind == "f" and t.isnative}
-    names = [str(c) for c in df.columns]
-    if not floats or len(set(names)) < len(names):  # (as Arrow names them)
-        table = pa.Table.from_pandas(df, preserve_index=False)
-    else:
-        rest = [c for c in df.columns if c not in floats]
-        converted = pa.Table.from_pandas(df[rest], preserve_index=False) if rest else None
-        values = [df[c].to_numpy(copy=False) for c in df.columns if c in floats]
-        if len(df) >= CSV_THREADED_ROWS and len(values) > 1:  # numpy and Arrow free the GIL
-            with ThreadPoolExecutor(min(os.cpu_count() or 1, 4)) as pool:
-                arrays = iter(list(pool.map(_float_array, values)))
-        else:
-            arrays = map(_float_array, values)
-        columns = [next(arrays) if c in floats else converted.column(str(c))
-                   for c in df.columns]
-        table = pa.Table.from_arrays(columns, names=names)
+    """The frame as the Arrow table ``write_csv`` writes: booleans as ``True``/``False``."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
     for i, field in enumerate(table.schema):
         if pa.types.is_boolean(field.type):
-            col = table.column(i)
-            text = pc.if_else(col, pa.scalar("True"), pa.scalar("False"))
+            text = pc.if_else(table.column(i), pa.scalar("True"), pa.scalar("False"))
             table = table.set_column(i, field.name, text)
     return table
 
 
-def _float_array(values: np.ndarray) -> pa.Array:
-    """A float column as Arrow (its buffer, not a copy), NaN as missing like pandas."""
-    nan = np.isnan(values)
-    return pa.array(values, mask=nan if nan.any() else None)
-
-
-RUN_TEXT_MAX = 0.8  # format run by run only when runs are at most this share of the rows
-
-
-def float_text(col: pa.Array | pa.ChunkedArray) -> pa.Array:
-    """A float column as the text Arrow's CSV writer gives it, each run of identical
-    consecutive values formatted once (sampled signals repeat values a lot).
-
-    Identical means the same bits, so -0.0 and 0.0 stay apart; missing values stay missing.
-    Columns with few repeats are cast as they are.
-    """
-    if isinstance(col, pa.ChunkedArray):
-        col = col.combine_chunks()
-    values = col.to_numpy(zero_copy_only=False)
-    n = len(values)
-    if n < 2:
-        return pc.cast(col, pa.string())
-    bits = values.view(np.uint32 if values.dtype.itemsize == 4 else np.uint64)
-    head = np.empty(n, dtype=bool)
-    head[0] = True
-    np.not_equal(bits[1:], bits[:-1], out=head[1:])
-    nulls = col.null_count > 0
-    if nulls:  # missing cells stay missing, whatever their value slot holds
-        missing = col.is_null().to_numpy(zero_copy_only=False)
-        head[1:] |= missing[1:] != missing[:-1]
-    starts = np.flatnonzero(head)
-    if len(starts) > RUN_TEXT_MAX * n:
-        return pc.cast(col, pa.string())
-    runs = pc.cast(col.take(pa.array(starts)), pa.string())
-    return runs.take(pa.array(np.cumsum(head, dtype=np.int32) - 1))
-
-
 def _csv_piece(table: pa.Table, quoting: str) -> pa.Buffer:
-    """Some rows as CSV text by Arrow's writer, float columns formatted run by run."""
-    for i, field in enumerate(table.schema):
-        if pa.types.is_floating(field.type):
-            table = table.set_column(i, field.name, float_text(table.column(i)))
+    """Some rows as CSV text, by Arrow's writer."""
     sink = pa.BufferOutputStream()
-    pcsv.write_csv(table, sink, pcsv.WriteOptions(include_header=False, quoting_style=quoting,
-                                                  batch_size=16384))
+    pcsv.write_csv(table, sink, pcsv.WriteOptions(include_header=False,
+                                                  quoting_style=quoting))
     return sink.getvalue()
 
 
-class _Pieces:
-    """Formats pieces of a table's rows: by the compiled kernel (the same text) when it
-    can, else by Arrow. The kernel's buffers are used again, not allocated a piece at a
-    time (fresh memory costs a page fault per 4 KB, about a tenth of the kernel's time):
-    each thread keeps its working arrays, and an output buffer goes back to the pool once
-    its text is written (``done``)."""
-
-    def __init__(self, table: pa.Table, kernel: KernelTable | None, quoting: str) -> None:
-        self.table, self.kernel, self.quoting = table, kernel, quoting
-        self._local = threading.local()
-        self._free: SimpleQueue = SimpleQueue()
-
-    def text(self, lo: int) -> tuple[pa.Buffer | memoryview, np.ndarray | None]:
-        """Rows lo.. of one piece as CSV text, and the buffer it is in (None: Arrow's)."""
-        hi = min(lo + CSV_CHUNK_ROWS, self.table.num_rows)
-        if self.kernel is not None:
-            scratch = getattr(self._local, "scratch", None)
-            if scratch is None:
-                scratch = self._local.scratch = self.kernel.scratch(CSV_CHUNK_ROWS)
-            try:
-                out = self._free.get_nowait()
-            except Empty:
-                out = self.kernel.out_buffer(CSV_CHUNK_ROWS)
-            text = self.kernel.piece(lo, hi, out, scratch)
-            if text is not None:
-                return text, out
-            self._free.put(out)
-        return _csv_piece(self.table.slice(lo, hi - lo), self.quoting), None
-
-    def done(self, out: np.ndarray | None) -> None:
-        if out is not None:
-            self._free.put(out)
-
-
 def _write_csv_body(table: pa.Table, fh, quoting: str) -> None:
-    """Rows of ``table`` as CSV text, in pieces of ``CSV_CHUNK_ROWS`` formatted on worker
-    threads (the kernel and Arrow's writer release the GIL), written in order. Tables of
-    ``CSV_KERNEL_ROWS`` or more go through the compiled kernel, read out for it once; a
-    small one is quick in Arrow and spares a one-off export the kernel's compilation."""
-    n = table.num_rows
-    kernel = KernelTable.prepare(table) if n >= CSV_KERNEL_ROWS and quoting == "none" \
-        else None
-    pieces = _Pieces(table, kernel, quoting)
-    starts = range(0, n, CSV_CHUNK_ROWS)
-    workers = min(os.cpu_count() or 1, 8)
+    """The rows as CSV text by Arrow's writer, in pieces of ``CSV_PIECE_ROWS`` formatted on
+    worker threads (Arrow releases the GIL) and written in order, a few pieces ahead at
+    most; a one-piece table on this thread."""
+    def piece(lo: int) -> pa.Buffer:
+        return _csv_piece(table.slice(lo, CSV_PIECE_ROWS), quoting)
 
-    def write(text, out) -> None:
-        fh.write(text)
-        pieces.done(out)
-
-    if workers < 2 or n < CSV_THREADED_ROWS:
+    starts = range(0, table.num_rows, CSV_PIECE_ROWS)
+    workers = min(os.cpu_count() or 1, 4)
+    if workers < 2 or len(starts) < 2:
         for lo in starts:
-            write(*pieces.text(lo))
+            fh.write(piece(lo))
         return
     with ThreadPoolExecutor(workers) as pool:
-        pending: deque = deque()
+        pending: deque[Future] = deque()
         try:
             for lo in starts:
-                pending.append(pool.submit(pieces.text, lo))
-                if len(pending) >= 2 * workers:
-                    write(*pending.popleft().result())
+                pending.append(pool.submit(piece, lo))
+                if len(pending) > workers:
+                    fh.write(pending.popleft().result())
             while pending:
-                write(*pending.popleft().result())
+                fh.write(pending.popleft().result())
         except BaseException:  # no more pieces formatted for a file being given up
             for future in pending:
                 future.cancel()
@@ -366,16 +253,13 @@ def csv_writer(df: pd.DataFrame) -> Callable[[Path], None]:
         return by_pandas
     header = (",".join(cols) + "\n").encode("utf-8")
 
-    # a big table goes past the page cache: copying it in would take a formatting core
-    opener = DirectWriter if table.num_rows >= CSV_THREADED_ROWS else partial(open, mode="wb")
-
     def by_arrow(path: Path) -> None:
         try:
-            with opener(path) as fh:
+            with open(path, "wb") as fh:
                 fh.write(header)
                 _write_csv_body(table, fh, "none")
         except pa.ArrowInvalid:  # a cell holds a comma, quote or line break: quote those
-            with opener(path) as fh:
+            with open(path, "wb") as fh:
                 fh.write(header)
                 _write_csv_body(table, fh, "needed")
 
@@ -391,7 +275,7 @@ def frame_writer(df: pd.DataFrame, out: Path, fmt: str,
                  meta: dict) -> Callable[[], list[Path]]:
     """``write_frame`` in two steps. This call does what holds the GIL throughout (the frame
     to Arrow); for CSV and parquet the returned one writes, in code that mostly releases
-    it (the CSV kernel, Arrow's writers), so another thread can do that part without
+    it (Arrow's writers), so another thread can do that part without
     waiting on this one (``export_all``). JSON is Python's ``json`` throughout: its
     second step holds the GIL too."""
     if fmt not in FORMATS:

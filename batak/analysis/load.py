@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from batak.analysis.memory import small_pages
 from batak.store.bulk import SampleColumns, read_store_samples
 from batak.store.store import Store
 
@@ -65,7 +64,6 @@ def load_study(store: Store) -> StudyData:
                      None if info is None else info.name, store.table("clock_sync"))
 
 
-@small_pages()
 def load_samples(store: Store, data: StudyData,
                  windows: pd.DataFrame | None = None) -> SampleColumns:
     """The logged samples of the study's sessions, decoded in bulk (``store.bulk``).

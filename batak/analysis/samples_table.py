@@ -15,14 +15,12 @@ import pandas as pd
 import pyarrow as pa
 
 from batak.analysis.load import HUMAN_MAPPING, StudyData
-from batak.analysis.memory import small_pages
 from batak.analysis.schema import DTYPES, conform
 from batak.analysis.tables import trial_windows
 from batak.store.bulk import SampleColumns
 from batak.store.samples import VALUE_COLUMNS
 
 
-@small_pages()
 def samples_table(
     samples: SampleColumns | pd.DataFrame,
     data: StudyData,

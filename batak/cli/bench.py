@@ -71,14 +71,16 @@ def store(
 def export(
     db: str = typer.Option(None, "--db",
                            help="Study database (default: the demo study, data/demo.sqlite)."),
-    fmt: str = typer.Option("csv", "--format", help="Export format: csv, parquet or json."),
+    fmt: str = typer.Option(None, "--format",
+                            help="Time one format only: csv, parquet or json "
+                                 "(default: parquet and csv)."),
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
 ) -> None:
-    """Time all exports and the report on a study database."""
+    """Time all exports and the report on a study database; samples CSV against pyarrow's."""
     from batak.analysis.bench import run_bench
     from batak.analysis.export import FORMATS
 
-    if fmt not in FORMATS:
+    if fmt is not None and fmt not in FORMATS:
         raise typer.BadParameter(f"unknown format {fmt!r}; use one of {', '.join(FORMATS)}",
                                  param_hint="--format")
     _show("batak bench export", run_bench(db or "data/demo.sqlite", fmt), as_json)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import re
-import sqlite3
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager, nullcontext
 from typing import Any
@@ -26,7 +26,6 @@ import batak
 from batak.errors import BlindingError, StoreError
 from batak.store import db, migrate, queries
 from batak.store import schema as t
-from batak.store.fastinsert import SqliteInserter
 from batak.store.records import (
     AllocationSlot,
     SealedMapping,
@@ -97,18 +96,18 @@ class Store:
         path = db.sqlite_file(url)
         self._lock = (WriteLock(path, db.BUSY_TIMEOUT_MS / 1000) if path is not None
                       else nullcontext())
-        self._rows = SqliteInserter(engine, self._lock) if path is not None else None
+        self._pid = os.getpid()  # the process the engine's pool belongs to
 
     # -- lifecycle --------------------------------------------------------------------
 
     @property
     def engine(self) -> sa.Engine:
+        self._own_pool()
         return self._engine
 
     def close(self) -> None:
-        if self._rows is not None:
-            self._rows.close()
-        self._engine.dispose()
+        if self._pid == os.getpid():
+            self._engine.dispose()
         if isinstance(self._lock, WriteLock):
             self._lock.close()
 
@@ -133,13 +132,22 @@ class Store:
             rows = conn.exec_driver_sql("PRAGMA integrity_check").scalars().all()
         return "\n".join(rows)
 
+    def _own_pool(self) -> None:
+        """In a forked child, a pool of its own before the first use: never a connection
+        of the parent's (SQLAlchemy's recipe for os.fork, ``dispose(close=False)``)."""
+        if self._pid != os.getpid():
+            self._engine.dispose(close=False)
+            self._pid = os.getpid()
+
     @contextmanager
     def _write(self, action: str) -> Iterator[sa.Connection]:
+        self._own_pool()
         with db.converted(action, self.where), self._lock, self._writer.begin() as conn:
             yield conn
 
     @contextmanager
     def _read(self, action: str) -> Iterator[sa.Connection]:
+        self._own_pool()
         with db.converted(action, self.where), self._engine.connect() as conn:
             yield conn
 
@@ -151,15 +159,11 @@ class Store:
             raise StoreError(f"{table.name} has no column {', '.join(sorted(unknown))}")
         row_id = db.new_id()
         try:
-            if self._rows is not None:  # SQLite: the thin path (see fastinsert)
-                with db.converted(action, self.where):
-                    self._rows.insert(table, {"id": row_id, **values})
-            else:
-                with self._write(action) as conn:
-                    conn.execute(table.insert(), {"id": row_id, **values})
+            with self._write(action) as conn:
+                conn.execute(table.insert(), {"id": row_id, **values})
         except StoreError as err:
             cause = err.__cause__
-            if duplicate and isinstance(cause, exc.IntegrityError | sqlite3.IntegrityError) \
+            if duplicate and isinstance(cause, exc.IntegrityError) \
                     and _is_unique(cause):
                 raise StoreError(duplicate) from cause
             raise
@@ -568,7 +572,7 @@ class Store:
                         answer=text, at=now))
         except StoreError as err:
             cause = err.__cause__
-            if isinstance(cause, exc.IntegrityError | sqlite3.IntegrityError) \
+            if isinstance(cause, exc.IntegrityError) \
                     and _is_unique(cause):
                 raise StoreError("this session's questions are already answered") from cause
             raise
@@ -585,13 +589,6 @@ class Store:
         rows = [{"id": db.new_id(), "session_id": session_id, "part_id": part_id,
                  "t0_s": b.t0_s, "t1_s": b.t1_s, "n": b.n, "layout": b.layout,
                  "codec": b.codec, "data": b.data, "written_at": now} for b in blocks]
-        if self._rows is not None:  # SQLite: the thin path (see fastinsert)
-            with db.converted("write samples", self.where), self._rows.transaction() as con:
-                top = con.execute("SELECT max(seq) FROM sample_block WHERE session_id = ?",
-                                  (session_id,)).fetchone()[0]
-                for seq, row in enumerate(rows, start=(top or 0) + 1):
-                    self._rows.add(con, t.sample_block, {**row, "seq": seq})
-            return [r["id"] for r in rows]
         with self._write("write samples") as conn:
             top = conn.execute(sa.select(sa.func.max(t.sample_block.c.seq))
                                .where(t.sample_block.c.session_id == session_id)).scalar()
@@ -642,7 +639,7 @@ class Store:
             return queries.frame(conn, sa.select(t.metadata.tables[name]))
 
 
-def _is_unique(err: exc.IntegrityError | sqlite3.IntegrityError) -> bool:
+def _is_unique(err: exc.IntegrityError) -> bool:
     message = db.driver_message(err).lower()
     return "unique" in message or "duplicate key" in message
 

@@ -1,9 +1,7 @@
-"""Bulk sample decoding, the samples table it feeds, and the Arrow CSV writer."""
+"""Bulk sample decoding, the samples table it feeds, and the CSV writer."""
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.compute as pc
 import pytest
 
 from batak.analysis import export as E
@@ -119,22 +117,6 @@ def test_samples_export_records_float32_and_reads_back_float32(known, tmp_path):
     assert len(cells["robot_ee_y"].iloc[row]) < len(repr(float(value)))
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_float_text_is_arrows_text_run_by_run(dtype):
-    rng = np.random.default_rng(3)
-    v = np.repeat(rng.normal(0, 1, 3000).astype(dtype), rng.integers(1, 5, 3000))
-    v[rng.random(len(v)) < 0.1] = np.nan
-    v[:4] = [0.0, -0.0, -0.0, np.inf]
-    v[10:20] = 1e-17
-    arr = pa.array(v, from_pandas=True)
-    for piece in (arr, arr.slice(5, 777), pa.chunked_array([arr.slice(0, 9), arr.slice(9)])):
-        want = pc.cast(piece, pa.string())
-        got = E.float_text(piece)
-        assert got.equals(want.combine_chunks() if isinstance(want, pa.ChunkedArray) else want)
-    distinct = pa.array(rng.normal(0, 1, 100).astype(dtype))  # no runs: cast as is
-    assert E.float_text(distinct).equals(pc.cast(distinct, pa.string()))
-
-
 def _frame(n: int) -> pd.DataFrame:
     rng = np.random.default_rng(5)
     return pd.DataFrame({
@@ -156,14 +138,10 @@ def _read(path) -> pd.DataFrame:
 
 def test_csv_threaded_pieces_write_the_same_file(tmp_path, monkeypatch):
     df = _frame(5003)
-    write_csv(df, tmp_path / "one.csv")  # one thread, Arrow alone
-    monkeypatch.setattr(E, "CSV_THREADED_ROWS", 10)
-    monkeypatch.setattr(E, "CSV_CHUNK_ROWS", 333)
-    write_csv(df, tmp_path / "many.csv")
-    monkeypatch.setattr(E, "CSV_KERNEL_ROWS", 10)
-    write_csv(df, tmp_path / "kernel.csv")  # threads and the compiled kernel
+    write_csv(df, tmp_path / "one.csv")  # one piece, one thread
+    monkeypatch.setattr(E, "CSV_PIECE_ROWS", 333)
+    write_csv(df, tmp_path / "many.csv")  # 16 pieces on threads
     assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "many.csv").read_bytes()
-    assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "kernel.csv").read_bytes()
     pd.testing.assert_frame_equal(_read(tmp_path / "many.csv"), df)
     assert (tmp_path / "one.csv").read_text().splitlines()[0] == "s,i,f,g,b"
 

@@ -251,20 +251,3 @@ def test_study_tables_do_not_cache_a_failed_build(known, monkeypatch):
     with pytest.raises(RuntimeError):
         tables["hits"]
     assert len(tables["hits"]) > 0
-
-
-def test_small_pages_restores_numpys_setting():
-    from batak.analysis.memory import _setter, small_pages
-
-    setter = _setter()
-    if setter is None:
-        pytest.skip("this numpy has no huge-page switch")
-    before = setter(True)
-    try:
-        with small_pages():
-            with small_pages():
-                assert setter(False) is False
-            assert setter(False) is False  # the outer block still holds it off
-        assert setter(True) is True  # restored on leaving the last block
-    finally:
-        setter(before)

@@ -102,12 +102,13 @@ def test_report_decodes_only_the_samples_it_uses(known, tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_reports_both_keys(real_db):
+def test_bench_reports_both_formats_and_both_csv_writers(real_db):
     out = run_bench(real_db)
-    assert out["export_tables_s"] > 0 and out["report_s"] > 0 and out["figures"] == 6
-    assert np.isfinite([out["export_tables_s"], out["report_s"]]).all()
-    assert out["kernel_start_s"] >= 0  # the kernels loaded before the clock starts
-
+    keys = ["export_parquet_s", "export_csv_s", "report_s", "samples_csv_s",
+            "samples_csv_pyarrow_s"]
+    assert all(out[k] > 0 for k in keys) and out["figures"] == 6
+    assert np.isfinite([out[k] for k in keys]).all()
+    assert isinstance(out["parquet_goal_met"], bool) and isinstance(out["csv_goal_met"], bool)
 
 def page_tables(page: str) -> list[list[str]]:
     """The Markdown tables of a page, each as its lines."""

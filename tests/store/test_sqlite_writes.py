@@ -1,16 +1,14 @@
-"""SQLite writes: the cross-process writer lock and the thin one-row insert path."""
+"""SQLite writes: the cross-process writer lock, failed inserts, forked children."""
 
 from __future__ import annotations
 
 import multiprocessing
 
-import numpy as np
 import pytest
 import sqlalchemy as sa
 
 from batak.errors import StoreError
 from batak.store import open_store
-from batak.store import schema as t
 from batak.store.writelock import WriteLock, lock_path
 from tests.store.helpers import make_study, make_test
 
@@ -48,9 +46,6 @@ def test_write_lock_is_held_for_the_transaction_only(sqlite_path):
             conn.execute(sa.select(1))
             assert _lock_state(path) == "held"
         assert _lock_state(path) == "free"
-        with store._rows.transaction():
-            assert _lock_state(path) == "held"
-        assert _lock_state(path) == "free"
     finally:
         store.close()
 
@@ -67,48 +62,7 @@ def test_write_lock_is_reentrant_and_falls_back_without_a_file(tmp_path):
     assert not nowhere.path.exists()
 
 
-def test_thin_inserts_store_what_sqlalchemy_stores(sqlite_path, tmp_path):
-    """The same calls on the thin path and through SQLAlchemy give the same rows."""
-    other = tmp_path / "through_sqlalchemy.sqlite"
-    stores = [open_store(sqlite_path, create=True), open_store(other, create=True)]
-    stores[1]._rows = None  # the SQLAlchemy path
-    try:
-        for store in stores:
-            make_study(store)
-            session_id, test_id = make_test(store)
-            trial = store.start_trial(test_id, 1)
-            store.add_stimulus(trial, 0, "TL", 512_345, 10_000_000)
-            store.add_hit(trial, 0, "TL", "button", 10_300_000, 300_000, None)
-            store.add_hit(trial, 1, "TM", None, None, None, "miss")
-            store.add_event(session_id, "note", {"text": "x"}, board_us=7)
-            rng = np.random.default_rng(3)
-            samples = rng.normal(size=(1500, 24))
-            samples[:, 0] = np.arange(1500) * 0.005
-            samples[:, -1] = 3
-            store.add_samples(session_id, None, samples)
-            store.add_samples(session_id, None, samples[:10] + np.r_[8.0, np.zeros(23)])
-        dumps = []
-        for store in stores:
-            with store.engine.connect() as conn:
-                dump = {}
-                for table in (t.stimulus, t.hit, t.event, t.sample_block, t.trial):
-                    cols = [c for c in table.c if c.name not in ("id", "at", "written_at",
-                                                                  "started_at", "trial_id",
-                                                                  "session_id", "test_id",
-                                                                  "stimulus_id")]
-                    dump[table.name] = conn.execute(
-                        sa.select(*cols).order_by(*cols[:3])).all()
-                dumps.append(dump)
-        assert dumps[0] == dumps[1]
-        assert [r.seq for r in dumps[0]["sample_block"]] == [1, 2, 3]
-    finally:
-        for store in stores:
-            store.close()
-
-
-def test_a_failed_thin_insert_leaves_nothing_and_the_store_usable(study):
-    if study._rows is None:
-        pytest.skip("SQLite only")
+def test_a_failed_insert_leaves_nothing_and_the_store_usable(study):
     _, test_id = make_test(study)
     trial = study.start_trial(test_id, 1)
     study.add_hit(trial, 0, "TL", "button", 1, 2, None)
@@ -116,8 +70,6 @@ def test_a_failed_thin_insert_leaves_nothing_and_the_store_usable(study):
         study.add_hit(trial, 0, "TM", "button", 3, 4, None)
     with pytest.raises(StoreError, match="FOREIGN KEY"):
         study.add_hit("no-such-trial", 0, "TL", "button", 1, 2, None)
-    con = study._rows._connection()
-    assert not con.in_transaction
     study.add_hit(trial, 1, "TM", "button", 3, 4, None)
     hits = study.hits()
     assert sorted(hits["target"]) == ["TL", "TM"]
@@ -164,16 +116,13 @@ def test_a_forked_child_writes_on_connections_of_its_own(sqlite_path):
         make_study(store)
         session_id, _ = make_test(store)
         store.add_event(session_id, "note", {"who": "parent"})
-        inherited = store._rows._connection()  # kept alive: identity is reliable
-        parents_pool = store.engine.pool  # its idle connections are the parent's too
+        parents_pool = store.engine.pool  # its idle connections are the parent's
         pid = os.fork()
         if pid == 0:  # the child: exit code 0 only if it wrote on a fresh connection
             ok = 1
             try:
                 store.add_event(session_id, "note", {"who": "child"})
-                own = store._rows._connection() is not inherited \
-                    and store.engine.pool is not parents_pool
-                ok = 0 if own else 3
+                ok = 0 if store.engine.pool is not parents_pool else 3
             finally:
                 os._exit(ok)
         _, status = os.waitpid(pid, 0)
