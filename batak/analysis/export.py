@@ -46,6 +46,7 @@ from batak.analysis.schema import (
     TABLE_NAMES,
     conform,
     descriptions,
+    export_order,
     float32_columns,
 )
 from batak.analysis.trajectories import default_robot_length
@@ -324,20 +325,51 @@ def frame_writer(df: pd.DataFrame, out: Path, fmt: str,
     return json_rows
 
 
+def export_meta(path: Path, fmt: str) -> dict | None:
+    """The provenance of an earlier batak export at ``path`` (the CSV's sidecar, the
+    parquet schema's metadata, the JSON's ``meta``), or None if it is not one."""
+    try:
+        if fmt == "csv":
+            meta = json.loads(sidecar_path(path).read_text(encoding="utf-8"))
+        elif fmt == "parquet":
+            meta = json.loads(pq.read_schema(path).metadata[META_KEY])
+        else:
+            with open(path, encoding="utf-8") as f:
+                head = f.read(1 << 16)
+            if not head.startswith('{"meta": '):
+                return None
+            meta, _ = json.JSONDecoder().raw_decode(head, len('{"meta": '))
+    except (OSError, ValueError, KeyError, TypeError, pa.ArrowException):
+        return None
+    return meta if isinstance(meta, dict) and meta.get("software") == "batak" else None
+
+
+def is_export_of(name: str, fmt: str) -> Callable[[Path], bool]:
+    """Whether a file is an earlier batak export of table ``name`` in ``fmt`` (only such a
+    file is replaced without ``--force``)."""
+    def ours(path: Path) -> bool:
+        meta = export_meta(path, fmt)
+        return meta is not None and meta.get("table") == name
+
+    return ours
+
+
 def export_table(store: Store, name: str, fmt: str = "csv", out: str | Path | None = None,
                  data: StudyData | None = None, robot_length_m: float | None = None,
-                 tables: StudyTables | None = None) -> Path:
+                 tables: StudyTables | None = None, force: bool = False) -> Path:
     """Export one tidy table (hits, trials, stable, adaptation, samples); returns the file.
 
+    An existing file is replaced only if it is an earlier batak export of the same table
+    and format (its sidecar or metadata says so), any regular file with ``force``.
     ``float32`` value columns (samples stored as v1-f4) are listed in the provenance as
     ``float32_columns`` so ``read_table`` reads every format back at that width.
     """
-    return _export_job(store, name, fmt, out, data, robot_length_m, tables)()
+    return _export_job(store, name, fmt, out, data, robot_length_m, tables, force)()
 
 
 def _export_job(store: Store, name: str, fmt: str, out: str | Path | None,
                 data: StudyData | None, robot_length_m: float | None,
-                tables: StudyTables | None) -> Callable[[], Path]:
+                tables: StudyTables | None, force: bool = False) -> Callable[[], Path]:
     """``export_table`` in two steps: the table and its conversion now, the write later
     (see ``frame_writer``)."""
     if fmt not in FORMATS:
@@ -345,11 +377,13 @@ def _export_job(store: Store, name: str, fmt: str, out: str | Path | None,
     if name not in TABLE_NAMES:
         raise ExportError(f"unknown table {name!r}; choose one of {', '.join(TABLE_NAMES)}")
     path = Path(out) if out is not None else Path(f"{name}.{fmt}")
-    check_target(path, store)  # before the table is built: a bad --out fails at once
+    # before the table is built: a bad --out fails at once
+    check_target(path, store, ours=None if force else is_export_of(name, fmt))
     if fmt == "csv":
-        check_target(sidecar_path(path), store)
+        check_target(sidecar_path(path), store, what="export sidecar",  # judged as the CSV
+                     ours=None if force else lambda _side: is_export_of(name, fmt)(path))
     tables = tables or StudyTables(store, data, robot_length_m)
-    df = tables[name]
+    df = export_order(tables[name], name)
     meta = provenance(tables.data, name) | {"n_rows": len(df)}
     f32 = float32_columns(df, name)
     if f32:

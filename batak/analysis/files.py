@@ -47,8 +47,9 @@ def check_target(out: Path, store=None, folder: bool = False,
                  ours: Callable[[Path], bool] | None = None, what: str = "export") -> Path:
     """Refuse an output path that cannot or must not be written; returns it as given.
 
-    A file export may replace a regular file; a folder export only a folder ``ours``
-    recognises as an earlier export of the same kind, or an empty one (it is deleted on
+    A file export may replace a regular file that ``ours`` recognises as an earlier export
+    of the same kind (any regular file when ``ours`` is None: ``--force``); a folder
+    export only a folder ``ours`` recognises, or an empty one (it is deleted on
     replacement)."""
     text = os.fspath(out)
     if not text.strip() or Path(text).name in ("", ".", ".."):
@@ -70,12 +71,25 @@ def check_target(out: Path, store=None, folder: bool = False,
                                   f"{what}; choose another --out or remove it")
         elif not out.is_file():
             raise ExportError(f"{what} output {out} exists and is not a regular file")
+        elif ours is not None and not ours(out):
+            raise ExportError(f"{what} output {out} exists and is not an earlier batak "
+                              f"{what}; choose another --out, or --force to replace it")
     parent = real.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
         raise ExportError(f"{what} output {out}: {parent} is not a folder")
     return out
+
+
+def missing_folder(out: Path) -> Path | None:
+    """The outermost folder above ``out`` that does not exist yet (an export creates it)."""
+    missing = None
+    for parent in Path(out).absolute().parents:
+        if parent.exists():
+            break
+        missing = parent
+    return missing
 
 
 def make_parent(out: Path) -> None:
@@ -126,4 +140,4 @@ def _swap_dir(tmp: Path, out: Path) -> None:
 
 
 __all__ = ["ExportError", "atomic_folder", "check_target", "database_files", "make_parent",
-           "umask"]
+           "missing_folder", "umask"]

@@ -57,6 +57,10 @@ def load_study(store: Store) -> StudyData:
     sessions = pd.DataFrame(
         [(s.id, s.subject_code, s.section, s.started_at, s.status) for s in store.sessions()],
         columns=["session_id", "subject", "section", "started_at", "status"])
+    # by subject and section, then as run: the same study reads the same whichever
+    # subject's simulation or rig finished first
+    sessions = sessions.sort_values(["subject", "section", "started_at", "session_id"],
+                                    kind="stable").reset_index(drop=True)
     key = store.reveal_mapping_key() if store.unblindings() else None
     info = store.study()
     return StudyData(store.hits(), store.trials(), store.stimuli(), subjects, sessions,

@@ -75,6 +75,13 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
         ("excluded", "bool", "excluded by a correction"),
         ("reason", "str", "why an incomplete trial ended"),
         ("trial_id", "str", "trial id in the study database"),
+        ("session_id", "str", "session id in the study database"),
+        (
+            "console_trial",
+            "int",
+            "the trial's number as the console showed it (its number in the database); "
+            "it differs from trial where a resumed session re-ran or skipped numbers",
+        ),
     ],
     "stable": [
         *COMBO,
@@ -213,6 +220,31 @@ def conform(df: pd.DataFrame, name: str, float32: tuple[str, ...] | list[str] = 
             values = pd.array(values.astype(object).where(values.notna(), None), dtype="string")
         out[col] = values
     return pd.DataFrame(out, index=pd.RangeIndex(n), copy=False)
+
+
+#: The order exports are written in: the same study gives the same files row for row,
+#: whichever order its sessions were run or stored in. Samples are built in that order
+#: (``load_study`` orders sessions by subject, section, then start; a session's samples
+#: are in time order), so their 2 million rows are not sorted again.
+ORDER = {
+    "hits": ["subject", "section", "part", "test", "trial", "hit"],
+    "trials": ["subject", "section", "part", "test", "trial"],
+    "stable": ["subject", "section", "mapping", "test"],
+    "adaptation": ["subject", "section", "mapping", "test", "window"],
+    "samples": [],
+}
+
+
+def export_order(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """``df`` sorted by ``ORDER[name]`` (missing values last; ties keep their order),
+    without a copy when it is sorted already."""
+    keys = [k for k in ORDER[name] if k in df]
+    if not keys or len(df) < 2:
+        return df
+    order = df.sort_values(keys, kind="stable", na_position="last").index
+    if order.equals(df.index):
+        return df
+    return df.loc[order].reset_index(drop=True)
 
 
 def descriptions(name: str) -> dict[str, str]:

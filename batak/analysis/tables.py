@@ -100,6 +100,7 @@ def trials_table(data: StudyData, hits: pd.DataFrame | None = None) -> pd.DataFr
     ):
         has = counts is not None and flag in counts
         tr[col] = tr["trial_id"].map(counts[flag]).fillna(0).astype(int) if has else 0
+    tr["console_trial"] = tr["trial_number"]
     return conform(tr, "trials")
 
 

@@ -32,17 +32,31 @@ def export(
                                help="File format (bids is always TSV + JSON)."),
     out: Path = typer.Option(None,
                              help="Output file (bids: a folder); default data/<table>.<format>."),
+    force: bool = typer.Option(False, "--force",
+                               help="Replace an existing file that is not an earlier export "
+                                    "of this table (never a folder, a device or the database)."),
     db: str = db_option(),
 ) -> None:
-    """Export a tidy table (or the BIDS tree); mapping names only after an unblinding."""
+    """Export a tidy table (or the BIDS tree); mapping names only after an unblinding.
+
+    An existing file is replaced only if it is an earlier batak export of the same table
+    (its sidecar or metadata says so), unless --force; missing folders are created."""
     from batak.analysis.export import export_bids, export_table
+    from batak.analysis.files import ExportError, missing_folder
 
     store = open_db(db)
+    target = out or (Path("data") / ("bids" if table is Table.bids
+                                     else f"{table.value}.{fmt.value}"))
+    created = missing_folder(target)
     if table is Table.bids:
-        path = export_bids(store, out or Path("data") / "bids")
+        if force:
+            raise ExportError("--force replaces files only; a BIDS export replaces an "
+                              "earlier one or an empty folder")
+        path = export_bids(store, target)
     else:
-        path = export_table(store, table.value, fmt.value,
-                            out or Path("data") / f"{table.value}.{fmt.value}")
+        path = export_table(store, table.value, fmt.value, target, force=force)
+    if created is not None:
+        console.print(f"Created folder {created}")
     console.print(f"Wrote {path}")
 
 

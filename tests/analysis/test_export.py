@@ -58,7 +58,9 @@ def test_csv_cells_and_provenance_places(exported):
         "valid",
         "flag",
     ]
-    assert text[1].startswith("S01,human,1,none,Seq,1,1,TL,,,button,True,,")
+    assert text[1].startswith("S01,human,1,none,RxnS,1,1,")  # tests by name: RxnS first
+    seq = next(line for line in text if ",Seq," in line)
+    assert seq.startswith("S01,human,1,none,Seq,1,1,TL,,,button,True,,")
     assert json.loads((exported / "csv" / "hits.meta.json").read_text())["columns"]["rt_ms"]
     assert b"batak" in pq.read_schema(exported / "parquet" / "hits.parquet").metadata
     doc = json.loads((exported / "json" / "stable.json").read_text())

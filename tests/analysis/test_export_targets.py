@@ -179,3 +179,40 @@ def test_bids_labels_that_collide_are_refused(db, tmp_path):
             export_bids(store, tmp_path / "bids")
     finally:
         store.close()
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet", "json"])
+def test_a_file_export_replaces_only_an_earlier_export_of_its_table(db, tmp_path, fmt):
+    """'export hits --out existing.csv' silently replaced an unrelated file (issue 16.6)."""
+    theirs = tmp_path / f"existing.{fmt}"
+    theirs.write_text("a user's file\n")
+    _, line = fails("export", "hits", "--format", fmt, "--db", db, "--out", str(theirs))
+    assert "not an earlier batak export" in line and "--force" in line
+    assert theirs.read_text() == "a user's file\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [theirs.name, "study"]
+    mine = tmp_path / f"hits.{fmt}"
+    ok("export", "hits", "--format", fmt, "--db", db, "--out", str(mine))
+    ok("export", "hits", "--format", fmt, "--db", db, "--out", str(mine))  # ours: replaced
+    _, line = fails("export", "trials", "--format", fmt, "--db", db, "--out", str(mine))
+    assert "not an earlier batak export" in line  # an export of another table is kept
+    ok("export", "hits", "--format", fmt, "--db", db, "--out", str(theirs), "--force")
+    assert theirs.read_bytes() != b"a user's file\n"
+
+
+def test_a_csv_whose_sidecar_is_not_batak_is_not_replaced(db, tmp_path):
+    out, side = tmp_path / "h.csv", tmp_path / "h.meta.json"
+    out.write_text("x\n")
+    side.write_text('{"software": "another tool", "table": "hits"}')
+    fails("export", "hits", "--db", db, "--out", str(out))
+    assert out.read_text() == "x\n"
+    out.unlink()  # no CSV, but the sidecar's place holds someone else's file
+    fails("export", "hits", "--db", db, "--out", str(out))
+    assert side.read_text().startswith('{"software": "another tool"')
+
+
+def test_missing_folders_are_created_and_said(db, tmp_path):
+    out = tmp_path / "new" / "deeper" / "hits.csv"
+    text = ok("export", "hits", "--db", db, "--out", str(out))
+    assert f"Created folder {tmp_path / 'new'}" in " ".join(text.split())
+    assert out.is_file()
+    assert "Created folder" not in ok("export", "hits", "--db", db, "--out", str(out))
