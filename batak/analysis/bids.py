@@ -1,10 +1,26 @@
-"""A BIDS-style behavioural export: one events.tsv per subject, session (section) and test.
+"""A BIDS behavioural export that the official validator accepts (bids-validator-deno).
 
-Layout: ``sub-<id>/ses-<section>/beh/sub-<id>_ses-<section>_task-<test>[_run-<n>]_events.tsv``
-with a JSON sidecar per file (columns with Levels and Units), plus ``dataset_description.json``
-and ``participants.tsv/json`` at the top. One row per recorded hit (misses included). Onsets are
-seconds from the session's first board event (board clock, so onsets and response times share
-one time base); a run entity is added only when a subject has several sessions of a section.
+Layout::
+
+    dataset_description.json  README  participants.tsv/json  task-<test>_events.json
+    sub-<id>/sub-<id>_sessions.tsv
+    sub-<id>/ses-<section>/beh/sub-<id>_ses-<section>_task-<test>[_run-<n>]_events.tsv
+
+Conventions (also written into README):
+- One row per stimulus record: the moment a target became due. ``onset`` (s) is that
+  moment in every test: the light's onset in RxnS/RxnM; in Seq, the subject's previous
+  valid strike of the trial (which makes the next target due); the trial's first Seq strike
+  has no due time and is its own onset. ``response_time`` is the strike minus the onset,
+  so onset + response_time is always the strike; n/a for a miss. ``duration`` is 0 (a
+  row marks a moment; how long a light stayed on is its response_time).
+- ``trial_type`` is the condition: ``human`` in the human section, the mapping in the
+  robot section (its blinded code until an unblinding, then its name; ``mapping_code``
+  keeps the code). ``outcome`` is what the record was (valid, anticipation, ...).
+- A run is one part of a session: the robot section's two mappings are run-1 and run-2
+  (in the order run); a section with one part has no run entity. Onsets are seconds from
+  the run's first board event, on the board's clock.
+- One sidecar per test at the top (``task-<test>_events.json``), inherited by every
+  events file of that test.
 The tree is built in a temporary directory and swapped into place, never half-written.
 """
 
@@ -13,18 +29,20 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import pandas as pd
 
 import batak
 from batak.analysis.files import ExportError, atomic_folder
-from batak.analysis.load import HUMAN_MAPPING, StudyData
+from batak.analysis.load import StudyData
 from batak.analysis.tables import hits_table
 
 BIDS_VERSION = "1.9.0"
 NA = "n/a"
-TRIAL_TYPES = {
+HUMAN_CONDITION = "human"
+OUTCOMES = {
     "valid": "a valid strike of the lit (RxnS, RxnM) or next (Seq) target",
     "anticipation": "a strike before the onset or within the anticipation window",
     "wrong_target": "a strike of a target other than the lit or next one",
@@ -35,6 +53,26 @@ TRIAL_TYPES = {
 }
 TARGETS = {"TL": "top left", "TM": "top middle", "TR": "top right",
            "BL": "bottom left", "BM": "bottom middle", "BR": "bottom right"}
+TASKS = {
+    "Seq": ("sequential striking",
+            "Strike TL, TM, TR, then BR, BM, BL as fast as possible; the time between two "
+            "adjacent strikes is recorded.",
+            "Hit the targets in order as fast as you can. Punch with the fist; keep your "
+            "torso and wrist still."),
+    "RxnS": ("single-target reaction",
+             "TM lights 0.5-1 s after the previous strike; the time from light-up to strike "
+             "is recorded; the subject returns to the start position between strikes.",
+             "When the middle top target lights, hit it as fast as you can; do not predict "
+             "it. Return to the start position after each hit."),
+    "RxnM": ("multi-target reaction",
+             "A random one of six targets lights 0.5-1 s after the previous strike; the time "
+             "from light-up to strike is recorded.",
+             "When a target lights, hit it as fast as you can; do not predict it. Return to "
+             "the start position after each hit."),
+}
+ROBOT_NOTE = " In the robot section: safety first, then accuracy, then speed."
+FIXED6 = ("onset", "duration", "response_time", "delay")  # seconds, to the microsecond
+LENGTH_DECIMALS = 4  # arm lengths in m, to 0.1 mm (as measured, without float noise)
 
 
 def label(text: str) -> str:
@@ -42,89 +80,41 @@ def label(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9]", "", str(text)) or "x"
 
 
-def events_frame(hits: pd.DataFrame) -> pd.DataFrame:
-    """BIDS events for the hits of one session (all tests), onsets from its first board event."""
-    return session_events(hits).drop(columns="session_id")
-
-
 def session_events(hits: pd.DataFrame) -> pd.DataFrame:
-    """``events_frame`` of every session in ``hits`` at once, with a ``session_id`` column:
-    sorted by session, then as ``events_frame`` sorts (one pass instead of one per session,
-    the same values: per-session onsets and per-trial carries are keyed by the session)."""
+    """The events of every run in ``hits`` (see the module doc), with ``session_id`` and
+    ``test`` columns, sorted by session, part, test, onset."""
     sessions = hits["session_id"]
     board = hits["board_us"].astype("Float64")
     onset_b = hits["onset_board_us"].astype("Float64")
     first = np.fmin(board.astype(float).to_numpy(), onset_b.astype(float).to_numpy())
-    t0 = pd.Series(first, index=hits.index).groupby(sessions).transform("min")
-    # When the target became due in Seq: the previous valid strike of the same trial.
+    t0 = pd.Series(first, index=hits.index).groupby([sessions, hits["part"]]).transform("min")
     valid_b = board.where(hits["valid"].fillna(False).astype(bool))
-    # (per trial: the last valid strike before each row = shift by one, then carry forward)
     keys = [sessions, hits["part"], hits["test"], hits["trial"]]
     prev = valid_b.groupby(keys).shift(1).groupby(keys).ffill()
-    due = onset_b.fillna(prev.where(hits["test"] == "Seq")).fillna(board)
-    rt = hits["rt_ms"].astype(float) / 1000
-    miss = (hits["flag"] == "miss").fillna(False).to_numpy(bool)
+    due = onset_b.fillna(prev.where(hits["test"] == "Seq"))
+    rt = (board - due).astype(float) / 1e6  # n/a for a miss and for a strike never due
+    due = due.fillna(board)
     out = pd.DataFrame({
         "onset": (due.astype(float) - t0) / 1e6,
-        "duration": rt.where(rt.notna(), np.where(miss, np.nan, 0.0)),
-        "trial_type": hits["flag"].fillna("valid").astype(str),
+        "duration": 0.0,
+        "trial_type": np.where(hits["section"] == "human", HUMAN_CONDITION,
+                               hits["mapping"].astype(object)),
         "response_time": rt,
-        "test": hits["test"], "mapping": hits["mapping"], "part": hits["part"],
-        "trial": hits["trial"], "hit": hits["hit"], "target": hits["target"],
-        "source": hits["source"], "delay": hits["delay_ms"] / 1000,
-        "session_id": sessions,
+        "outcome": hits["flag"].fillna("valid").astype(str),
+        "part": hits["part"], "trial": hits["trial"], "hit": hits["hit"],
+        "target": hits["target"], "source": hits["source"], "delay": hits["delay_ms"] / 1000,
+        "session_id": sessions, "test": hits["test"],
     })
-    return out[out["onset"].notna()].sort_values(["session_id", "onset", "part", "trial", "hit"],
-                                                 kind="stable").reset_index(drop=True)
+    out = out[out["onset"].notna()]
+    return out.sort_values(["session_id", "part", "test", "onset", "trial", "hit"],
+                           kind="stable").reset_index(drop=True)
 
 
-FIXED6 = ("onset", "duration", "response_time", "delay")  # seconds, to the microsecond
 _NEEDS_QUOTES = re.compile('[\t"\n\r]')
 
 
 def write_tsv(df: pd.DataFrame, path: Path) -> None:
-    """A BIDS TSV: n/a for a missing value, seconds with six decimals; lines joined here, by
-    pandas when a cell needs quoting."""
-    lines = tsv_lines(df)
-    if lines is None:
-        _write_tsv_pandas(df, path)
-    else:
-        _write_lines(tsv_header(df), lines, path)
-
-
-def tsv_header(df: pd.DataFrame) -> str:
-    return "\t".join(str(c) for c in df.columns)
-
-
-def tsv_lines(df: pd.DataFrame) -> list[str] | None:
-    """Each row as the line pandas' ``to_csv`` writes for it (cells as ``write_tsv`` turns
-    them into text), joined here, or None when a cell or name would need quotes (then only
-    pandas' writer gives the same text)."""
-    if len(df.columns) < 2 or any(_NEEDS_QUOTES.search(str(c)) for c in df.columns):
-        return None
-    cells = [_cells(df[c], c in FIXED6) for c in df.columns]
-    if any(_NEEDS_QUOTES.search("".join(col)) for col in cells):
-        return None
-    return ["\t".join(row) for row in zip(*cells, strict=True)]
-
-
-def _cells(col: pd.Series, fixed6: bool) -> list[str]:
-    """One column's cell text: n/a for a missing value, seconds with six decimals, else
-    ``str`` of the value (what the csv module writes of an object cell)."""
-    if fixed6:
-        text = list(map("{:.6f}".format, col.to_numpy(dtype=float, na_value=np.nan).tolist()))
-    else:
-        text = list(map(str, col.to_numpy(dtype=object, na_value=None).tolist()))
-    for i in np.flatnonzero(col.isna().to_numpy(dtype=bool)).tolist():
-        text[i] = NA
-    return text
-
-
-def _write_lines(header: str, lines: list[str], path: Path) -> None:
-    path.write_bytes(("\n".join([header, *lines]) + "\n").encode("utf-8"))
-
-
-def _write_tsv_pandas(df: pd.DataFrame, path: Path) -> None:
+    """A BIDS TSV: n/a for a missing value, seconds with six decimals (pandas' writer)."""
     text = df.astype(object).where(df.notna(), NA)
     for col in FIXED6:
         if col in text:
@@ -132,93 +122,144 @@ def _write_tsv_pandas(df: pd.DataFrame, path: Path) -> None:
     text.to_csv(path, sep="\t", index=False, lineterminator="\n")
 
 
-def events_sidecar(data: StudyData, test: str) -> dict:
-    """Column descriptions with Levels and Units; mapping levels are codes until unblinded."""
-    mappings = {HUMAN_MAPPING: "human section: no teleoperation"}
+def mapping_levels(data: StudyData) -> dict[str, str]:
+    """trial_type levels: the human condition and each mapping, by code or by name."""
+    levels = {HUMAN_CONDITION: "human section: the subject alone, wearing the linkage"}
     for code in data.codes:
         name = data.label("robot", code)
-        mappings[name] = ("blinded mapping code" if data.blinded
-                          else f"mapping {name} (code {code})")
+        levels[name] = ("robot section, blinded mapping code" if data.blinded
+                        else f"robot section, mapping {name} (blinded code {code})")
+    return levels
+
+
+def events_sidecar(data: StudyData, test: str) -> dict:
+    """The top-level sidecar of one test's events files (inherited by all of them)."""
+    name, description, instructions = TASKS.get(test, (test, test, ""))
     return {
-        "onset": {"Description": "when the target became due: stimulus onset (RxnS, RxnM) or "
-                                 "the previous valid strike (Seq), else the strike itself; "
-                                 "from the session's first board event", "Units": "s"},
-        "duration": {"Description": "response time when known, 0 for untimed strikes",
-                     "Units": "s"},
-        "trial_type": {"Description": "outcome of the hit record", "Levels": TRIAL_TYPES},
-        "response_time": {"Description": "RxnS/RxnM: onset to strike; Seq: time since the "
-                                         "previous strike", "Units": "s"},
-        "test": {"Description": "reaction test", "Levels": {test: test}},
-        "mapping": {"Description": "teleoperation mapping", "Levels": mappings},
-        "part": {"Description": "part of the section, from 1"},
+        "TaskName": test,
+        "TaskDescription": f"{name}: {description}",
+        "Instructions": instructions + ROBOT_NOTE,
+        "StimulusPresentation": {"SoftwareName": "batak", "SoftwareVersion": batak.__version__},
+        "onset": {"Description": "when the target became due: the light's onset (RxnS, RxnM) "
+                                 "or the previous valid strike of the trial (Seq; its first "
+                                 "strike is its own onset); from the run's first board "
+                                 "event", "Units": "s"},
+        "duration": {"Description": "0: a row marks a moment", "Units": "s"},
+        "trial_type": {"Description": "condition: human section, or the teleoperation "
+                                      "mapping", "Levels": mapping_levels(data)},
+        "response_time": {"Description": "the strike minus the onset (n/a for a miss)",
+                          "Units": "s"},
+        "outcome": {"Description": "what the record was", "Levels": OUTCOMES},
+        "part": {"Description": "part of the section, from 1 (one mapping per robot part)"},
         "trial": {"Description": "trial within subject, section, part and test, from 1"},
-        "hit": {"Description": "hit record within the trial, from 1"},
+        "hit": {"Description": "record within the trial, from 1"},
         "target": {"Description": "target struck (or lit, for a miss)", "Levels": TARGETS},
         "source": {"Description": "switch that fired",
                    "Levels": {"button": "push button", "proximity": "infrared proximity"}},
-        "delay": {"Description": "planned delay before the onset", "Units": "s"},
-        "GeneratedBy": {"Name": "batak", "Version": batak.__version__},
+        "delay": {"Description": "planned delay before the onset (RxnS, RxnM)", "Units": "s"},
     }
+
+
+def _sequences(data: StudyData) -> pd.Series:
+    """Each subject's robot mappings in the order run ("A-B"; names after unblinding)."""
+    tr = data.trials
+    robot = tr[tr["section"] == "robot"].drop_duplicates(["subject", "part_index"])
+    robot = robot.sort_values(["subject", "part_index"])
+    return robot.groupby("subject")["mapping_code"].agg(
+        lambda codes: "-".join(data.label("robot", c) for c in codes))
 
 
 def _participants(data: StudyData) -> pd.DataFrame:
     s = data.subjects
+    seq = _sequences(data) if len(data.trials) else pd.Series(dtype=object)
     return pd.DataFrame({"participant_id": ["sub-" + label(c) for c in s["subject"]],
-                         "upper_arm_m": s["upper_arm_m"], "forearm_m": s["forearm_m"],
-                         "arm_length_m": s["arm_length_m"]})
+                         "upper_arm_m": s["upper_arm_m"].round(LENGTH_DECIMALS),
+                         "forearm_m": s["forearm_m"].round(LENGTH_DECIMALS),
+                         "arm_length_m": s["arm_length_m"].round(LENGTH_DECIMALS),
+                         "sequence": s["subject"].map(seq)})
+
+
+def source_uri(source: str) -> str:
+    """The study database as a URI: a SQLite file as file:, a server URL as it is."""
+    if "://" in source:
+        return source
+    path = Path(source.removeprefix("sqlite:").strip())
+    if path.is_absolute():
+        return path.as_uri()
+    return "file:" + quote(str(path))
+
+
+def _readme(data: StudyData) -> str:
+    doc = __doc__.split("Conventions (also written into README):", 1)[1]
+    doc = doc.split("The tree is built", 1)[0]
+    return (f"# {data.study_name or 'batak study'}\n\nBehavioural data of a reaction-test "
+            f"study of robot teleoperation, exported by batak {batak.__version__} from "
+            f"{source_uri(data.source)}.\n\n## Conventions\n{doc}\n"
+            "The License in dataset_description.json is a default (CC0-1.0): replace it "
+            "with the study's own before sharing.\n")
 
 
 def _write_tree(data: StudyData, root: Path, hits: pd.DataFrame | None = None) -> None:
+    operators = sorted({o for o in data.sessions.get("operator", pd.Series(dtype=object))
+                        if isinstance(o, str) and o})
     meta = {"Name": f"batak study {data.study_name or ''}".strip(), "BIDSVersion": BIDS_VERSION,
-            "DatasetType": "raw",
+            "DatasetType": "raw", "License": "CC0-1.0",
+            "Authors": operators or ["batak"],
             "GeneratedBy": [{"Name": "batak", "Version": batak.__version__}],
-            "SourceDatasets": [{"URL": data.source}]}
+            "SourceDatasets": [{"URL": source_uri(data.source)}]}
     (root / "dataset_description.json").write_text(json.dumps(meta, indent=2) + "\n")
-    write_tsv(_participants(data), root / "participants.tsv")
+    (root / "README").write_text(_readme(data))
+    participants = _participants(data)
+    write_tsv(participants, root / "participants.tsv")
     (root / "participants.json").write_text(json.dumps({
-        c: {"Description": d, "Units": "m"} for c, d in
-        (("upper_arm_m", "upper-arm length"), ("forearm_m", "forearm length to the fist"),
-         ("arm_length_m", "arm length L = upper arm + forearm"))}, indent=2) + "\n")
-    _write_events(data, root, hits_table(data) if hits is None else hits)
+        **{c: {"Description": d, "Units": "m"} for c, d in
+           (("upper_arm_m", "upper-arm length"), ("forearm_m", "forearm length to the fist"),
+            ("arm_length_m", "arm length L = upper arm + forearm"))},
+        "sequence": {"Description": "sequence group: the robot mappings in the order run",
+                     "Levels": {v: "mappings in this order" for v in
+                                sorted(set(participants["sequence"].dropna()))}},
+    }, indent=2) + "\n")
+    (root / "sessions.json").write_text(json.dumps({
+        "acq_time": {"Description": "when the section's first session started (UTC)"},
+        "batak_sessions": {"Description": "the section's session ids in the study database "
+                                          "(more than one where a session was resumed)"},
+    }, indent=2) + "\n")
+    hits = hits_table(data) if hits is None else hits
+    for test in sorted(set(hits["test"].dropna())):
+        (root / f"task-{label(test)}_events.json").write_text(
+            json.dumps(events_sidecar(data, test), indent=2) + "\n")
+    _write_events(data, root, hits)
 
 
 def _write_events(data: StudyData, root: Path, hits: pd.DataFrame) -> None:
-    """Every session's events files and sidecars: the events of all sessions built and
-    turned into lines at once, each file then its rows' lines."""
+    """Every run's events files, and each subject's sessions.tsv."""
     events = session_events(hits)
-    files = events.drop(columns=["test", "session_id"])
-    lines, header = tsv_lines(files), tsv_header(files)
-    rows = events.groupby(["session_id", "test"], sort=True).indices
-    tests_of: dict[str, list[str]] = {}
-    for sid, test in rows:  # sorted by session, then test
-        tests_of.setdefault(sid, []).append(test)
-    sidecars: dict[str, str] = {}
-    with_hits = set(hits["session_id"].dropna())
-    sessions = data.sessions.sort_values("started_at")
-    for (subject, section), ses in sessions.groupby(["subject", "section"], sort=True):
-        for run, sid in enumerate(ses["session_id"], start=1):
-            if sid not in with_hits:
+    groups = events.groupby(["session_id", "part", "test"], sort=False).indices
+    started = data.sessions.set_index("session_id")["started_at"]
+    for subject, mine in data.sessions.groupby("subject", sort=True):
+        sub = f"sub-{label(subject)}"
+        rows = []
+        for section, ses in mine.groupby("section", sort=True):
+            runs = sorted({(started[sid], sid, part) for (sid, part, _) in groups
+                           if sid in set(ses["session_id"])})
+            if not runs:
                 continue
-            beh = root / f"sub-{label(subject)}" / f"ses-{label(section)}" / "beh"
+            beh = root / sub / f"ses-{label(section)}" / "beh"
             beh.mkdir(parents=True, exist_ok=True)
-            run_part = f"_run-{run}" if len(ses) > 1 else ""
-            for test in tests_of.get(sid, ()):
-                stem = f"sub-{label(subject)}_ses-{label(section)}_task-{label(test)}{run_part}"
-                at = rows[(sid, test)]
-                if lines is None:
-                    _write_tsv_pandas(files.iloc[at], beh / f"{stem}_events.tsv")
-                else:
-                    _write_lines(header, [lines[i] for i in at], beh / f"{stem}_events.tsv")
-                if test not in sidecars:
-                    sidecars[test] = json.dumps(_events_sidecar_of(data, test), indent=2) + "\n"
-                (beh / f"{stem}_events.json").write_text(sidecars[test])
-
-
-def _events_sidecar_of(data: StudyData, test: str) -> dict:
-    """The sidecar of one test's events file (the file has no test column)."""
-    side = events_sidecar(data, test)
-    side.pop("test")
-    return side
+            for run, (_, sid, part) in enumerate(runs, start=1):
+                run_part = f"_run-{run}" if len(runs) > 1 else ""
+                for (gsid, gpart, test), at in groups.items():
+                    if (gsid, gpart) != (sid, part):
+                        continue
+                    stem = f"{sub}_ses-{label(section)}_task-{label(test)}{run_part}"
+                    write_tsv(events.iloc[at].drop(columns=["session_id", "test"]),
+                              beh / f"{stem}_events.tsv")
+            first = min(started[sid] for _, sid, _ in runs)
+            rows.append({"session_id": f"ses-{label(section)}",
+                         "acq_time": str(first)[:19],
+                         "batak_sessions": " ".join(sorted({sid for _, sid, _ in runs}))})
+        if rows:
+            write_tsv(pd.DataFrame(rows), root / sub / f"{sub}_sessions.tsv")
 
 
 def is_bids_export(folder: Path) -> bool:

@@ -26,7 +26,7 @@ class StudyData:
     trials: pd.DataFrame
     stimuli: pd.DataFrame
     subjects: pd.DataFrame  # subject, l1_m, upper_arm_m, forearm_m, arm_length_m
-    sessions: pd.DataFrame  # session_id, subject, section, started_at, status
+    sessions: pd.DataFrame  # session_id, subject, section, started_at, status, operator
     codes: tuple[str, ...]
     key: dict[str, str] | None  # code -> mapping name, only after an unblinding
     source: str
@@ -55,8 +55,9 @@ def load_study(store: Store) -> StudyData:
          for s in store.subjects()],
         columns=["subject", "l1_m", "upper_arm_m", "forearm_m", "arm_length_m"])
     sessions = pd.DataFrame(
-        [(s.id, s.subject_code, s.section, s.started_at, s.status) for s in store.sessions()],
-        columns=["session_id", "subject", "section", "started_at", "status"])
+        [(s.id, s.subject_code, s.section, s.started_at, s.status, s.operator)
+         for s in store.sessions()],
+        columns=["session_id", "subject", "section", "started_at", "status", "operator"])
     # by subject and section, then as run: the same study reads the same whichever
     # subject's simulation or rig finished first
     sessions = sessions.sort_values(["subject", "section", "started_at", "session_id"],

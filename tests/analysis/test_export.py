@@ -129,10 +129,10 @@ def test_unblinded_exports_name_mappings(known_unblinded, tmp_path):
     assert set(stable["mapping"]) == {"none", "joint", "task"} and meta["blinded"] is False
     a = stable[(stable.subject == "S01") & (stable.test == "Seq") & (stable.mapping == "joint")]
     assert a["stable_mean_ms"].tolist() == [325.0]
-    side = json.loads(
-        next(tmp_path.glob("bids/sub-S01/ses-robot/beh/*Seq_events.json")).read_text()
-    )
-    assert set(side["mapping"]["Levels"]) == {"none", "joint", "task"}
+    side = json.loads((tmp_path / "bids" / "task-Seq_events.json").read_text())
+    levels = side["trial_type"]["Levels"]
+    assert set(levels) == {"human", "joint", "task"}
+    assert "code A" in levels["joint"] and "code B" in levels["task"]  # the code kept
 
 
 def test_bids_tree(exported, known):
@@ -144,17 +144,19 @@ def test_bids_tree(exported, known):
     assert parts["participant_id"].tolist() == ["sub-S01", "sub-S02"]
     assert parts["arm_length_m"].tolist() == pytest.approx([0.65, 0.60])
     files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*_events.tsv"))
-    assert files == [
-        f"sub-{s}/ses-{x}/beh/sub-{s}_ses-{x}_task-{t}_events.tsv"
+    assert files == sorted(
+        f"sub-{s}/ses-{x}/beh/sub-{s}_ses-{x}_task-{t}{r}_events.tsv"
         for s in ("S01", "S02")
-        for x in ("human", "robot")
+        for x, runs in (("human", [""]), ("robot", ["_run-1", "_run-2"]))
         for t in ("RxnS", "Seq")
-    ]
+        for r in runs
+    )
     beh = root / "sub-S01" / "ses-human" / "beh"
     seq = pd.read_csv(
         beh / "sub-S01_ses-human_task-Seq_events.tsv", sep="\t", dtype=str, keep_default_na=False
     )
-    assert list(seq.columns[:4]) == ["onset", "duration", "trial_type", "response_time"]
+    assert list(seq.columns[:5]) == ["onset", "duration", "trial_type", "response_time",
+                                     "outcome"]
     first = seq.iloc[:6]
     assert first["onset"].tolist() == [
         "0.000000",
@@ -172,20 +174,20 @@ def test_bids_tree(exported, known):
         "0.300000",
         "0.310000",
     ]
-    assert (first["trial_type"] == "valid").all() and (first["mapping"] == "none").all()
-    assert seq["trial_type"].tolist()[-3:] == ["incomplete_trial", "incomplete_trial", "miss"]
-    assert seq["duration"].tolist()[-1] == "n/a"
+    assert (first["outcome"] == "valid").all() and (first["trial_type"] == "human").all()
+    assert seq["outcome"].tolist()[-3:] == ["incomplete_trial", "incomplete_trial", "miss"]
+    assert seq["response_time"].tolist()[-1] == "n/a" and set(seq["duration"]) == {"0.000000"}
     rx = pd.read_csv(
         beh / "sub-S01_ses-human_task-RxnS_events.tsv", sep="\t", dtype=str, keep_default_na=False
     )
-    assert rx["trial_type"].tolist()[:2] == ["valid", "anticipation"]
+    assert rx["outcome"].tolist()[:2] == ["valid", "anticipation"]
     assert rx["response_time"].tolist()[0] == "0.250000" and rx["delay"].tolist()[0] == "0.600000"
-    # first RxnS onset: the session origin is the first Seq strike at 1 s board time
+    # first RxnS onset: the run's origin is the first Seq strike at 1 s board time
     assert float(rx["onset"].iloc[0]) > float(seq["onset"].iloc[-1])
-    side = json.loads((beh / "sub-S01_ses-human_task-RxnS_events.json").read_text())
+    side = json.loads((root / "task-RxnS_events.json").read_text())
     assert side["onset"]["Units"] == "s" and side["response_time"]["Units"] == "s"
-    assert "miss" in side["trial_type"]["Levels"] and set(side["mapping"]["Levels"]) == {
-        "none",
+    assert "miss" in side["outcome"]["Levels"] and set(side["trial_type"]["Levels"]) == {
+        "human",
         "A",
         "B",
     }

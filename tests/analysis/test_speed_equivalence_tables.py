@@ -1,22 +1,19 @@
-"""The fast hits/trials/stable/adaptation/BIDS code gives the same bits as the code it replaced.
+"""The fast hits/trials/stable/adaptation code gives the same bits as the code it replaced.
 
 The references below are the former per-group pandas versions (kept here, trimmed, only to
 compare against): learning-curve fits through ``_linear_part`` at every rate, one pandas
-group per testing combination, one events frame and one ``to_csv`` per BIDS file.
+group per testing combination.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from scipy import optimize
 
-from batak.analysis import bids as B
 from batak.analysis import learning as L
 from batak.analysis import tables as T
 from batak.analysis.load import load_study
@@ -101,59 +98,6 @@ def old_adaptation(trials: pd.DataFrame) -> pd.DataFrame:
                              n_trials=s["n_trials"], first_trial=s["first_trial"],
                              last_trial=s["last_trial"], sd_of_means_ms=s["sd_of_means"]))
     return conform(T._frame(rows), "adaptation")
-
-
-def old_events_frame(hits: pd.DataFrame) -> pd.DataFrame:
-    board = hits["board_us"].astype("Float64")
-    onset_b = hits["onset_board_us"].astype("Float64")
-    t0 = float(np.nanmin(pd.concat([board, onset_b]).astype(float).to_numpy()))
-    valid_b = board.where(hits["valid"].fillna(False).astype(bool))
-    keys = [hits["part"], hits["test"], hits["trial"]]
-    prev = valid_b.groupby(keys).shift(1).groupby(keys).ffill()
-    due = onset_b.fillna(prev.where(hits["test"] == "Seq")).fillna(board)
-    rt = hits["rt_ms"].astype(float) / 1000
-    miss = (hits["flag"] == "miss").fillna(False).to_numpy(bool)
-    out = pd.DataFrame({
-        "onset": (due.astype(float) - t0) / 1e6,
-        "duration": rt.where(rt.notna(), np.where(miss, np.nan, 0.0)),
-        "trial_type": hits["flag"].fillna("valid").astype(str),
-        "response_time": rt,
-        "test": hits["test"], "mapping": hits["mapping"], "part": hits["part"],
-        "trial": hits["trial"], "hit": hits["hit"], "target": hits["target"],
-        "source": hits["source"], "delay": hits["delay_ms"] / 1000,
-    })
-    return out[out["onset"].notna()].sort_values(["onset", "part", "trial", "hit"],
-                                                 kind="stable").reset_index(drop=True)
-
-
-def old_write_tsv(df: pd.DataFrame, path: Path) -> None:
-    text = df.astype(object).where(df.notna(), B.NA)
-    for col in ("onset", "duration", "response_time", "delay"):
-        if col in text:
-            text[col] = [v if v == B.NA else f"{float(v):.6f}" for v in text[col]]
-    text.to_csv(path, sep="\t", index=False, lineterminator="\n")
-
-
-def old_events_files(data, root: Path, hits: pd.DataFrame) -> None:
-    """The former tree's events files (the rest of the tree is written by shared code)."""
-    old_write_tsv(B._participants(data), root / "participants.tsv")
-    sessions = data.sessions.sort_values("started_at")
-    for (subject, section), ses in sessions.groupby(["subject", "section"], sort=True):
-        for run, sid in enumerate(ses["session_id"], start=1):
-            h = hits[hits["session_id"] == sid]
-            if not len(h):
-                continue
-            events = old_events_frame(h)
-            beh = root / f"sub-{B.label(subject)}" / f"ses-{B.label(section)}" / "beh"
-            beh.mkdir(parents=True, exist_ok=True)
-            run_part = f"_run-{run}" if len(ses) > 1 else ""
-            for test, e in events.groupby("test", sort=True):
-                stem = (f"sub-{B.label(subject)}_ses-{B.label(section)}_task-{B.label(test)}"
-                        f"{run_part}")
-                old_write_tsv(e.drop(columns="test"), beh / f"{stem}_events.tsv")
-
-
-# -- learning curves --------------------------------------------------------------------
 
 
 def test_numpy_maximum_and_clip_on_floats():
@@ -261,48 +205,3 @@ def test_known_study_tables_are_the_former_ones(known):
 
 
 # -- BIDS -------------------------------------------------------------------------------
-
-
-def tree(root: Path) -> dict[str, bytes]:
-    return {p.relative_to(root).as_posix(): p.read_bytes()
-            for p in sorted(root.rglob("*.tsv"))}
-
-
-def assert_events_files_like_before(data, hits, tmp_path: Path) -> None:
-    new, old = tmp_path / "new", tmp_path / "old"
-    B.write_bids(data, new, hits=hits)
-    old.mkdir()
-    old_events_files(data, old, hits)
-    assert tree(new) == tree(old)
-    assert len(tree(new)) > 1
-
-
-def test_bids_events_files_are_the_former_ones(known, tmp_path):
-    data = load_study(known[0])
-    assert_events_files_like_before(data, T.hits_table(data), tmp_path)
-
-
-def test_bids_cells_that_need_quotes_are_written_as_before(known, tmp_path):
-    """A cell with a tab, quote or line break: every file is written by pandas, as before;
-    participants with a missing length and a non-ASCII code."""
-    data = load_study(known[0])
-    hits = T.hits_table(data)
-    hits["target"] = hits["target"].mask(hits.index % 7 == 0, 'T"L\tx')
-    subjects = data.subjects.copy()
-    subjects.loc[0, "arm_length_m"] = np.nan
-    subjects["subject"] = subjects["subject"].astype(object)
-    subjects.loc[1, "subject"] = "Sø2"
-    data = dataclasses.replace(data, subjects=subjects)
-    assert B.tsv_lines(B.session_events(hits).drop(columns=["test", "session_id"])) is None
-    assert_events_files_like_before(data, hits, tmp_path)
-
-
-def test_session_events_are_the_former_per_session_frames(known):
-    data = load_study(known[0])
-    hits = T.hits_table(data)
-    events = B.session_events(hits)
-    for sid, h in hits.groupby("session_id", sort=True):
-        got = events[events["session_id"] == sid].drop(columns="session_id")
-        want = old_events_frame(h)
-        pd.testing.assert_frame_equal(got.reset_index(drop=True), want, check_exact=True)
-        pd.testing.assert_frame_equal(B.events_frame(h), want, check_exact=True)
