@@ -122,13 +122,16 @@ def write_tsv(df: pd.DataFrame, path: Path) -> None:
     text.to_csv(path, sep="\t", index=False, lineterminator="\n")
 
 
-def mapping_levels(data: StudyData) -> dict[str, str]:
-    """trial_type levels: the human condition and each mapping, by code or by name."""
-    levels = {HUMAN_CONDITION: "human section: the subject alone, wearing the linkage"}
+def mapping_levels(data: StudyData, human: str = HUMAN_CONDITION,
+                   human_text: str = "human section: the subject alone, wearing the linkage",
+                   ) -> dict[str, str]:
+    """The condition's levels: ``human``, then each mapping by its code while blinded, by
+    its name with its code after an unblinding (both are kept)."""
+    levels = {human: human_text}
     for code in data.codes:
         name = data.label("robot", code)
         levels[name] = ("robot section, blinded mapping code" if data.blinded
-                        else f"robot section, mapping {name} (blinded code {code})")
+                        else f"robot section, mapping {name}, blinded code {code}")
     return levels
 
 

@@ -2,8 +2,9 @@
 
 A file is written to a temporary name in its directory and renamed into place, so an error
 leaves no half-written export. Provenance (batak version, source database, blinding state,
-column descriptions) goes into a ``*.meta.json`` sidecar for CSV, the schema metadata for
-parquet and the top-level ``meta`` object for JSON. ``read_table`` reads any of the three
+every column's type, unit, meaning and levels) goes into a ``*.meta.json`` sidecar for
+CSV, the schema metadata for parquet and the top-level ``meta`` object for JSON. Times are
+rounded to the board's 1 us (``schema.rounded``). ``read_table`` reads any of the three
 back with the table's column types, so the formats compare equal.
 
 ``StudyTables`` builds each table once per run (export_all, the bench, a report). CSV text
@@ -36,18 +37,19 @@ import pyarrow.parquet as pq
 
 import batak
 from batak.analysis import tables as T
-from batak.analysis.bids import is_bids_export, write_bids
+from batak.analysis.bids import is_bids_export, mapping_levels, write_bids
 from batak.analysis.files import ExportError, check_target, make_parent, umask
-from batak.analysis.load import StudyData, load_samples, load_study
+from batak.analysis.load import HUMAN_MAPPING, StudyData, load_samples, load_study
 from batak.analysis.samples_table import samples_table
 from batak.analysis.schema import (
     COLUMNS,
     DTYPES,
     TABLE_NAMES,
+    column_docs,
     conform,
-    descriptions,
     export_order,
     float32_columns,
+    rounded,
 )
 from batak.analysis.trajectories import default_robot_length
 from batak.store.store import Store
@@ -114,12 +116,17 @@ def build_table(store: Store, name: str, data: StudyData | None = None,
     return StudyTables(store, data, robot_length_m)[name]
 
 
-def provenance(data: StudyData, name: str) -> dict:
-    """What every export records about where it came from."""
-    return {"software": "batak", "version": batak.__version__, "source_database": data.source,
+def provenance(data: StudyData, name: str, float32: list[str] | tuple[str, ...] = ()) -> dict:
+    """What every export records about where it came from, and every column's type, unit,
+    meaning and levels (``schema.column_docs``)."""
+    meta = {"software": "batak", "version": batak.__version__, "source_database": data.source,
             "study": data.study_name, "table": name, "blinded": data.blinded,
             "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
-            "columns": descriptions(name)}
+            "columns": column_docs(name, float32, {"mapping": mapping_levels(
+                data, HUMAN_MAPPING, "human section: no teleoperation")})}
+    if not data.blinded:
+        meta["mapping_codes"] = dict(data.key)
+    return meta
 
 
 @contextmanager
@@ -383,9 +390,9 @@ def _export_job(store: Store, name: str, fmt: str, out: str | Path | None,
         check_target(sidecar_path(path), store, what="export sidecar",  # judged as the CSV
                      ours=None if force else lambda _side: is_export_of(name, fmt)(path))
     tables = tables or StudyTables(store, data, robot_length_m)
-    df = export_order(tables[name], name)
-    meta = provenance(tables.data, name) | {"n_rows": len(df)}
+    df = rounded(export_order(tables[name], name), name)
     f32 = float32_columns(df, name)
+    meta = provenance(tables.data, name, f32) | {"n_rows": len(df)}
     if f32:
         meta["float32_columns"] = f32
     write = frame_writer(df, path, fmt, meta)

@@ -102,7 +102,7 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
             "20, second10 from 30; empty when the combination has fewer than 10",
         ),
         ("mean_ms", "float", "mean of the window's per-trial means"),
-        ("sd_ms", "float", "mean of the window's per-trial SDs"),
+        ("mean_trial_sd_ms", "float", "mean of the window's per-trial SDs"),
         ("n_trials", "int", "trials in the window (10, or 0 when there is no window)"),
         ("first_trial", "int", "first trial of the window"),
         ("last_trial", "int", "last trial of the window"),
@@ -247,5 +247,74 @@ def export_order(df: pd.DataFrame, name: str) -> pd.DataFrame:
     return df.loc[order].reset_index(drop=True)
 
 
-def descriptions(name: str) -> dict[str, str]:
-    return {col: text for col, _, text in COLUMNS[name]}
+#: Units the name's suffix does not give (or gives wrongly), by column name.
+UNITS = {
+    "mean_slope_ms": "ms/trial", "sd_slope_ms": "ms/trial",
+    "curve_rate": "1/trial for curve_model exp; 1 (an exponent of the trial) for power",
+    "curve_trials_to_half": "trial", "last10_cv": "1", "last10_drift": "1",
+    "flags": "bit field",
+    **{f"theta_h{i}": "rad" for i in range(1, 5)},
+    **{f"theta_cmd{i}": "rad" for i in range(1, 5)},
+    **{f"theta_dot_cmd{i}": "rad/s" for i in range(1, 5)},
+    **{f"phi{i}": "rad" for i in range(1, 5)},
+    **{f"{w}_ee_{a}": "m" for w in ("human", "robot") for a in "xyz"},
+    **{f"{w}_ee_{a}_ndl": "1 (a fraction of the arm length)" for w in ("human", "robot")
+       for a in "xyz"},
+}
+SUFFIX_UNITS = {"_ms": "ms", "_s": "s", "_us": "us", "_m": "m"}
+#: Decimal places of a float column in an export, by unit: the board measures to 1 us.
+DECIMALS = {"ms": 3, "ms/trial": 3, "s": 6}
+LEVELS = {
+    "section": {"human": "the subject alone, wearing the linkage",
+                "robot": "the subject teleoperating the robot"},
+    "test": {"Seq": "sequential striking", "RxnS": "single-target reaction",
+             "RxnM": "multi-target reaction"},
+    "target": {"TL": "top left", "TM": "top middle", "TR": "top right",
+               "BL": "bottom left", "BM": "bottom middle", "BR": "bottom right"},
+    "source": {"button": "push button", "proximity": "infrared proximity switch"},
+    "flag": {"anticipation": "a strike before the onset or within the anticipation window",
+             "wrong_target": "a strike of a target other than the lit or next one",
+             "miss": "no strike within the timeout",
+             "stray": "a strike while the subject should have been returning home",
+             "excluded": "a valid strike excluded afterwards by a recorded correction",
+             "incomplete_trial": "a valid strike in a trial that did not end complete"},
+    "window": {"first10": "the first ten usable trials", "second10": "the next ten",
+               "last10": "the last ten (the stable window)"},
+}
+TYPES = {"str": "string", "int": "integer", "float": "float64", "value": "float64",
+         "bool": "boolean"}
+
+
+def unit(col: str) -> str | None:
+    """A column's unit: ``UNITS``, else its name's suffix; None for a count, code or text."""
+    if col in UNITS:
+        return UNITS[col]
+    return next((u for suffix, u in SUFFIX_UNITS.items() if col.endswith(suffix)), None)
+
+
+def column_docs(name: str, float32: list[str] | tuple[str, ...] = (),
+                levels: dict[str, dict[str, str]] | None = None) -> dict[str, dict]:
+    """Every column's type, unit, meaning and levels, as an export's metadata gives them;
+    ``levels`` adds or replaces some (the mapping's, which depend on the study)."""
+    levels = {**LEVELS, **(levels or {})}
+    out = {}
+    for col, kind, text in COLUMNS[name]:
+        doc = {"type": "float32" if col in float32 else TYPES[kind], "description": text}
+        if unit(col) is not None:
+            doc["unit"] = unit(col)
+        if col in levels:
+            doc["levels"] = levels[col]
+        out[col] = doc
+    return out
+
+
+def rounded(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """``df`` with each float64 column of a time unit rounded to the board's 1 us
+    (``DECIMALS``: 892.899 ms, not 892.8990600000001); float32 sample values are left as
+    logged. A new frame; ``df`` is not changed."""
+    out = {}
+    for col, *_ in COLUMNS[name]:
+        places = DECIMALS.get(unit(col) or "")
+        if places is not None and col in df and df[col].dtype == FLOAT64:
+            out[col] = np.round(df[col].to_numpy(), places)
+    return df.assign(**out) if out else df

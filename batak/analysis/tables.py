@@ -272,7 +272,7 @@ def adaptation_table(trials: pd.DataFrame) -> pd.DataFrame:
                     common,
                     window=name,
                     mean_ms=s["mean"],
-                    sd_ms=s["mean_sd"],
+                    mean_trial_sd_ms=s["mean_sd"],
                     n_trials=s["n_trials"],
                     first_trial=s["first_trial"],
                     last_trial=s["last_trial"],
@@ -290,7 +290,7 @@ def adaptation_summary(adaptation: pd.DataFrame) -> pd.DataFrame:
     return adaptation.drop_duplicates(COMBO_KEYS)[per].reset_index(drop=True)
 
 
-WINDOW_COLUMNS = ("window", "mean_ms", "sd_ms", "n_trials", "first_trial", "last_trial",
+WINDOW_COLUMNS = ("window", "mean_ms", "mean_trial_sd_ms", "n_trials", "first_trial", "last_trial",
                   "sd_of_means_ms")
 
 

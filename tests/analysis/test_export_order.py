@@ -30,7 +30,7 @@ def test_trials_carry_the_session_and_the_consoles_trial_number(known, tmp_path)
         stored.loc[trials["trial_id"], "trial_number"].tolist()
     robot = trials[(trials["subject"] == "S01") & (trials["section"] == "robot")]
     assert set(robot["session_id"]) == {ids[("S01", "robot")]}
-    assert "console" in meta["columns"]["console_trial"]
+    assert "console" in meta["columns"]["console_trial"]["description"]
 
 
 def _without_ids(folder):

@@ -123,7 +123,7 @@ def test_adaptation_windows_and_curve(trials):
     last = g.loc["last10"]
     assert last.mean_ms == 325.0 and (last.first_trial, last.last_trial) == (3, 12)
     assert last.n_trials == 10 and last.n_combination_trials == 12
-    assert last.sd_ms == pytest.approx(SD5)
+    assert last.mean_trial_sd_ms == pytest.approx(SD5)
     assert last.sd_of_means_ms == pytest.approx(30.276503540974915)
     assert last.mean_slope_ms == pytest.approx(-10.0)
     assert last.mean_slope_low_ms == pytest.approx(-10.0)  # exact line: a point interval
