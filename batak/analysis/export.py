@@ -342,7 +342,7 @@ def export_meta(path: Path, fmt: str) -> dict | None:
             meta = json.loads(pq.read_schema(path).metadata[META_KEY])
         else:
             with open(path, encoding="utf-8") as f:
-                head = f.read(1 << 16)
+                head = f.read(1 << 20)  # the meta comes first; rows follow
             if not head.startswith('{"meta": '):
                 return None
             meta, _ = json.JSONDecoder().raw_decode(head, len('{"meta": '))
