@@ -94,7 +94,8 @@ def old_adaptation(trials: pd.DataFrame) -> pd.DataFrame:
             rows.append(dict(common, window=None, n_trials=0))
         for name, w in wins.items():
             s = old_summary(w)
-            rows.append(dict(common, window=name, mean_ms=s["mean"], sd_ms=s["mean_sd"],
+            rows.append(dict(common, window=name, mean_ms=s["mean"],
+                             mean_trial_sd_ms=s["mean_sd"],
                              n_trials=s["n_trials"], first_trial=s["first_trial"],
                              last_trial=s["last_trial"], sd_of_means_ms=s["sd_of_means"]))
     return conform(T._frame(rows), "adaptation")
