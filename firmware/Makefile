@@ -14,11 +14,12 @@ CFLAGS_COMMON = -std=c11 -Wall -Wextra -Werror -Os
 AVR_CFLAGS = $(CFLAGS_COMMON) -mmcu=$(MCU) -DF_CPU=$(F_CPU) -ffunction-sections -fdata-sections
 AVR_LDFLAGS = -mmcu=$(MCU) -Wl,--gc-sections
 LOGIC = cobs.c crc16.c frame.c proto.c
+HW = main.c timebase.c uart.c capture.c leds.c persist.c
 HDRS = $(wildcard $(SRC)/*.h)
 
 all: $(BUILD)/batak_board.hex
 
-$(BUILD)/batak_board.elf: $(addprefix $(SRC)/,$(LOGIC) main.c) $(HDRS) | $(BUILD)
+$(BUILD)/batak_board.elf: $(addprefix $(SRC)/,$(LOGIC) $(HW)) $(HDRS) | $(BUILD)
 	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) -o $@ $(filter %.c,$^)
 	$(AVR_SIZE) $@
 
