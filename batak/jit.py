@@ -12,6 +12,7 @@ if set, is left to numba.
 
 from __future__ import annotations
 
+import getpass
 import hashlib
 import os
 import tempfile
@@ -44,6 +45,14 @@ def _writable(path: Path) -> bool:
         return False
 
 
+def _user_tag() -> str:
+    """Who owns the temporary cache: the uid where there is one (POSIX), else the login
+    name (Windows has no ``os.getuid``)."""
+    if hasattr(os, "getuid"):
+        return str(os.getuid())
+    return getpass.getuser()
+
+
 def cache_dir() -> str | None:
     """Where batak's compiled functions are cached ('' for nowhere; None: numba's own
     ``NUMBA_CACHE_DIR``)."""
@@ -53,7 +62,7 @@ def cache_dir() -> str | None:
     # the temporary fallback must not be a folder named "batak": a script run from the
     # temp dir would import it instead of the package
     places = [Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "batak",
-              Path(tempfile.gettempdir()) / f"batak-cache-{os.getuid()}"]
+              Path(tempfile.gettempdir()) / f"batak-cache-{_user_tag()}"]
     for place in places:
         path = place / tag
         if _writable(path):

@@ -48,3 +48,14 @@ def test_the_temporary_cache_cannot_shadow_the_package():
     where = out.stdout.strip()
     parent = os.path.basename(os.path.dirname(where))
     assert where and not parent.isidentifier(), where
+
+
+def test_the_temporary_cache_is_per_user_where_there_is_no_uid(tmp_path, monkeypatch):
+    """Windows has no os.getuid: the temp fallback is named after the login name."""
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "/proc/no-cache")  # not writable: the temp dir
+    monkeypatch.setattr(jit.tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.delattr(os, "getuid")
+    monkeypatch.setattr(jit.getpass, "getuser", lambda: "ada")
+    where = jit.cache_dir()
+    assert where == str(tmp_path / "batak-cache-ada" / f"numba-{jit.source_tag()}")
