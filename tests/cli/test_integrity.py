@@ -26,6 +26,23 @@ def digest(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def sessions_with_trials(path: Path) -> int:
+    """How many sessions have trials in a database being written by another process (0
+    while it has no tables yet, or for a moment it is locked)."""
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=0.1)
+    except sqlite3.Error:
+        return 0
+    try:
+        return con.execute("SELECT count(DISTINCT part.session_id) FROM trial "
+                           "JOIN test ON trial.test_id = test.id "
+                           "JOIN part ON test.part_id = part.id").fetchone()[0]
+    except sqlite3.Error:
+        return 0
+    finally:
+        con.close()
+
+
 def test_a_negative_seed_is_refused_before_anything_is_written(tmp_path):
     path = tmp_path / "s.sqlite"
     code, line = fails("init", "--protocol", "short", "--seed", "-5", "--db", str(path))
@@ -115,13 +132,21 @@ def test_demo_interrupted_leaves_the_old_database_as_it_was(tmp_path, monkeypatc
     ok("demo", "--protocol", "short", "--subjects", "1", "--seed", "3")
     data = tmp_path / "data"
     before = digest(data / "demo.sqlite")
-    proc = subprocess.Popen([sys.executable, "-m", "batak", "demo", "--seed", "4"],
+    proc = subprocess.Popen([sys.executable, "-m", "batak", "demo", "--seed", "4",
+                             "--workers", "2"],
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    deadline = time.monotonic() + 30
-    while not list(data.glob(".demo.sqlite.*.building")) and time.monotonic() < deadline:
+    # Interrupted once both workers are simulating, as their trials in the file being
+    # built show. A fixed delay after the file appeared ("well into the simulation")
+    # was, on a loaded machine, still the setup before it: a Ctrl-C there can land in
+    # a worker being forked, or before its first subject (a traceback on stderr), or
+    # in a database connection being closed (logged on stderr).
+    building = data / f".demo.sqlite.{proc.pid}.building"
+    deadline = time.monotonic() + 120  # a bound for a busy machine
+    while sessions_with_trials(building) < 2 and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[1]
         time.sleep(0.01)
-    time.sleep(0.5)  # well into the simulation
+    assert sessions_with_trials(building) >= 2, "the demo did not get to simulating"
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C does: the demo and its workers
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130

@@ -153,8 +153,10 @@ def test_disarmed_target_reports_nothing(board, host):
     board.press(3, delay_us=1000)
     board.release(3, delay_us=5000)
     board.wait_for(lambda: len(board.input_edges) >= 2)
-    time.sleep(0.05)
-    host.frames.extend(host.dec.feed(host.s.read(4096)))
+    # The board sends a HIT from the main-loop pass after the edge, long before it reads
+    # a request that arrives after the edge: a STATUS reply closes the window.
+    host.send(m.StatusRequest())
+    host.of(m.Status)
     assert not [f for f in host.frames if isinstance(f.msg, m.Hit)]
 
 
@@ -198,8 +200,7 @@ def test_watchdog(board, host):
     assert board.leds() == 0x3F
     fault = host.of(m.Fault, timeout=3.0, code=m.FaultCode.WATCHDOG)
     assert fault.msg.target == m.NO_TARGET
-    time.sleep(0.05)
-    assert board.leds() == 0
+    assert board.leds() == 0  # switched off before the FAULT was queued
     host.send(m.HostHeartbeat())
     host.of(m.Fault, code=m.FaultCode.HOST_RETURNED)
     host.send(m.StatusRequest())
@@ -209,10 +210,11 @@ def test_watchdog(board, host):
 
 def test_reset_increments_boot_counter(board, host):
     first = host.hello().msg.boot_count
+    host.frames.clear()  # what came before the reply: HEARTBEATs of seq 0 among them
     board.reset()
-    time.sleep(0.05)
-    host.dec = FrameDecoder()
-    host.frames.clear()
+    # The new boot's first frame: a HEARTBEAT repeating seq 0 (the old boot's repeat the
+    # HELLO_REPLY's); from it on the decoder is past whatever frame the reset cut short.
+    host.wait(lambda f: isinstance(f.msg, m.Heartbeat) and f.seq == 0)
     second = host.hello()
     assert second.msg.boot_count == first + 1
     assert second.seq == 1  # the board sequence restarts at boot

@@ -29,22 +29,28 @@ def test_loop_effector_over_a_real_loop_process():
     proc.start()
     try:
         eff = LoopEffector(proc, "robot")
-        deadline = time.monotonic() + 60  # a bound for a busy machine, not a timing assertion
-        rows = None
-        while time.monotonic() < deadline and (rows is None or len(rows) < 100):
-            time.sleep(0.2)
+        # Each health() is a round trip to the loop process: it paces the polling, and
+        # everything the loop queued before answering has arrived when it returns. The
+        # deadline is a bound for a busy machine, not a timing assertion.
+        deadline = time.monotonic() + 60
+        parts = []
+        while time.monotonic() < deadline and sum(map(len, parts)) < 100:
+            proc.health()
             got = eff.samples(time.perf_counter())
-            rows = got if rows is None else (np.concatenate([rows, got]) if got is not None
-                                             else rows)
-        assert rows is not None and len(rows) >= 100
+            if got is not None:
+                parts.append(got)
+        rows = np.concatenate(parts) if parts else np.empty((0, len(SAMPLE_COLUMNS)))
+        assert len(rows) >= 100
         assert np.all(np.diff(rows[:, 0]) > 0)  # host time, increasing
-        time.sleep(0.2)
-        assert eff.position(time.perf_counter()) is not None
+        assert eff.position(time.perf_counter()) is not None  # the latest sample's
         health = eff.health()
         assert health["rate_hz"] >= 0 and "mapping" not in health
         proc.estop("test")
-        time.sleep(0.3)
-        assert all("mapping" not in e and "task" not in str(e.values())
-                   for e in eff.events(time.perf_counter()))
+        events: list = []
+        while time.monotonic() < deadline and not any(e.get("kind") == "estop" for e in events):
+            proc.health()
+            events += eff.events(time.perf_counter())
+        assert any(e.get("kind") == "estop" and e.get("reason") == "test" for e in events)
+        assert all("mapping" not in e and "task" not in str(e.values()) for e in events)
     finally:
         proc.stop()
