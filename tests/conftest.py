@@ -26,7 +26,14 @@ from collections.abc import Callable, Iterator
 
 import pytest
 import sqlalchemy as sa
+from hypothesis import settings
 from sqlalchemy.engine import make_url
+
+# Property tests assert behaviour, never speed: no per-example deadline (hypothesis's 200 ms
+# failed the kinematics round trips on a loaded two-core machine, where numba compiles on
+# the first call).
+settings.register_profile("batak", deadline=None)
+settings.load_profile("batak")
 
 PG_ENV = "BATAK_TEST_PG"
 BACKENDS = ("sqlite", "postgresql")

@@ -18,8 +18,9 @@ from batak.board.codec import FrameDecoder, encode
 RING_SIZE = 64
 DEBOUNCE_US = 20_000
 STUCK_US = 5_000_000
-DEFAULT_HEARTBEAT_US = 100_000
-"""Heartbeat period from boot until a HELLO sets another (PROTOCOL.md section 4)."""
+BOOT_HEARTBEAT_US = 1000 * m.Hello().heartbeat_ms
+"""Heartbeat period from boot until a HELLO sets another (PROTOCOL.md section 4): HELLO's
+own default, so the two cannot differ (firmware: DEFAULT_HEARTBEAT_MS)."""
 U32 = 0xFFFFFFFF
 
 
@@ -60,9 +61,9 @@ class BoardCore:
         self.last_hit_us = 0
         self.ready = False
         self.watchdog_us = 0
-        self.heartbeat_us = DEFAULT_HEARTBEAT_US
+        self.heartbeat_us = BOOT_HEARTBEAT_US
         self.last_host_us = 0
-        self.next_heartbeat_us = boot_us + DEFAULT_HEARTBEAT_US
+        self.next_heartbeat_us = boot_us + BOOT_HEARTBEAT_US
         self.watchdog_tripped = False  # since the last HELLO
         self._awaiting_host = False  # tripped and no host frame since
         self.last_cmd: tuple[int, m.Message] | None = None  # (seq, answer) of last command

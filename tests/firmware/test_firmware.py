@@ -253,7 +253,8 @@ def test_timing_goal_1us_another_seed():
 def test_hits_within_1us_when_edges_collide():
     """A hit and another input's edge -40..40 cycles apart, on the other input port (the
     pin-change ISRs nest) or the same one (two edges sharing a pin read): every
-    onset-to-hit time, the other edge's included, within 1 us of the injected cycles."""
+    onset-to-hit time, the other edge's included, within 1 us of the injected cycles for
+    edges on the other port and 1.25 us on the same one."""
     from batak.board.client import BoardClient
     from batak.board.emulated import EmulatedClock, EmulatedPort
     from batak.board.host import Received
@@ -294,4 +295,7 @@ def test_hits_within_1us_when_edges_collide():
             clock.sleep_until(clock.now() + 0.03)
             client.command(m.SetLeds(0))
         client.close()
-    assert max(abs(e[0]) for e in errors) <= 1.0, sorted(errors, key=lambda e: -abs(e[0]))[:5]
+    # the other port: <= 1 us; the same port (two edges sharing a pin read take the middle
+    # of the two stamps): <= 1.25 us, 20 cycles (firmware/README.md)
+    worst = [e for e in errors if abs(e[0]) > (1.25 if e[2] == e[3] else 1.0)]
+    assert not worst, sorted(worst, key=lambda e: -abs(e[0]))[:5]

@@ -39,6 +39,7 @@ DEFAULTS = {
 PY_ONLY = {
     "MAX_PENDING": "codec: bytes the host's decoder keeps while waiting for a delimiter",
     "U32": "core: the 32-bit mask of board times, C's uint32_t",
+    "BOOT_HEARTBEAT_US": "core: HELLO's default heartbeat_ms in us (DEFAULT_HEARTBEAT_MS, above)",
 }
 C_ONLY = {
     "FW_MAJOR": "the firmware's own version (HELLO_REPLY); the host's minimum is below",
