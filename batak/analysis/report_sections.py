@@ -3,8 +3,8 @@
 Rounding follows what a number can carry, read from the column's name: times in ms to 0.1 ms
 (the board resolves 1 us, but a mean of a few noisy strikes is not better than that), p values
 to three decimals ("<0.001" below), test statistics and effect sizes to two, rates in percent
-to 0.1, degrees to 0.1, seconds to 1 ms, nondimensional lengths and fractions of a step to
-three decimals.
+to 0.1, slopes per trial to 0.01, degrees to 0.1, seconds to 1 ms, nondimensional lengths and
+fractions of a step to three decimals.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import pandas as pd
 DIGITS = (  # (column-name test, decimals), the first match wins
     (lambda c: c in ("p", "p_t", "p_wilcoxon", "p_holm", "p_mannwhitney", "p_welch"), "p"),
     (lambda c: c.startswith("n_") or c in ("n", "trials"), 0),
+    (lambda c: c.endswith("_per_trial"), 2),
     (lambda c: c.endswith(("_ms", "_pct", "_deg")) or c == "df", 1),
     (lambda c: c.endswith("_s"), 3),
     (lambda c: c.endswith(("_ndl", "_cv", "_drift", "overshoot", "steady_state_error")), 3),

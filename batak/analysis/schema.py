@@ -119,18 +119,21 @@ COLUMNS: dict[str, list[tuple[str, str, str]]] = {
         ("curve_asymptote_low_ms", "float", "95 % Wald interval of the asymptote, low end"),
         ("curve_asymptote_high_ms", "float", "95 % Wald interval of the asymptote, high end"),
         ("curve_amplitude_ms", "float", "fitted initial excess over the asymptote"),
-        ("curve_rate", "float", "exp: per trial; power: exponent"),
+        ("curve_rate_per_trial", "float", "exp model: the rate r of exp(-r (k - 1)); empty for "
+         "other models"),
+        ("curve_exponent", "float", "power model: the exponent r of k**-r; empty for other "
+         "models"),
         ("curve_trials_to_half", "float", "trial at which half the initial excess is gone"),
         ("curve_trials_to_half_low", "float", "95 % interval of trials to half, low end"),
         ("curve_trials_to_half_high", "float", "95 % interval of trials to half, high end"),
         ("curve_rmse_ms", "float", "root-mean-square residual of the fit"),
-        ("mean_slope_ms", "float", "Theil-Sen slope of the per-trial means (ms per trial)"),
-        ("mean_slope_low_ms", "float", "its 95 % interval, low end (ms per trial)"),
-        ("mean_slope_high_ms", "float", "its 95 % interval, high end (ms per trial)"),
-        ("sd_slope_ms", "float", "Theil-Sen slope of the per-trial SDs (ms per trial)"),
-        ("sd_slope_low_ms", "float", "its 95 % interval, low end (ms per trial)"),
-        ("sd_slope_high_ms", "float", "its 95 % interval, high end (ms per trial)"),
-        ("last10_slope_ms", "float", "Theil-Sen slope of the last ten per-trial means "
+        ("mean_slope_ms_per_trial", "float", "Theil-Sen slope of the per-trial means"),
+        ("mean_slope_low_ms_per_trial", "float", "its 95 % interval, low end (ms per trial)"),
+        ("mean_slope_high_ms_per_trial", "float", "its 95 % interval, high end (ms per trial)"),
+        ("sd_slope_ms_per_trial", "float", "Theil-Sen slope of the per-trial SDs"),
+        ("sd_slope_low_ms_per_trial", "float", "its 95 % interval, low end (ms per trial)"),
+        ("sd_slope_high_ms_per_trial", "float", "its 95 % interval, high end (ms per trial)"),
+        ("last10_slope_ms_per_trial", "float", "Theil-Sen slope of the last ten per-trial means "
          "(ms per trial)"),
         ("last10_cv", "float", "coefficient of variation of the last ten per-trial means"),
         (
@@ -249,8 +252,7 @@ def export_order(df: pd.DataFrame, name: str) -> pd.DataFrame:
 
 #: Units the name's suffix does not give (or gives wrongly), by column name.
 UNITS = {
-    "mean_slope_ms": "ms/trial", "sd_slope_ms": "ms/trial",
-    "curve_rate": "1/trial for curve_model exp; 1 (an exponent of the trial) for power",
+    "curve_rate_per_trial": "1/trial", "curve_exponent": "1",
     "curve_trials_to_half": "trial", "last10_cv": "1", "last10_drift": "1",
     "flags": "bit field",
     **{f"theta_h{i}": "rad" for i in range(1, 5)},
@@ -261,7 +263,7 @@ UNITS = {
     **{f"{w}_ee_{a}_ndl": "1 (a fraction of the arm length)" for w in ("human", "robot")
        for a in "xyz"},
 }
-SUFFIX_UNITS = {"_ms": "ms", "_s": "s", "_us": "us", "_m": "m"}
+SUFFIX_UNITS = {"_ms_per_trial": "ms/trial", "_ms": "ms", "_s": "s", "_us": "us", "_m": "m"}
 #: Decimal places of a float column in an export, by unit: the board measures to 1 us.
 DECIMALS = {"ms": 3, "ms/trial": 3, "s": 6}
 LEVELS = {

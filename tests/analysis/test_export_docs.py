@@ -52,8 +52,9 @@ def test_every_column_has_type_unit_meaning_and_levels(known, tmp_path, name):
         assert set(meta["columns"]["mapping"]["levels"]) == {"none", "A", "B"}
     if name == "adaptation":
         cols = meta["columns"]
-        assert cols["mean_slope_ms"]["unit"] == "ms/trial"
-        assert "exp" in cols["curve_rate"]["unit"] and "power" in cols["curve_rate"]["unit"]
+        assert cols["mean_slope_ms_per_trial"]["unit"] == "ms/trial"
+        assert cols["curve_rate_per_trial"]["unit"] == "1/trial"
+        assert cols["curve_exponent"]["unit"] == "1"  # one name, one unit, whatever the model
         assert "sd_ms" not in cols and "mean_trial_sd_ms" in cols  # as in stable
     if name == "samples":
         assert meta["columns"]["theta_h1"]["type"] == "float32"

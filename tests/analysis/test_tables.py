@@ -125,10 +125,10 @@ def test_adaptation_windows_and_curve(trials):
     assert last.n_trials == 10 and last.n_combination_trials == 12
     assert last.mean_trial_sd_ms == pytest.approx(SD5)
     assert last.sd_of_means_ms == pytest.approx(30.276503540974915)
-    assert last.mean_slope_ms == pytest.approx(-10.0)
-    assert last.mean_slope_low_ms == pytest.approx(-10.0)  # exact line: a point interval
-    assert last.sd_slope_ms == pytest.approx(0.0, abs=1e-9)
-    assert last.last10_slope_ms == pytest.approx(-10.0)
+    assert last.mean_slope_ms_per_trial == pytest.approx(-10.0)
+    assert last.mean_slope_low_ms_per_trial == pytest.approx(-10.0)  # exact line: a point interval
+    assert last.sd_slope_ms_per_trial == pytest.approx(0.0, abs=1e-9)
+    assert last.last10_slope_ms_per_trial == pytest.approx(-10.0)
     assert last.last10_cv == pytest.approx(30.276503540974915 / 325.0)
     assert last.last10_drift == pytest.approx(10.0 * 9 / 325.0)
     assert last.verdict == "still_falling" and not last.adapted  # CV 9.3 % but drift 28 %
