@@ -33,7 +33,8 @@ TELEOP_HELP = ("Teleop loop: 'none' (no end-effector tracking), 'sim' (a simulat
 
 
 def _teleop(spec: str, store, subject: str, section: str):
-    """Start the teleop loop in its own process, held (e-stopped) until a mapping is chosen."""
+    """Start the teleop loop in its own process; in the robot section held (e-stopped) from
+    its first tick until the mapping switch releases it as an operator's e-stop is released."""
     if spec == "none":
         return None
     from batak.teleop.ipc import LoopSpec, TeleopProcess
@@ -49,10 +50,9 @@ def _teleop(spec: str, store, subject: str, section: str):
             opts[key] = value
     subj = {x.code: x for x in store.subjects()}[subject]
     proc = TeleopProcess(LoopSpec(source=opts["source"], robot=opts["robot"],
-                                  human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m)))
+                                  human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m),
+                                  held=section == "robot"))
     proc.start()
-    if section == "robot":
-        proc.estop("held until the session selects a mapping")
     return proc
 
 

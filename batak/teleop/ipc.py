@@ -35,7 +35,11 @@ FLUSH_TICKS = 50
 @dataclass(frozen=True)
 class LoopSpec:
     """Everything the child needs, picklable. ``source``: "sim" | "replay:<file.npy>" |
-    "serial:<url>"; ``robot``: "sim" | "serial:<url>"; ``human``: (L1, upper, forearm) or None."""
+    "serial:<url>"; ``robot``: "sim" | "serial:<url>"; ``human``: (L1, upper, forearm) or None.
+    ``held``: the safety layer is latched in its e-stop hold from the first tick, so the
+    robot keeps its pose until ``reset_estop`` (the e-stop's own release) lets it go. An
+    e-stop sent after ``start`` would come too late: the loop runs from the moment the child
+    is up, and the limits would engage on its first strokes before the e-stop is read."""
 
     mapping: str = "joint"
     rig_path: str | None = None
@@ -43,6 +47,10 @@ class LoopSpec:
     robot: str = "sim"
     human: tuple[float, float, float] | None = None
     max_s: float = 3600.0
+    held: bool = False
+
+
+HELD_REASON = "held from the first tick until released"
 
 
 def _make_source(spec: LoopSpec, rig, human):
@@ -91,6 +99,9 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         samples: list = []
         loop = build_loop(rig, spec.mapping, source, clock, human=human, robot=robot,
                           sink=samples.append)
+        if spec.held:
+            loop.start()  # aligns the safety layer with the robot's pose, which clears a latch
+            loop.estop(HELD_REASON)
     except Exception as exc:  # report, do not hang the engine waiting for "ready"
         put(("error", f"{type(exc).__name__}: {exc}"))
         return

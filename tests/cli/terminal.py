@@ -90,22 +90,28 @@ class Terminal:
 
 
 def session(db: str, command: str = "run", subject: str = "S01", section: str = "human",
-            env: dict | None = None) -> Terminal:
+            env: dict | None = None, teleop: str | None = None) -> Terminal:
+    more = ("--teleop", teleop) if teleop else ()
     return Terminal(command, "--subject", subject, "--section", section, "--board", "virtual",
-                    "--realtime", "--db", db, env=env)
+                    "--realtime", *more, "--db", db, env=env)
 
 
-def to_first_trial(term: Terminal) -> str:
-    """Instructions read, the six calibration touches, then the first Seq trial's frame."""
+def calibrate(term: Terminal) -> None:
+    """Instructions read, then the six calibration touches."""
     term.wait_for("Read to the subject")
     term.type("\r")
     for i, name in enumerate(("TL", "TM", "TR", "BL", "BM", "BR")):
         term.wait_for(f"centre of {name}")
         term.type(str(i + 1))
+
+
+def to_first_trial(term: Terminal) -> str:
+    """Instructions read, the six calibration touches, then the first Seq trial's frame."""
+    calibrate(term)
     return term.frame("Seq  trial 1 of")
 
 
 SEQ_KEYS = "123654"  # TL TM TR BR BM BL, as keys 1-6 (TL TM TR BL BM BR)
 
 
-__all__ = ["SEQ_KEYS", "Terminal", "session", "signal", "study", "to_first_trial"]
+__all__ = ["SEQ_KEYS", "Terminal", "calibrate", "session", "signal", "study", "to_first_trial"]

@@ -14,7 +14,7 @@ import sys
 import pytest
 
 from batak.store import open_store
-from tests.cli.terminal import SEQ_KEYS, Terminal, session, study, to_first_trial
+from tests.cli.terminal import SEQ_KEYS, calibrate, session, study, to_first_trial
 from tests.cli.test_commands import ok
 
 NAMES = ("TL", "TM", "TR", "BL", "BM", "BR")
@@ -145,13 +145,8 @@ def test_the_board_shows_a_miss_as_it_happens(tmp_path):
 
 def test_safety_interventions_are_real_ones_by_kind(tmp_path):
     db = study(tmp_path)
-    with Terminal("run", "--subject", "S01", "--section", "robot", "--board", "virtual",
-                  "--realtime", "--teleop", "sim", "--db", db) as term:
-        term.wait_for("Read to the subject")
-        term.type("\r")
-        for i, name in enumerate(NAMES):
-            term.wait_for(f"centre of {name}")
-            term.type(str(i + 1))
+    with session(db, section="robot", teleop="sim") as term:
+        calibrate(term)
         term.wait_for("then confirm")
         # the robot is held until the mapping is chosen: that hold is shown as such, and
         # neither it nor its release counts as an intervention

@@ -3,6 +3,8 @@ import time
 import numpy as np
 
 from batak.teleop.ipc import LoopSpec, TeleopProcess
+from batak.teleop.loop import SAMPLE_DTYPE
+from batak.teleop.safety import SafetyFlag
 
 
 def wait_for(proc: TeleopProcess, ready, timeout_s: float = 60.0) -> dict:
@@ -44,3 +46,43 @@ def test_ipc_round_trip_with_a_real_subprocess():
     finally:
         final = proc.stop()
     assert final is not None and final["ticks"] > 0
+
+
+def test_a_held_loop_moves_nothing_and_reports_no_intervention_until_released():
+    """The robot section's loop starts held: from its first tick the robot keeps its pose
+    while the pilot moves, and nothing but the hold itself is reported, until the
+    e-stop's own release lets it go."""
+    proc = TeleopProcess(LoopSpec(mapping="joint", max_s=60, held=True))
+    got: list = []
+    events: list = []
+
+    def collect() -> np.ndarray:
+        s = proc.samples()
+        if s is not None:
+            got.append(s)
+        events.extend(proc.events())
+        return np.concatenate(got) if got else np.zeros(0, dtype=SAMPLE_DTYPE)
+
+    try:
+        assert proc.start()["estopped"]
+        h = wait_for(proc, lambda _h: len(collect()) >= 200 and events)  # > 1 s of the pilot
+        held = collect()
+        assert h["estopped"]
+        assert {k: n for k, n in h["safety_counts"].items() if n and k != "estop"} == {}
+        assert [e["kind"] for e in events] == ["estop"]
+        assert set(held["flags"]) == {int(SafetyFlag.ESTOP)}  # no limit engaged, ever
+        assert np.ptp(held["theta_h"], axis=0).max() > 0.1  # the pilot did move ...
+        assert (held["theta_cmd"] == held["theta_cmd"][0]).all()  # ... the robot did not
+        assert (held["robot_ee"] == held["robot_ee"][0]).all()
+        got.clear()
+        events.clear()
+        proc.reset_estop()
+
+        def robot_moved(s: np.ndarray) -> bool:
+            return len(s) > 1 and np.ptp(s["robot_ee"], axis=0).max() > 0.01
+
+        h = wait_for(proc, lambda h: not h["estopped"] and robot_moved(collect()))
+        assert not h["estopped"] and robot_moved(collect())
+        assert events[0]["kind"] == "estop_reset"  # released the way an e-stop is
+    finally:
+        proc.stop()
