@@ -10,7 +10,11 @@ the command is cut back along the segment from the last safe command by bisectio
 
 "Hold" means: the last safe command, zero velocity. Every intervention raises a flag for that step
 (``SafetyFlag``, published with the samples) and, at its onset, one ``SafetyEvent`` with a reason
-for the study log; ``counts`` tallies the steps each kind was active.
+for the study log; ``counts`` tallies the steps each kind was active. A limit (joint, velocity,
+acceleration, wall) that engages again within ``EPISODE_GAP_S`` of its last active step goes on
+the same episode and logs no new event: braking drops the acceleration flag for a tick or two
+and raises it again, which counted one braking as several interventions. The holds (non-finite,
+watchdog) log every onset.
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ from enum import IntFlag
 from batak.errors import ConfigError
 from batak.teleop.arm import ArmGeometry
 
+EPISODE_GAP_S = 0.05
+"""A limit flag off for less than this between two active steps is one intervention."""
+
 
 class SafetyFlag(IntFlag):
     NONE = 0
@@ -32,6 +39,11 @@ class SafetyFlag(IntFlag):
     WORKSPACE_WALL = 16
     WATCHDOG = 32
     ESTOP = 64
+
+
+EPISODE_FLAGS = (SafetyFlag.JOINT_LIMIT | SafetyFlag.VELOCITY_LIMIT | SafetyFlag.ACCEL_LIMIT
+                 | SafetyFlag.WORKSPACE_WALL)
+"""The limits, whose re-engagements within ``EPISODE_GAP_S`` are one intervention."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +98,7 @@ class SafetyLayer:
         self.estopped = False
         self.estop_reason = ""
         self._active = 0
+        self._last_on: dict[SafetyFlag, float] = {}  # limit flag -> its last active step
 
     def estop(self, t: float, reason: str = "e-stop input") -> None:
         if not self.estopped:
@@ -212,6 +225,11 @@ class SafetyLayer:
                 if f is SafetyFlag.NONE or not flags & f:
                     continue
                 self.counts[f.name.lower()] += 1
+                if f & EPISODE_FLAGS:
+                    last = self._last_on.get(f)
+                    self._last_on[f] = t
+                    if last is not None and t - last <= EPISODE_GAP_S:
+                        continue  # the same episode
                 if onset & f and f is not SafetyFlag.ESTOP:
                     js = tuple(joints.get(f, ()))
                     self.events.append(SafetyEvent(t, f.name.lower(), js, self._reason(f, js, raw)))

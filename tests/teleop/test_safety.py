@@ -102,3 +102,24 @@ def test_estop_latches_until_reset():
     assert flags == 0
     assert kinds(s) == ["estop", "estop_reset"]
     assert s.events[0].reason == "operator pressed e-stop"
+
+
+def test_a_limit_that_comes_back_within_the_gap_is_one_intervention():
+    """Braking drops a limit's flag for a tick or two: one episode, one event; a limit
+    engaged again after EPISODE_GAP_S is a new intervention."""
+    from batak.teleop.safety import EPISODE_GAP_S
+
+    s = layer(velocity=(1e5,) * 4, acceleration=(1e9,) * 4)
+    out_of_range, inside = (0.0, 0.3, 0.5, 2.45), (0.0, 0.3, 0.5, 2.39)
+    pattern = [out_of_range, inside, inside, out_of_range, out_of_range]
+    k = 0
+    for cmd in pattern:
+        k += 1
+        s.filter(k * T, cmd, (0, 0, 0, 0))
+    assert kinds(s) == ["joint_limit"] and s.counts["joint_limit"] == 3
+    for _ in range(round(EPISODE_GAP_S / T) + 5):
+        k += 1
+        s.filter(k * T, inside, (0, 0, 0, 0))
+    k += 1
+    s.filter(k * T, out_of_range, (0, 0, 0, 0))
+    assert kinds(s) == ["joint_limit", "joint_limit"] and s.counts["joint_limit"] == 4

@@ -38,7 +38,7 @@ from batak.teleop import arm
 from batak.teleop.chain import build_loop, build_robot
 from batak.teleop.filters import VelocityApproximator
 from batak.teleop.rig import load_rig
-from batak.teleop.safety import SafetyFlag, SafetyLayer, SafetyLimits
+from batak.teleop.safety import EPISODE_FLAGS, EPISODE_GAP_S, SafetyFlag, SafetyLayer, SafetyLimits
 
 RIG = load_rig()
 GEOM = RIG.robot
@@ -183,8 +183,15 @@ class Model:
         self.last_fresh = t0
         self.estopped = False
         self.active = 0
+        self.last_on: dict = {}  # limit flag -> its last active step (one episode)
         self.steps = {f: 0 for f in SafetyFlag if f is not SafetyFlag.NONE}
         self.events: list[tuple] = []
+
+    def _new_episode(self, f, t: float) -> bool:
+        """A limit engaged with no active step of it within EPISODE_GAP_S: a new one."""
+        last = self.last_on.get(f)
+        self.last_on[f] = t
+        return last is None or t - last > EPISODE_GAP_S
 
     def estop(self, t: float) -> None:
         if not self.estopped:
@@ -230,12 +237,15 @@ class Model:
             else:
                 assert list(theta_dot) == [min(max(tdot[i], -lim.velocity[i]),
                                                lim.velocity[i]) for i in range(4)]
-            if out_of_range and not self.active & SafetyFlag.JOINT_LIMIT:
+            if out_of_range and self._new_episode(SafetyFlag.JOINT_LIMIT, t):
                 self.events.append((t, "joint_limit", out_of_range))
         for f in self.steps:
             if flags & f:
                 self.steps[f] += 1
-                onset = not self.active & f
+                if f & EPISODE_FLAGS:
+                    onset = f is not SafetyFlag.JOINT_LIMIT and self._new_episode(f, t)
+                else:
+                    onset = not self.active & f
                 if onset and f not in (SafetyFlag.ESTOP, SafetyFlag.JOINT_LIMIT):
                     self.events.append((t, f.name.lower(), None))
         self.active = int(flags)
