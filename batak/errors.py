@@ -1,8 +1,28 @@
-"""One error tree for batak.
+"""One error tree for batak: every exception class batak defines is here.
 
 Library exceptions (serial, database, TOML) are converted where they enter batak,
 with ``raise ... from exc``; the CLI turns any ``BatakError`` into one line and a
-non-zero exit code. Messages say what was expected and what arrived.
+non-zero exit code (``exit_code``, inherited unless a class sets its own). Messages
+say what was expected and what arrived. The tree (``tests/test_errors.py`` holds
+it equal to the classes)::
+
+    BatakError              exit 1: base of every error batak raises on purpose
+        ConfigError         exit 2: a protocol, rig or subject file is wrong
+        BoardError          exit 3: talking to the target board failed
+            BoardNotFound       the board's serial port cannot be opened
+            BoardTimeout        no answer within the retry budget
+            BoardProtocolError  an answer this host does not understand
+                BoardVersionError   incompatible protocol or firmware too old
+            BoardNack           the board refused a command (with its error code)
+        TeleopError         exit 4: the teleoperation loop cannot run as configured
+        StoreError          exit 5: the study database is unreachable or inconsistent
+            LeaseHeld           another live host holds the subject's lease
+            LeaseLost           this host's lease was taken over
+        EngineError         exit 6: the protocol engine's state does not allow it
+            BlindingError       it would reveal or change the blinded allocation
+        ExportError         exit 1: an export asked for something unknown or unwritable
+        SessionStopped      exit 128 + signal: a signal stopped the session (resumable)
+        DemoInterrupted     exit 130: Ctrl-C during ``batak demo``
 """
 
 
@@ -71,3 +91,29 @@ class EngineError(BatakError):
 
 class BlindingError(EngineError):
     """An action would reveal or change the blinded allocation without an unblinding."""
+
+
+class LeaseHeld(StoreError):
+    """Another live host holds the subject's lease."""
+
+
+class LeaseLost(StoreError):
+    """This host's lease was taken over (it expired while this host did not renew it)."""
+
+
+class ExportError(BatakError):
+    """An export was asked for something unknown or could not be written."""
+
+
+class SessionStopped(BatakError):
+    """A signal stopped the session; it stays open and resumable."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.exit_code = 128 + signum
+
+
+class DemoInterrupted(BatakError):
+    """Ctrl-C during the demo: the usual exit status of a program stopped by SIGINT."""
+
+    exit_code = 130

@@ -35,9 +35,10 @@ import numpy as np
 import pandas as pd
 
 import batak
-from batak.analysis.files import ExportError, atomic_folder
+from batak.analysis.files import atomic_folder
 from batak.analysis.load import StudyData
 from batak.analysis.tables import hits_table
+from batak.errors import ExportError
 
 BIDS_VERSION = "1.9.0"
 NA = "n/a"

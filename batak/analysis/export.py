@@ -38,7 +38,7 @@ import pyarrow.parquet as pq
 import batak
 from batak.analysis import tables as T
 from batak.analysis.bids import is_bids_export, mapping_levels, write_bids
-from batak.analysis.files import ExportError, check_target, make_parent, umask
+from batak.analysis.files import check_target, make_parent, umask
 from batak.analysis.load import HUMAN_MAPPING, StudyData, load_samples, load_study
 from batak.analysis.samples_table import samples_table
 from batak.analysis.schema import (
@@ -52,6 +52,7 @@ from batak.analysis.schema import (
     rounded,
 )
 from batak.analysis.trajectories import default_robot_length
+from batak.errors import ExportError
 from batak.store.store import Store
 
 FORMATS = ("csv", "parquet", "json")

@@ -15,12 +15,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from batak.errors import BatakError
+from batak.errors import ExportError
 from batak.store import db as _db
-
-
-class ExportError(BatakError):
-    """An export was asked for something unknown or could not be written."""
 
 
 def umask() -> int:
@@ -139,5 +135,5 @@ def _swap_dir(tmp: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-__all__ = ["ExportError", "atomic_folder", "check_target", "database_files", "make_parent",
+__all__ = ["atomic_folder", "check_target", "database_files", "make_parent",
            "missing_folder", "umask"]

@@ -13,18 +13,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from batak.cli.common import PROTOCOL_HELP, console
-from batak.errors import BatakError, StoreError
+from batak.errors import DemoInterrupted, StoreError
 
 DEMO_DB = Path("data") / "demo.sqlite"
 SIDE_FILES = ("-wal", "-shm", "-lock")
 COMPILE_NOTICE = ("First run of this install: the simulator's kernels are compiled first "
                   "(10-15 s on two cores, once; they are cached for the next runs).")
-
-
-class DemoInterrupted(BatakError):
-    """Ctrl-C during the demo: the usual exit status of a program stopped by SIGINT."""
-
-    exit_code = 130
 
 
 def _remove(path: Path) -> None:

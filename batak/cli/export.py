@@ -42,7 +42,8 @@ def export(
     An existing file is replaced only if it is an earlier batak export of the same table
     (its sidecar or metadata says so), unless --force; missing folders are created."""
     from batak.analysis.export import export_bids, export_table
-    from batak.analysis.files import ExportError, missing_folder
+    from batak.analysis.files import missing_folder
+    from batak.errors import ExportError
 
     store = open_db(db)
     target = out or (Path("data") / ("bids" if table is Table.bids

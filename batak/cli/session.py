@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from batak.cli.common import DB_HELP, console, err_console, open_db
-from batak.errors import BatakError, ConfigError, EngineError, StoreError
+from batak.errors import ConfigError, EngineError, SessionStopped, StoreError
 
 SECTION_HELP = "Section: human or robot."
 BOARD_HELP = "Board serial port or pyserial URL, or 'virtual' for the virtual board."
@@ -54,14 +54,6 @@ def _teleop(spec: str, store, subject: str, section: str):
                                   held=section == "robot"))
     proc.start()
     return proc
-
-
-class SessionStopped(BatakError):
-    """A signal stopped the session; it stays open and resumable."""
-
-    def __init__(self, message: str, signum: int) -> None:
-        super().__init__(message)
-        self.exit_code = 128 + signum
 
 
 class _Signals:

@@ -23,21 +23,13 @@ from datetime import UTC, datetime
 import sqlalchemy as sa
 from sqlalchemy import exc
 
-from batak.errors import StoreError
+from batak.errors import LeaseHeld, LeaseLost, StoreError
 from batak.store import db
 from batak.store import schema as t
 
 LEASE_S = 15.0
 """How long a lease holds after its last renewal (a dead host's subject is free then)."""
 ENV_VAR = "BATAK_LEASE_S"
-
-
-class LeaseHeld(StoreError):
-    """Another live host holds the subject's lease."""
-
-
-class LeaseLost(StoreError):
-    """This host's lease was taken over (it expired while this host did not renew it)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,5 +196,5 @@ def expired(store, subject: str) -> bool:
         return row is None or row.expires_s <= _db_now(conn)
 
 
-__all__ = ["LEASE_S", "Holder", "LeaseHeld", "LeaseLost", "SessionLease", "expired",
+__all__ = ["LEASE_S", "Holder", "SessionLease", "expired",
            "this_process"]

@@ -8,8 +8,9 @@ import pyarrow.parquet as pq
 import pytest
 
 import batak
-from batak.analysis.export import ExportError, export_all, export_table, read_table, write_frame
+from batak.analysis.export import export_all, export_table, read_table, write_frame
 from batak.analysis.schema import TABLE_NAMES
+from batak.errors import ExportError
 
 NAMES = ("joint", "task", "task3d")
 

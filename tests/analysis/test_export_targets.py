@@ -7,8 +7,9 @@ from pathlib import Path
 import pytest
 
 from batak.analysis import step_responses as SR
-from batak.analysis.export import ExportError, export_bids
+from batak.analysis.export import export_bids
 from batak.analysis.report import write_report
+from batak.errors import ExportError
 from batak.store import open_store
 from tests.cli.test_commands import SUBJECTS, fails, ok
 

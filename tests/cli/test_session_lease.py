@@ -11,8 +11,9 @@ import time
 
 import pytest
 
+from batak.errors import LeaseHeld, LeaseLost
 from batak.store import open_store
-from batak.store.lease import Holder, LeaseHeld, LeaseLost, SessionLease, expired
+from batak.store.lease import Holder, SessionLease, expired
 from tests.cli.terminal import session, study, to_first_trial
 from tests.engine.rig import make_rig
 
