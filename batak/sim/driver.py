@@ -9,7 +9,7 @@ also the runner's ``EffectorSource`` (home check and 200 Hz samples) and its
 ``switch_mapping`` callable (it unseals the mapping for the chain and never shows the name).
 
 Two evaluators share every decision: ``mode="fast"`` computes whole movements in batch
-(``batak.sim.fastchain``) and schedules the exact edge ticks; ``mode="step"`` runs the real
+(``batak.sim.batchstages``) and schedules the exact edge ticks; ``mode="step"`` runs the real
 ``TeleopLoop`` tick by tick at 1 kHz and feeds ``board.effector`` every millisecond. Decisions
 happen at well-defined virtual times (an LED change, a perceived hit, a missed-hit check,
 a scheduled onset seen by the subject), so both modes take the same random draws in the
@@ -30,7 +30,7 @@ from batak.sim.behaviour import Movement, Response, Segment, SimulatedSubject
 from batak.sim.reaching import MinJerkPath, fitts_duration
 from batak.sim.stepchain import StepChain
 from batak.sim.ticks import RATE_HZ, tick_after, tick_at_or_before
-from batak.sim.tracechain import FastChain
+from batak.sim.tracechain import TraceChain
 from batak.teleop import arm
 from batak.teleop.mappings import make_mapping
 from batak.teleop.rig import Rig, load_rig
@@ -168,7 +168,7 @@ class SimulatedRig:
         if k0 / RATE_HZ < self.t_start:
             k0 += 1
         self.k0 = k0
-        chain_cls = FastChain if mode == "fast" else StepChain
+        chain_cls = TraceChain if mode == "fast" else StepChain
         self.chain = chain_cls(self)
         self.mode = mode
         self.watch: Watch | None = None

@@ -9,8 +9,8 @@ order (IEEE doubles, no fast-math), so it gives the stepwise code's bits:
 * ``robot_ticks``: all of them and the robot's forward kinematics and the board's proximity
   rule, fused for a chunk of ticks (one call instead of a dozen numpy passes).
 
-Constants travel as flat float arrays (layouts in ``batak.sim.fastchain``, which builds them).
-``tests/simdriver/test_fastchain.py`` checks each stage against the code it restates.
+Constants travel as flat float arrays (layouts in ``batak.sim.batchstages``, which builds them).
+``tests/simdriver/test_batchstages.py`` checks each stage against the code it restates.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Every millisecond of virtual time: the fist's planned position -> human IK (natural swivel)
 -> ``TeleopLoop.tick`` (mapping, blend, velocity approximator, safety, ``SimulatedRobot``)
 -> robot end-effector -> the board's proximity switches (each edge stamped where the
-striker crossed the sphere since the last tick, ``fastchain.switch_edges``). Slow on
+striker crossed the sphere since the last tick, ``batchstages.switch_edges``). Slow on
 purpose: it is the reference the fast path is tested against, and what a
 hardware-in-the-loop run looks like.
 """
@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from batak.board import messages as m
-from batak.sim import fastchain as fc
+from batak.clock import VirtualClock
+from batak.sim import batchstages as bs
 from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
@@ -21,19 +22,6 @@ from batak.teleop.loop import TeleopLoop
 from batak.teleop.sources import NATURAL_SWIVEL
 
 NAN15 = [float("nan")] * 15
-
-
-class _TickClock:
-    """The loop's injected clock: the tick being run (the board may be ahead of it)."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> None:
-        self.t = max(self.t, t)
 
 
 class StepChain:
@@ -49,7 +37,7 @@ class StepChain:
         if ctx.board.positions is None:
             raise ValueError("the virtual board needs target positions (BoardWorld.positions)")
         if ctx.section == "robot":
-            self.clock = _TickClock()
+            self.clock = VirtualClock()  # the tick being run (the board may be ahead of it)
             theta0 = ctx.mapping.command(self._theta_h(ctx.plan.start))
             robot = build_robot(ctx.rig, theta0)
             self.loop = TeleopLoop(ctx.rig, ctx.mapping, self, robot, self.clock,
@@ -81,15 +69,15 @@ class StepChain:
                 th = self._theta_h(pos)
                 self.rows_buf.append((k, [t, *th, *arm.end_effector(ctx.human, th), *NAN15, 0.0]))
         else:
-            self.clock.t = t
+            self.clock.sleep_until(t)
             self.loop.tick(t)
             phi, _ = self.loop.robot.read(t)
             th_r = ctx.rig.transmission.theta_from_phi(phi)
             pos = np.array(arm.end_effector(ctx.rig.robot, th_r))
         board = ctx.board
         radii = np.array([tg.proximity_mm for tg in board.core.targets], float)
-        inside = fc.inside_targets(board.positions, radii, np.asarray(pos, float)[None])[0]
-        for c, closed, b in fc.switch_edges(board, k, self.rate, self._inside, inside,
+        inside = bs.inside_targets(board.positions, radii, np.asarray(pos, float)[None])[0]
+        for c, closed, b in bs.switch_edges(board, k, self.rate, self._inside, inside,
                                             self._pos, pos):
             board.hold(c, m.Source.PROXIMITY, closed, b)
         self._inside = inside

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from batak.board import messages as m
-from batak.sim import fastchain as fc
+from batak.sim import batchstages as bs
 from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
@@ -27,7 +27,7 @@ SETTLE_TICKS = 300
 (planned after the last one) cuts the trace there and the rest would be thrown away."""
 MIN_TICKS = 1000
 WATCH_TICKS = 500
-"""Look-ahead while a stroke's hit is being looked for (see ``FastChain._plan_may_change``)."""
+"""Look-ahead while a stroke's hit is being looked for (see ``TraceChain._plan_may_change``)."""
 HUMAN_FIELDS = {"striker": 3, "row": 23}
 ROBOT_FIELDS = {**HUMAN_FIELDS, "cmd": 4, "phi": 4, "v": 4, "z": 4, "vprev": 4, "alpha": 0}
 """Per-tick window fields (with ``inside`` and ``flags``): what is read back, the striker,
@@ -79,7 +79,7 @@ class Window:
         self.n -= cut
 
 
-class FastChain:
+class TraceChain:
     def __init__(self, ctx) -> None:
         self.ctx = ctx
         self.rate = RATE_HZ
@@ -103,7 +103,7 @@ class FastChain:
             theta_r = rig.transmission.theta_from_phi(sim.phi)
             self.layer.reset(theta_r, ctx.k0 / self.rate)
             va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
-            self.side = fc.RobotSide(rig, self.layer, fc.RobotIntegrator(sim), va.a, va.gain,
+            self.side = bs.RobotSide(rig, self.layer, bs.RobotIntegrator(sim), va.a, va.gain,
                                      theta_r, sim.phi, np.zeros(4))
             lp = rig.loop
             self.blend_step = 1.0 / max(1, round(lp.blend_time_s / lp.period_s))
@@ -127,7 +127,7 @@ class FastChain:
         if not self.robot:  # no loop runs on the arm angles: only the logged ones are needed
             row[logged, 1:5], row[logged, 5:8] = self._human_ik(fist[logged])
             row[logged, 8:] = np.nan
-            inside = fc.inside_targets(ctx.board.positions, radii, fist)
+            inside = bs.inside_targets(ctx.board.positions, radii, fist)
             out = {"striker": fist, "flags": np.zeros(n, np.uint32), "inside": inside}
         else:
             th, hee = self._human_ik(fist)
@@ -166,7 +166,7 @@ class FastChain:
         for r in np.flatnonzero(np.any(prev != inside, axis=1)).tolist():
             k = ka + r
             before = striker[r - 1] if r else self.last_striker
-            for c, closed, b in fc.switch_edges(board, k, self.rate, prev[r], inside[r],
+            for c, closed, b in bs.switch_edges(board, k, self.rate, prev[r], inside[r],
                                                 before, striker[r]):
                 self._at(k, lambda c=c, closed=closed, b=b: board.hold(
                     c, m.Source.PROXIMITY, closed, b))
@@ -274,7 +274,7 @@ class FastChain:
             alpha = float(w["alpha"][i])
             if alpha < 1.0 or self.blend is not None:
                 pair = self._pair
-                self.blend = fc.Blend(pair[0], pair[1], self.blend_step, self.blend_max, alpha) \
+                self.blend = bs.Blend(pair[0], pair[1], self.blend_step, self.blend_max, alpha) \
                     if alpha < 1.0 else None
         self.inside = w["inside"][i - 1].copy()
         self.last_striker = w["striker"][i - 1].copy()
@@ -289,7 +289,7 @@ class FastChain:
         self.ensure(k_from)
         self.invalidate_from(k_from)
         self._pair = (self.mapping, mapping)
-        self.blend = fc.Blend(self.mapping, mapping, self.blend_step, self.blend_max, 0.0)
+        self.blend = bs.Blend(self.mapping, mapping, self.blend_step, self.blend_max, 0.0)
         self.mapping = mapping
 
     # ------------------------------------------------------------------ reading
@@ -322,4 +322,4 @@ class FastChain:
         return out
 
 
-__all__ = ["FastChain"]
+__all__ = ["TraceChain"]

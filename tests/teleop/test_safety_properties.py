@@ -4,7 +4,7 @@ The layer stands between the mapping and a real robot next to a person, so its g
 are checked on every path that limits commands: ``SafetyLayer.filter`` (what the 1 kHz
 ``TeleopLoop`` calls), the loop itself (its scheduler skips late ticks), and the compiled
 limiter the simulation runs (``kernels.limit_run``, and the fused ``RobotSide.run`` with its
-fall-back through ``fastchain.safety_batch``). Inputs are random limits, start poses,
+fall-back through ``batchstages.safety_batch``). Inputs are random limits, start poses,
 commands (jumps, runs at and above the velocity limit, reversals, NaN, inf, huge values),
 stale ticks, watchdog expiry, e-stops and resets at any tick, and gaps of skipped ticks.
 
@@ -32,7 +32,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from batak.clock import VirtualClock
-from batak.sim import fastchain as fc
+from batak.sim import batchstages as bs
 from batak.sim import kernels
 from batak.teleop import arm
 from batak.teleop.chain import build_loop, build_robot
@@ -388,7 +388,7 @@ def test_loop_sends_the_robot_only_safe_commands(start, program):
 
 # ------------------------------------------------------------------ the simulation's limiter
 def _limits_array(lim: SafetyLimits, T: float) -> np.ndarray:
-    """The compiled limiter's constants, as ``fastchain`` lays them out."""
+    """The compiled limiter's constants, as ``batchstages`` lays them out."""
     return np.array([*lim.joint_min, *lim.joint_max, *lim.velocity, *lim.acceleration, T,
                      lim.target_plane_x + lim.wall_margin, GEOM.L1, GEOM.upper,
                      GEOM.forearm], float)
@@ -452,7 +452,7 @@ def test_simulation_robot_side_output_is_safe(start, program):
     theta_r = RIG.transmission.theta_from_phi(robot.phi)
     layer.reset(theta_r, 0.0)
     va = VelocityApproximator(RIG.loop.velocity_cutoff_hz, T)
-    side = fc.RobotSide(RIG, layer, fc.RobotIntegrator(robot), va.a, va.gain, theta_r,
+    side = bs.RobotSide(RIG, layer, bs.RobotIntegrator(robot), va.a, va.gain, theta_r,
                         robot.phi, np.zeros(4))
     cmd, _ = _open_loop(lim, T, start, program)
     targets = np.array(list(RIG.robot_targets.centres().values()), float)

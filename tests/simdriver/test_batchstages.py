@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from batak.sim import fastchain as fc
+from batak.sim import batchstages as bs
 from batak.teleop.chain import build_robot
 from batak.teleop.rig import load_rig
 from batak.teleop.safety import SafetyFlag, SafetyLayer
@@ -34,7 +34,7 @@ def test_compiled_robot_dynamics_are_the_scalar_recursion():
     rng = np.random.default_rng(3)
     for trial in range(4):
         robot = build_robot(rig, (0.0, 0.0, 0.0, 0.0))
-        it = fc.RobotIntegrator(robot)
+        it = bs.RobotIntegrator(robot)
         c, cd = _commands(rng)
         phi0 = np.array(robot.phi) if trial else c[0]
         v0 = np.zeros(4) if trial < 2 else rng.uniform(-1, 1, 4)
@@ -47,7 +47,7 @@ def test_compiled_robot_dynamics_are_the_scalar_recursion():
         assert np.any(v_ref == 0.0) and np.any(np.abs(v_ref) > 1.0)
     # the scalar reference is SimulatedRobot's own substep
     robot = build_robot(rig, (0.0, 0.0, 0.0, 0.0))
-    it = fc.RobotIntegrator(robot)
+    it = bs.RobotIntegrator(robot)
     c, cd = _commands(np.random.default_rng(4), 800)
     p_ref, v_ref = it.run_scalar(np.array(robot.phi), np.zeros(4), c, cd)
     for k in range(len(c)):
@@ -75,7 +75,7 @@ def test_compiled_limiter_is_the_safety_layer():
     t = np.arange(1, n + 1) * 1e-3
     a.reset(th0.tolist(), 0.0)
     b.reset(th0.tolist(), 0.0)
-    th_b, td_b, fl_b, vp_b = fc.safety_batch(b, t, cmd, tdot)
+    th_b, td_b, fl_b, vp_b = bs.safety_batch(b, t, cmd, tdot)
     flags = 0
     for k in range(n):
         th_a, td_a, fl_a = a.filter(float(t[k]), cmd[k].tolist(), tdot[k].tolist(), True)
@@ -102,7 +102,7 @@ def test_batch_proximity_rule_is_the_virtual_boards():
         r = radii[i] / 1000.0 * (1 + rng.normal(0, 1e-15, 3000))
         pts.append(targets[i] + d * r[:, None])
     pts = np.concatenate(pts)
-    got = fc.inside_targets(targets, radii, pts)
+    got = bs.inside_targets(targets, radii, pts)
     want = np.array([np.linalg.norm(targets - q, axis=1) * 1000.0 <= radii for q in pts])
     np.testing.assert_array_equal(got, want)
     assert 0 < got.sum() < got.size
@@ -116,7 +116,7 @@ def _robot_side(rig):
     theta_r = rig.transmission.theta_from_phi(robot.phi)
     layer.reset(theta_r, 0.0)
     va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
-    return fc.RobotSide(rig, layer, fc.RobotIntegrator(robot), va.a, va.gain, theta_r,
+    return bs.RobotSide(rig, layer, bs.RobotIntegrator(robot), va.a, va.gain, theta_r,
                         robot.phi, np.zeros(4))
 
 

@@ -1,4 +1,5 @@
-"""The teleop chain for whole movements at once: the simulation driver's fast path.
+"""The teleop chain's stages over whole movements at once, for ``tracechain.TraceChain``
+(the simulation driver's fast path).
 
 The same stages as the 1 kHz ``TeleopLoop`` (mapping with bumpless blend -> velocity
 approximator -> safety -> IK_phi_theta -> simulated robot), evaluated over arrays of ticks:
@@ -15,7 +16,7 @@ Shared with the stepwise reference (``stepchain``: the real ``TeleopLoop``, ``Sa
 and ``SimulatedRobot``): the mappings, IK and forward kinematics, the transmission's
 formulas and the model's parameters. Not shared: the batch forms above, which restate the
 loop's arithmetic (the velocity filter, the limiter, the robot's substep); the fast==stepwise
-test in ``tests/simdriver`` checks them end to end, ``test_fastchain`` stage by stage.
+test in ``tests/simdriver`` checks them end to end, ``test_batchstages`` stage by stage.
 
 Everything is kept per tick in a sliding window, so the trace can be cut at any future tick
 and recomputed from there when the subject changes its plan (a new stroke).
@@ -69,7 +70,7 @@ class RobotIntegrator:
     ``SimulatedRobot._substep``, substep by substep, clamps and Coulomb friction as the loop
     evaluates them), compiled by numba (``kernels.integrate``): IEEE double arithmetic in the same
     order as the Python code, no fast-math, so it is the stepwise robot to the last bit
-    (``tests/simdriver/test_fastchain.py`` compares it with ``SimulatedRobot`` itself), at
+    (``tests/simdriver/test_batchstages.py`` compares it with ``SimulatedRobot`` itself), at
     a few nanoseconds a substep. An earlier version solved free stretches in batch with
     ``lfilter`` and ran the regime changes in Python: ~40 lines longer, ~1e-13 rad off,
     and mostly the per-regime overhead of numpy calls.
