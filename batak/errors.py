@@ -110,7 +110,11 @@ class SessionStopped(BatakError):
 
     def __init__(self, message: str, signum: int) -> None:
         super().__init__(message)
+        self.signum = signum
         self.exit_code = 128 + signum
+
+    def __reduce__(self):  # picklable, as every error here is (see BoardNack)
+        return (type(self), (str(self), self.signum))
 
 
 class DemoInterrupted(BatakError):

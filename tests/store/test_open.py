@@ -177,10 +177,11 @@ def test_errors_survive_pickling() -> None:
 
     for cls in vars(errors).values():
         if isinstance(cls, type) and issubclass(cls, errors.BatakError):
-            e = cls("boom", 7) if cls is errors.BoardNack else cls("boom")
+            e = cls("boom", 7) if cls in (errors.BoardNack, errors.SessionStopped) else cls("boom")
             back = pickle.loads(pickle.dumps(e))
             assert type(back) is cls and str(back) == "boom"
             assert getattr(back, "code", None) == getattr(e, "code", None)
+            assert back.exit_code == e.exit_code
 
 
 def test_an_insert_naming_no_column_is_refused(store) -> None:
