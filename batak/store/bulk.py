@@ -28,7 +28,7 @@ import sqlalchemy as sa
 
 from batak.errors import StoreError
 from batak.store import db
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.samples import (
     CODECS,
     LAYOUTS,
@@ -130,7 +130,7 @@ def _run_heads(session: np.ndarray, part: np.ndarray) -> np.ndarray:
 
 
 def _block_index(conn: sa.Connection, session_ids: Sequence[str] | None) -> pd.DataFrame:
-    b = t.sample_block.c
+    b = S.sample_block.c
     query = sa.select(b.id, b.session_id, b.part_id, b.seq, b.t0_s, b.t1_s, b.n, b.layout,
                       b.codec).order_by(b.session_id, b.seq)
     if session_ids is not None:
@@ -148,7 +148,7 @@ def _block_index(conn: sa.Connection, session_ids: Sequence[str] | None) -> pd.D
 
 def count_sample_blocks(conn: sa.Connection) -> int:
     """How many sample blocks the database holds (0: no trajectories logged)."""
-    return int(conn.execute(sa.select(sa.func.count()).select_from(t.sample_block)).scalar())
+    return int(conn.execute(sa.select(sa.func.count()).select_from(S.sample_block)).scalar())
 
 
 def _select_windows(index: pd.DataFrame, windows: pd.DataFrame) -> np.ndarray:
@@ -182,7 +182,7 @@ def _payload_batches(conn: sa.Connection, ids: list[str], everything: bool,
                      session_ids: Sequence[str] | None) -> Iterator[list[tuple[str, bytes]]]:
     """(id, data) of the blocks, a batch of rows at a time (one query when reading
     everything); callers drop ids they did not index (blocks written since)."""
-    b = t.sample_block.c
+    b = S.sample_block.c
     if everything:
         query = sa.select(b.id, b.data)
         if session_ids is not None:

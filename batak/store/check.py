@@ -23,7 +23,7 @@ import sqlalchemy as sa
 
 from batak.errors import StoreError
 from batak.store import db, migrate
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.seal import key_digest
 
 
@@ -78,7 +78,7 @@ def _schema(conn: sa.Connection, result: CheckResult) -> bool:
     if current != head:
         result.problems.append(f"schema: {current} is older than {head}; run `batak db upgrade`")
         return False
-    missing = sorted(set(t.metadata.tables) - set(sa.inspect(conn).get_table_names()))
+    missing = sorted(set(S.metadata.tables) - set(sa.inspect(conn).get_table_names()))
     for name in missing:
         result.problems.append(f"schema: table {name} is missing")
     return not missing
@@ -92,10 +92,10 @@ def _integrity(conn: sa.Connection, result: CheckResult) -> None:
         return
     version = conn.execute(sa.text("SHOW server_version")).scalar()
     rows = 0
-    for table in t.metadata.sorted_tables:  # every table and its pages can be read
+    for table in S.metadata.sorted_tables:  # every table and its pages can be read
         rows += conn.execute(sa.select(sa.func.count()).select_from(table)).scalar()
     result.facts.append(f"integrity: {conn.dialect.name} {version}, "
-                        f"{len(t.metadata.tables)} tables readable, {rows} rows")
+                        f"{len(S.metadata.tables)} tables readable, {rows} rows")
 
 
 def _types(conn: sa.Connection, result: CheckResult) -> None:
@@ -103,7 +103,7 @@ def _types(conn: sa.Connection, result: CheckResult) -> None:
     another tool) would stop every read of it. PostgreSQL enforces the types itself."""
     if conn.dialect.name != "sqlite":
         return
-    for table in t.metadata.sorted_tables:
+    for table in S.metadata.sorted_tables:
         for column in table.columns:
             if isinstance(column.type, sa.Integer):
                 allowed = ("integer", "null")
@@ -121,7 +121,7 @@ def _types(conn: sa.Connection, result: CheckResult) -> None:
 
 def _orphans(conn: sa.Connection, result: CheckResult) -> None:
     checked = 0
-    for table in t.metadata.sorted_tables:
+    for table in S.metadata.sorted_tables:
         for fk in table.foreign_keys:
             child, parent = fk.parent, fk.column
             orphan = (sa.select(table.c.id).where(
@@ -138,7 +138,7 @@ def _orphans(conn: sa.Connection, result: CheckResult) -> None:
 
 
 def _open_sessions(conn: sa.Connection, result: CheckResult) -> None:
-    s, end, os_ = t.session, t.session_end, t.open_session
+    s, end, os_ = S.session, S.session_end, S.open_session
     unended = ~sa.exists().where(end.c.session_id == s.c.id)
     lost = conn.execute(sa.select(s.c.id).where(
         unended, ~sa.exists().where(os_.c.session_id == s.c.id))).scalars().all()
@@ -152,8 +152,8 @@ def _open_sessions(conn: sa.Connection, result: CheckResult) -> None:
 
 
 def _allocation(conn: sa.Connection, result: CheckResult) -> None:
-    a, claim = t.allocation, t.allocation_claim
-    codes = set(conn.execute(sa.select(t.blinding_key.c.code)).scalars())
+    a, claim = S.allocation, S.allocation_claim
+    codes = set(conn.execute(sa.select(S.blinding_key.c.code)).scalars())
     orders = [tuple(o.split(",")) for o in conn.execute(
         sa.select(a.c.mapping_order).order_by(a.c.slot)).scalars()]
     claims = conn.execute(sa.select(sa.func.count()).select_from(claim)).scalar()
@@ -208,10 +208,10 @@ def _balance(orders: list[tuple[str, ...]], k: int, result: CheckResult) -> None
 
 
 def _blinding(conn: sa.Connection, result: CheckResult) -> None:
-    key, seal = t.blinding_key, t.blinding_seal
+    key, seal = S.blinding_key, S.blinding_seal
     rows = conn.execute(sa.select(key.c.id, key.c.code, key.c.mapping, key.c.created_at)).all()
     sealed = conn.execute(sa.select(seal.c.sha256)).scalars().all()
-    study = conn.execute(sa.select(sa.func.count()).select_from(t.study)).scalar()
+    study = conn.execute(sa.select(sa.func.count()).select_from(S.study)).scalar()
     result.facts.append(f"blinding key: {len(rows)} codes, {'sealed' if sealed else 'no seal'}")
     if not rows:
         if study or sealed:

@@ -25,7 +25,7 @@ from sqlalchemy import exc
 
 from batak.errors import LeaseHeld, LeaseLost, StoreError
 from batak.store import db
-from batak.store import schema as t
+from batak.store import schema as S
 
 LEASE_S = 15.0
 """How long a lease holds after its last renewal (a dead host's subject is free then)."""
@@ -124,10 +124,10 @@ class SessionLease:
                     raise
 
     def _acquire(self) -> None:
-        lease, h = t.session_lease, self.holder
+        lease, h = S.session_lease, self.holder
         with self.store._write("take the session lease") as conn:
-            subject_id = conn.execute(sa.select(t.subject.c.id).where(
-                t.subject.c.code == self.subject)).scalar()
+            subject_id = conn.execute(sa.select(S.subject.c.id).where(
+                S.subject.c.code == self.subject)).scalar()
             if subject_id is None:
                 raise StoreError(f"unknown subject {self.subject!r}: add it with "
                                  "'batak subject add'")
@@ -157,7 +157,7 @@ class SessionLease:
         """Renew when due (``host_now``: any monotonic host clock); LeaseLost if taken."""
         if not self.held or host_now < self._next_renew:
             return
-        lease = t.session_lease
+        lease = S.session_lease
         with self.store._write("renew the session lease") as conn:
             now = _db_now(conn)
             done = conn.execute(lease.update().where(lease.c.token == self.token)
@@ -174,7 +174,7 @@ class SessionLease:
         if not self.held:
             return
         self.held = False
-        lease = t.session_lease
+        lease = S.session_lease
         with self.store._write("release the session lease") as conn:
             conn.execute(lease.delete().where(lease.c.token == self.token))
 
@@ -188,11 +188,11 @@ class SessionLease:
 
 def expired(store, subject: str) -> bool:
     """True when no live lease holds the subject (by the database's clock)."""
-    lease = t.session_lease
+    lease = S.session_lease
     with store._read("read the session lease") as conn:
         row = conn.execute(sa.select(lease.c.expires_s).join(
-            t.subject, t.subject.c.id == lease.c.subject_id).where(
-            t.subject.c.code == subject)).first()
+            S.subject, S.subject.c.id == lease.c.subject_id).where(
+            S.subject.c.code == subject)).first()
         return row is None or row.expires_s <= _db_now(conn)
 
 

@@ -14,7 +14,7 @@ import pandas as pd
 import sqlalchemy as sa
 
 from batak.errors import StoreError
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.records import PartProgress, SessionInfo, SessionProgress, TestProgress
 from batak.store.samples import SAMPLE_COLUMNS, decode_block, frame_from_matrix
 
@@ -56,22 +56,22 @@ def _is_int(v) -> bool:
 
 
 def allocation_select() -> sa.Select:
-    return (sa.select(t.allocation.c.id, t.allocation.c.slot, t.allocation.c.mapping_order,
-                      t.allocation.c.seed, t.subject.c.code.label("subject_code"),
-                      t.allocation_claim.c.claimed_at)
-            .select_from(t.allocation)
-            .outerjoin(t.allocation_claim,
-                       t.allocation_claim.c.allocation_id == t.allocation.c.id)
-            .outerjoin(t.subject, t.subject.c.id == t.allocation_claim.c.subject_id)
-            .order_by(t.allocation.c.slot))
+    return (sa.select(S.allocation.c.id, S.allocation.c.slot, S.allocation.c.mapping_order,
+                      S.allocation.c.seed, S.subject.c.code.label("subject_code"),
+                      S.allocation_claim.c.claimed_at)
+            .select_from(S.allocation)
+            .outerjoin(S.allocation_claim,
+                       S.allocation_claim.c.allocation_id == S.allocation.c.id)
+            .outerjoin(S.subject, S.subject.c.id == S.allocation_claim.c.subject_id)
+            .order_by(S.allocation.c.slot))
 
 
 def session_select() -> sa.Select:
-    return (sa.select(t.session, t.subject.c.code.label("subject_code"),
-                      t.session_end.c.status, t.session_end.c.ended_at)
-            .join(t.subject, t.subject.c.id == t.session.c.subject_id)
-            .outerjoin(t.session_end, t.session_end.c.session_id == t.session.c.id)
-            .order_by(t.session.c.started_at, t.session.c.id))
+    return (sa.select(S.session, S.subject.c.code.label("subject_code"),
+                      S.session_end.c.status, S.session_end.c.ended_at)
+            .join(S.subject, S.subject.c.id == S.session.c.subject_id)
+            .outerjoin(S.session_end, S.session_end.c.session_id == S.session.c.id)
+            .order_by(S.session.c.started_at, S.session.c.id))
 
 
 def session_info(row: sa.Row) -> SessionInfo:
@@ -81,17 +81,17 @@ def session_info(row: sa.Row) -> SessionInfo:
 
 
 def session_progress(conn: sa.Connection, info: SessionInfo) -> SessionProgress:
-    query = (sa.select(t.part.c.id.label("part_id"), t.part.c.index.label("part_index"),
-                       t.part.c.mapping_code, t.test.c.id.label("test_id"),
-                       t.test.c.name, t.test.c.index.label("test_index"),
-                       t.trial.c.id.label("trial_id"), t.trial.c.number,
-                       t.trial_end.c.id.label("end_id"), t.trial_end.c.complete)
-             .select_from(t.part)
-             .outerjoin(t.test, t.test.c.part_id == t.part.c.id)
-             .outerjoin(t.trial, t.trial.c.test_id == t.test.c.id)
-             .outerjoin(t.trial_end, t.trial_end.c.trial_id == t.trial.c.id)
-             .where(t.part.c.session_id == info.id)
-             .order_by(t.part.c.index, t.test.c.index, t.trial.c.number))
+    query = (sa.select(S.part.c.id.label("part_id"), S.part.c.index.label("part_index"),
+                       S.part.c.mapping_code, S.test.c.id.label("test_id"),
+                       S.test.c.name, S.test.c.index.label("test_index"),
+                       S.trial.c.id.label("trial_id"), S.trial.c.number,
+                       S.trial_end.c.id.label("end_id"), S.trial_end.c.complete)
+             .select_from(S.part)
+             .outerjoin(S.test, S.test.c.part_id == S.part.c.id)
+             .outerjoin(S.trial, S.trial.c.test_id == S.test.c.id)
+             .outerjoin(S.trial_end, S.trial_end.c.trial_id == S.trial.c.id)
+             .where(S.part.c.session_id == info.id)
+             .order_by(S.part.c.index, S.test.c.index, S.trial.c.number))
     parts: dict[str, tuple] = {}
     tests: dict[str, dict] = defaultdict(dict)
     for r in conn.execute(query):
@@ -111,8 +111,8 @@ def session_progress(conn: sa.Connection, info: SessionInfo) -> SessionProgress:
             entry["ended"].append(r.number)
             if r.complete:
                 entry["complete"].append(r.number)
-    resumes = conn.execute(sa.select(sa.func.count()).select_from(t.session_resume)
-                           .where(t.session_resume.c.session_id == info.id)).scalar()
+    resumes = conn.execute(sa.select(sa.func.count()).select_from(S.session_resume)
+                           .where(S.session_resume.c.session_id == info.id)).scalar()
     return SessionProgress(info, tuple(
         PartProgress(part_id, index, code, tuple(
             TestProgress(test_id, e["name"], e["index"], tuple(e["ended"]),
@@ -124,12 +124,12 @@ def session_progress(conn: sa.Connection, info: SessionInfo) -> SessionProgress:
 
 def _context(query: sa.Select, **filters: str | None) -> sa.Select:
     """Join a query that already reaches ``trial`` up to subject, and apply filters."""
-    query = (query.join(t.test, t.test.c.id == t.trial.c.test_id)
-             .join(t.part, t.part.c.id == t.test.c.part_id)
-             .join(t.session, t.session.c.id == t.part.c.session_id)
-             .join(t.subject, t.subject.c.id == t.session.c.subject_id))
-    allowed = {"subject": t.subject.c.code, "section": t.session.c.section,
-               "session_id": t.session.c.id}
+    query = (query.join(S.test, S.test.c.id == S.trial.c.test_id)
+             .join(S.part, S.part.c.id == S.test.c.part_id)
+             .join(S.session, S.session.c.id == S.part.c.session_id)
+             .join(S.subject, S.subject.c.id == S.session.c.subject_id))
+    allowed = {"subject": S.subject.c.code, "section": S.session.c.section,
+               "session_id": S.session.c.id}
     for key, value in filters.items():
         if key not in allowed:
             raise TypeError(f"unknown filter {key!r}; use {', '.join(allowed)}")
@@ -139,25 +139,25 @@ def _context(query: sa.Select, **filters: str | None) -> sa.Select:
 
 
 CONTEXT_COLUMNS = (
-    t.subject.c.code.label("subject"), t.session.c.section,
-    t.session.c.id.label("session_id"), t.part.c.id.label("part_id"),
-    t.part.c.index.label("part_index"), t.part.c.mapping_code,
-    t.test.c.id.label("test_id"), t.test.c.name.label("test"),
-    t.test.c.index.label("test_index"),
+    S.subject.c.code.label("subject"), S.session.c.section,
+    S.session.c.id.label("session_id"), S.part.c.id.label("part_id"),
+    S.part.c.index.label("part_index"), S.part.c.mapping_code,
+    S.test.c.id.label("test_id"), S.test.c.name.label("test"),
+    S.test.c.index.label("test_index"),
 )
 
 
 def trials_frame(conn: sa.Connection, **filters: str | None) -> pd.DataFrame:
     query = _context(
-        sa.select(*CONTEXT_COLUMNS, t.trial.c.id.label("trial_id"),
-                  t.trial.c.number.label("trial_number"), t.trial.c.started_at,
-                  t.trial.c.start_board_us, t.trial_end.c.complete, t.trial_end.c.reason,
-                  t.trial_end.c.ended_at, t.trial_end.c.end_board_us)
-        .select_from(t.trial)
-        .outerjoin(t.trial_end, t.trial_end.c.trial_id == t.trial.c.id), **filters)
-    df = frame(conn, query.order_by(t.session.c.started_at, t.part.c.index, t.test.c.index,
-                                    t.trial.c.number))
-    excluded = _latest_exclusion(conn, t.correction.c.trial_id)
+        sa.select(*CONTEXT_COLUMNS, S.trial.c.id.label("trial_id"),
+                  S.trial.c.number.label("trial_number"), S.trial.c.started_at,
+                  S.trial.c.start_board_us, S.trial_end.c.complete, S.trial_end.c.reason,
+                  S.trial_end.c.ended_at, S.trial_end.c.end_board_us)
+        .select_from(S.trial)
+        .outerjoin(S.trial_end, S.trial_end.c.trial_id == S.trial.c.id), **filters)
+    df = frame(conn, query.order_by(S.session.c.started_at, S.part.c.index, S.test.c.index,
+                                    S.trial.c.number))
+    excluded = _latest_exclusion(conn, S.correction.c.trial_id)
     df["excluded"] = [excluded.get(ref, False) for ref in df["trial_id"]]
     df["excluded"] = df["excluded"].astype(bool)
     return df
@@ -165,29 +165,29 @@ def trials_frame(conn: sa.Connection, **filters: str | None) -> pd.DataFrame:
 
 def stimuli_frame(conn: sa.Connection, **filters: str | None) -> pd.DataFrame:
     query = _context(
-        sa.select(*CONTEXT_COLUMNS, t.trial.c.id.label("trial_id"),
-                  t.trial.c.number.label("trial_number"),
-                  t.stimulus.c.id.label("stimulus_id"),
-                  t.stimulus.c.index.label("stimulus_index"), t.stimulus.c.target,
-                  t.stimulus.c.planned_delay_us, t.stimulus.c.onset_board_us)
-        .select_from(t.stimulus).join(t.trial, t.trial.c.id == t.stimulus.c.trial_id),
+        sa.select(*CONTEXT_COLUMNS, S.trial.c.id.label("trial_id"),
+                  S.trial.c.number.label("trial_number"),
+                  S.stimulus.c.id.label("stimulus_id"),
+                  S.stimulus.c.index.label("stimulus_index"), S.stimulus.c.target,
+                  S.stimulus.c.planned_delay_us, S.stimulus.c.onset_board_us)
+        .select_from(S.stimulus).join(S.trial, S.trial.c.id == S.stimulus.c.trial_id),
         **filters)
-    return frame(conn, query.order_by(t.session.c.started_at, t.part.c.index, t.test.c.index,
-                                      t.trial.c.number, t.stimulus.c.index))
+    return frame(conn, query.order_by(S.session.c.started_at, S.part.c.index, S.test.c.index,
+                                      S.trial.c.number, S.stimulus.c.index))
 
 
 def hits_frame(conn: sa.Connection, **filters: str | None) -> pd.DataFrame:
     query = _context(
-        sa.select(*CONTEXT_COLUMNS, t.trial.c.id.label("trial_id"),
-                  t.trial.c.number.label("trial_number"), t.hit.c.id.label("hit_id"),
-                  t.hit.c.index.label("hit_index"), t.hit.c.stimulus_id,
-                  t.hit.c.target, t.hit.c.source, t.hit.c.board_us, t.hit.c.rt_us,
-                  t.hit.c.flag.label("flag_recorded"), t.hit.c.at)
-        .select_from(t.hit).join(t.trial, t.trial.c.id == t.hit.c.trial_id), **filters)
-    df = frame(conn, query.order_by(t.session.c.started_at, t.part.c.index, t.test.c.index,
-                                    t.trial.c.number, t.hit.c.index))
-    by_hit = _latest_exclusion(conn, t.correction.c.hit_id)
-    by_trial = _latest_exclusion(conn, t.correction.c.trial_id)
+        sa.select(*CONTEXT_COLUMNS, S.trial.c.id.label("trial_id"),
+                  S.trial.c.number.label("trial_number"), S.hit.c.id.label("hit_id"),
+                  S.hit.c.index.label("hit_index"), S.hit.c.stimulus_id,
+                  S.hit.c.target, S.hit.c.source, S.hit.c.board_us, S.hit.c.rt_us,
+                  S.hit.c.flag.label("flag_recorded"), S.hit.c.at)
+        .select_from(S.hit).join(S.trial, S.trial.c.id == S.hit.c.trial_id), **filters)
+    df = frame(conn, query.order_by(S.session.c.started_at, S.part.c.index, S.test.c.index,
+                                    S.trial.c.number, S.hit.c.index))
+    by_hit = _latest_exclusion(conn, S.correction.c.hit_id)
+    by_trial = _latest_exclusion(conn, S.correction.c.trial_id)
     df["excluded"] = [by_hit.get(h, False) or by_trial.get(r, False)
                       for h, r in zip(df["hit_id"], df["trial_id"], strict=True)]
     df["excluded"] = df["excluded"].astype(bool)
@@ -199,36 +199,36 @@ def hits_frame(conn: sa.Connection, **filters: str | None) -> pd.DataFrame:
 
 def _latest_exclusion(conn: sa.Connection, key: sa.Column) -> dict[str, bool]:
     """Per hit or trial: True if its latest exclude/reinstate row is an exclude."""
-    rows = conn.execute(sa.select(key, t.correction.c.kind)
+    rows = conn.execute(sa.select(key, S.correction.c.kind)
                         .where(key.is_not(None),
-                               t.correction.c.kind.in_(("exclude", "reinstate")))
-                        .order_by(t.correction.c.at, t.correction.c.id)).all()
+                               S.correction.c.kind.in_(("exclude", "reinstate")))
+                        .order_by(S.correction.c.at, S.correction.c.id)).all()
     return {ref: kind == "exclude" for ref, kind in rows}
 
 
 def _latest_flags(conn: sa.Connection) -> dict[str, str | None]:
-    rows = conn.execute(sa.select(t.correction.c.hit_id, t.correction.c.value)
-                        .where(t.correction.c.hit_id.is_not(None),
-                               t.correction.c.kind == "flag")
-                        .order_by(t.correction.c.at, t.correction.c.id)).all()
+    rows = conn.execute(sa.select(S.correction.c.hit_id, S.correction.c.value)
+                        .where(S.correction.c.hit_id.is_not(None),
+                               S.correction.c.kind == "flag")
+                        .order_by(S.correction.c.at, S.correction.c.id)).all()
     return {ref: value for ref, value in rows}
 
 
 def events_frame(conn: sa.Connection, session_id: str | None) -> pd.DataFrame:
-    query = (sa.select(t.event.c.id, t.subject.c.code.label("subject"), t.session.c.section,
-                       t.event.c.session_id, t.event.c.part_id, t.event.c.kind, t.event.c.at,
-                       t.event.c.board_us, t.event.c.detail)
-             .join(t.session, t.session.c.id == t.event.c.session_id)
-             .join(t.subject, t.subject.c.id == t.session.c.subject_id)
-             .order_by(t.event.c.at, t.event.c.id))
+    query = (sa.select(S.event.c.id, S.subject.c.code.label("subject"), S.session.c.section,
+                       S.event.c.session_id, S.event.c.part_id, S.event.c.kind, S.event.c.at,
+                       S.event.c.board_us, S.event.c.detail)
+             .join(S.session, S.session.c.id == S.event.c.session_id)
+             .join(S.subject, S.subject.c.id == S.session.c.subject_id)
+             .order_by(S.event.c.at, S.event.c.id))
     if session_id is not None:
-        query = query.where(t.event.c.session_id == session_id)
+        query = query.where(S.event.c.session_id == session_id)
     return frame(conn, query)
 
 
 def read_samples(conn: sa.Connection, session_id: str, part_id: str | None,
                  t_from: float | None, t_to: float | None) -> pd.DataFrame:
-    block = t.sample_block.c
+    block = S.sample_block.c
     query = (sa.select(block.part_id, block.n, block.layout, block.codec, block.data)
              .where(block.session_id == session_id).order_by(block.seq))
     if part_id is not None:

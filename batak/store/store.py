@@ -25,7 +25,7 @@ from sqlalchemy.engine import URL
 import batak
 from batak.errors import BlindingError, StoreError
 from batak.store import db, migrate, queries
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.records import (
     AllocationSlot,
     SealedMapping,
@@ -126,7 +126,7 @@ class Store:
         sanity query answers (``batak db check`` goes further)."""
         if self.url.get_backend_name() != "sqlite":
             with self._read("check integrity") as conn:
-                conn.execute(sa.select(sa.func.count()).select_from(t.study)).scalar()
+                conn.execute(sa.select(sa.func.count()).select_from(S.study)).scalar()
             return "ok"
         with self._read("check integrity") as conn:
             rows = conn.exec_driver_sql("PRAGMA integrity_check").scalars().all()
@@ -175,12 +175,12 @@ class Store:
                      software_version: str | None = None) -> str:
         """Record the study once: the protocol file's content and hash, version and seed."""
         return self._insert(
-            t.study, "record the study", "the study is already recorded in this database",
+            S.study, "record the study", "the study is already recorded in this database",
             **_study_values(name, protocol_text, seed, software_version, db.utc_now()))
 
     def study(self) -> StudyInfo | None:
         with self._read("read the study") as conn:
-            row = conn.execute(sa.select(t.study)).mappings().first()
+            row = conn.execute(sa.select(S.study)).mappings().first()
         if row is None:
             return None
         return StudyInfo(row["id"], row["name"], row["protocol_text"], row["protocol_sha256"],
@@ -200,9 +200,9 @@ class Store:
             raise StoreError("an allocation needs at least one slot")
         now = db.utc_now()
         with self._write("record the study") as conn:
-            if conn.execute(sa.select(sa.func.count()).select_from(t.study)).scalar():
+            if conn.execute(sa.select(sa.func.count()).select_from(S.study)).scalar():
                 raise StoreError("the study is already recorded in this database")
-            conn.execute(t.study.insert().values(
+            conn.execute(S.study.insert().values(
                 id=db.new_id(), **_study_values(name, protocol_text, seed, software_version, now)))
             _write_key(conn, key, now)
             _write_orders(conn, orders, seed, set(key), now)
@@ -211,24 +211,24 @@ class Store:
         """The study's mapping codes (never their mappings)."""
         with self._read("read the mapping codes") as conn:
             return tuple(conn.execute(
-                sa.select(t.blinding_key.c.code).order_by(t.blinding_key.c.code)).scalars())
+                sa.select(S.blinding_key.c.code).order_by(S.blinding_key.c.code)).scalars())
 
     def record_unblinding(self, who: str, reason: str, scope: str = "study") -> str:
         """Log an unblinding: who, when (now, UTC), why and what it covers."""
         if not who.strip() or not reason.strip():
             raise BlindingError("an unblinding needs who and a reason")
         self.check_seal()
-        return self._insert(t.unblinding, "record the unblinding", who=who, reason=reason,
+        return self._insert(S.unblinding, "record the unblinding", who=who, reason=reason,
                             scope=scope, at=db.utc_now())
 
     def check_seal(self) -> None:
         """StoreError unless the blinding key is there and matches its seal: an altered
         key must not be revealed, nor its unblinding recorded, as if it were the study's."""
         with self._read("check the blinding key's seal") as conn:
-            rows = conn.execute(sa.select(t.blinding_key.c.id, t.blinding_key.c.code,
-                                          t.blinding_key.c.mapping,
-                                          t.blinding_key.c.created_at)).all()
-            sealed = conn.execute(sa.select(t.blinding_seal.c.sha256)).scalars().all()
+            rows = conn.execute(sa.select(S.blinding_key.c.id, S.blinding_key.c.code,
+                                          S.blinding_key.c.mapping,
+                                          S.blinding_key.c.created_at)).all()
+            sealed = conn.execute(sa.select(S.blinding_seal.c.sha256)).scalars().all()
         if not rows:
             raise StoreError(f"{self.where} has no blinding key (see 'batak db check')")
         if not sealed:
@@ -240,24 +240,24 @@ class Store:
 
     def unblindings(self) -> list[Unblinding]:
         with self._read("read the unblindings") as conn:
-            rows = conn.execute(sa.select(t.unblinding).order_by(t.unblinding.c.at)).all()
+            rows = conn.execute(sa.select(S.unblinding).order_by(S.unblinding.c.at)).all()
         return [Unblinding(r.id, r.who, r.at, r.reason, r.scope) for r in rows]
 
     def reveal_mapping_key(self) -> dict[str, str]:
         """The code -> mapping key; BlindingError unless an unblinding has been recorded."""
         with self._read("read the blinding key") as conn:
-            if not conn.execute(sa.select(sa.func.count()).select_from(t.unblinding)).scalar():
+            if not conn.execute(sa.select(sa.func.count()).select_from(S.unblinding)).scalar():
                 raise BlindingError("the study is blinded: record an unblinding "
                                     "(who, reason) before revealing the mapping key")
-            rows = conn.execute(sa.select(t.blinding_key.c.code, t.blinding_key.c.mapping)
-                                .order_by(t.blinding_key.c.code)).all()
+            rows = conn.execute(sa.select(S.blinding_key.c.code, S.blinding_key.c.mapping)
+                                .order_by(S.blinding_key.c.code)).all()
         return {code: mapping for code, mapping in rows}
 
     def sealed_mapping(self, code: str) -> SealedMapping:
         """The mapping behind ``code`` for the teleop loop only, sealed against display."""
         with self._read("read the blinding key") as conn:
-            name = conn.execute(sa.select(t.blinding_key.c.mapping)
-                                .where(t.blinding_key.c.code == code)).scalar()
+            name = conn.execute(sa.select(S.blinding_key.c.mapping)
+                                .where(S.blinding_key.c.code == code)).scalar()
         if name is None:
             raise StoreError(f"no mapping code {code!r} in the blinding key")
         return SealedMapping(code, name)
@@ -272,14 +272,14 @@ class Store:
         for name, v in (("l1", l1_m), ("upper arm", upper_arm_m), ("forearm", forearm_m)):
             if not (math.isfinite(v) and v > 0):
                 raise StoreError(f"subject {code}: {name} length is {v} m; it must be above 0")
-        return self._insert(t.subject, f"add subject {code}",
+        return self._insert(S.subject, f"add subject {code}",
                             f"subject {code} already exists", code=code, l1_m=float(l1_m),
                             upper_arm_m=float(upper_arm_m), forearm_m=float(forearm_m),
                             source_sha256=source_sha256, created_at=db.utc_now())
 
     def subjects(self) -> list[SubjectInfo]:
         with self._read("read the subjects") as conn:
-            rows = conn.execute(sa.select(t.subject).order_by(t.subject.c.code)).all()
+            rows = conn.execute(sa.select(S.subject).order_by(S.subject.c.code)).all()
         return [SubjectInfo(r.id, r.code, r.l1_m, r.upper_arm_m, r.forearm_m,
                             r.source_sha256, r.created_at) for r in rows]
 
@@ -289,7 +289,7 @@ class Store:
             raise StoreError("an allocation needs at least one slot")
         try:
             with self._write("write the allocation") as conn:
-                known = set(conn.execute(sa.select(t.blinding_key.c.code)).scalars())
+                known = set(conn.execute(sa.select(S.blinding_key.c.code)).scalars())
                 if not known:
                     raise StoreError("write the blinding key before the allocation")
                 _write_orders(conn, orders, seed, known, db.utc_now())
@@ -314,24 +314,24 @@ class Store:
                 with self._write(f"claim an allocation for {subject_code}") as conn:
                     subject_id = _subject_id(conn, subject_code)
                     held = conn.execute(queries.allocation_select()
-                                        .where(t.subject.c.id == subject_id)).first()
+                                        .where(S.subject.c.id == subject_id)).first()
                     if held is not None:
                         return _slot(held)
                     free = conn.execute(
-                        sa.select(t.allocation.c.id)
+                        sa.select(S.allocation.c.id)
                         .where(~sa.exists().where(
-                            t.allocation_claim.c.allocation_id == t.allocation.c.id))
-                        .order_by(t.allocation.c.slot).limit(1)).scalar()
+                            S.allocation_claim.c.allocation_id == S.allocation.c.id))
+                        .order_by(S.allocation.c.slot).limit(1)).scalar()
                     if free is None:
                         total = conn.execute(
-                            sa.select(sa.func.count()).select_from(t.allocation)).scalar()
+                            sa.select(sa.func.count()).select_from(S.allocation)).scalar()
                         raise StoreError(f"allocation exhausted: all {total} slots are claimed"
                                          if total else "no allocation written yet")
-                    conn.execute(t.allocation_claim.insert().values(
+                    conn.execute(S.allocation_claim.insert().values(
                         id=db.new_id(), allocation_id=free, subject_id=subject_id,
                         claimed_at=db.utc_now()))
                     claimed = conn.execute(queries.allocation_select()
-                                           .where(t.allocation.c.id == free)).one()
+                                           .where(S.allocation.c.id == free)).one()
                     return _slot(claimed)
             except StoreError as err:
                 cause = err.__cause__
@@ -346,21 +346,21 @@ class Store:
                       firmware_version: str | None = None, board_id: str | None = None,
                       boot_count: int | None = None) -> str:
         """Start a session; refused while the subject has an open session of that section."""
-        _check_in(section, t.SECTIONS, "section")
+        _check_in(section, S.SECTIONS, "section")
         session_id = db.new_id()
         try:
             with self._write(f"start a {section} session for {subject_code}") as conn:
                 subject_id = _subject_id(conn, subject_code)
-                study = conn.execute(sa.select(t.study.c.protocol_sha256)).scalar()
+                study = conn.execute(sa.select(S.study.c.protocol_sha256)).scalar()
                 if study is None:
                     raise StoreError("no study recorded in this database yet")
-                conn.execute(t.session.insert().values(
+                conn.execute(S.session.insert().values(
                     id=session_id, subject_id=subject_id, section=section, operator=operator,
                     started_at=db.utc_now(), rig_config=rig_config,
                     firmware_version=firmware_version, board_id=board_id,
                     boot_count=boot_count, software_version=batak.__version__,
                     protocol_sha256=study))
-                conn.execute(t.open_session.insert().values(
+                conn.execute(S.open_session.insert().values(
                     id=db.new_id(), subject_id=subject_id, section=section,
                     session_id=session_id))
         except StoreError as err:
@@ -374,22 +374,22 @@ class Store:
     def _open_session_id(self, subject_code: str, section: str) -> str | None:
         with self._read("find the open session") as conn:
             return conn.execute(
-                sa.select(t.open_session.c.session_id)
-                .join(t.subject, t.subject.c.id == t.open_session.c.subject_id)
-                .where(t.subject.c.code == subject_code, t.open_session.c.section == section)
+                sa.select(S.open_session.c.session_id)
+                .join(S.subject, S.subject.c.id == S.open_session.c.subject_id)
+                .where(S.subject.c.code == subject_code, S.open_session.c.section == section)
             ).scalar()
 
     def end_session(self, session_id: str, status: str, note: str | None = None) -> str:
         """Write the session's end row (once) and release its (subject, section) lock."""
-        _check_in(status, t.SESSION_STATUSES, "session status")
+        _check_in(status, S.SESSION_STATUSES, "session status")
         end_id = db.new_id()
         try:
             with self._write("end the session") as conn:
-                conn.execute(t.session_end.insert().values(
+                conn.execute(S.session_end.insert().values(
                     id=end_id, session_id=session_id, status=status,
                     ended_at=db.utc_now(), note=note))
-                conn.execute(t.open_session.delete()
-                             .where(t.open_session.c.session_id == session_id))
+                conn.execute(S.open_session.delete()
+                             .where(S.open_session.c.session_id == session_id))
         except StoreError as err:
             cause = err.__cause__
             if isinstance(cause, exc.IntegrityError) and _is_unique(cause):
@@ -410,12 +410,12 @@ class Store:
         number = int(seen_resumes) + 1
         try:
             with self._write("resume the session") as conn:
-                ended = conn.execute(sa.select(t.session_end.c.status)
-                                     .where(t.session_end.c.session_id == session_id)).scalar()
+                ended = conn.execute(sa.select(S.session_end.c.status)
+                                     .where(S.session_end.c.session_id == session_id)).scalar()
                 if ended is not None:
                     raise StoreError(f"session {session_id} has ended ({ended}); "
                                      "it cannot be resumed")
-                conn.execute(t.session_resume.insert().values(
+                conn.execute(S.session_resume.insert().values(
                     id=db.new_id(), session_id=session_id, number=number, at=db.utc_now(),
                     operator=operator, firmware_version=firmware_version, board_id=board_id,
                     boot_count=boot_count))
@@ -437,14 +437,14 @@ class Store:
     def sessions(self, subject: str | None = None) -> list[SessionInfo]:
         query = queries.session_select()
         if subject is not None:
-            query = query.where(t.subject.c.code == subject)
+            query = query.where(S.subject.c.code == subject)
         with self._read("read the sessions") as conn:
             return [queries.session_info(r) for r in conn.execute(query).all()]
 
     def session(self, session_id: str) -> SessionInfo:
         with self._read("read the session") as conn:
             row = conn.execute(queries.session_select()
-                               .where(t.session.c.id == session_id)).first()
+                               .where(S.session.c.id == session_id)).first()
         if row is None:
             raise StoreError(f"no session {session_id}")
         return queries.session_info(row)
@@ -457,21 +457,21 @@ class Store:
 
     def add_clock_sync(self, session_id: str, offset_us: float, drift_ppm: float,
                        residual_us: float, rtt_us: float) -> str:
-        return self._insert(t.clock_sync, "record the clock sync", session_id=session_id,
+        return self._insert(S.clock_sync, "record the clock sync", session_id=session_id,
                             at=db.utc_now(), offset_us=float(offset_us),
                             drift_ppm=float(drift_ppm), residual_us=float(residual_us),
                             rtt_us=float(rtt_us))
 
     def add_calibration(self, session_id: str, target: str, x_m: float, y_m: float,
                         z_m: float, proximity_mm: float) -> str:
-        return self._insert(t.calibration, f"record the calibration of {target}",
+        return self._insert(S.calibration, f"record the calibration of {target}",
                             session_id=session_id, at=db.utc_now(), target=target,
                             x_m=float(x_m), y_m=float(y_m), z_m=float(z_m),
                             proximity_mm=float(proximity_mm))
 
     def add_instruction(self, session_id: str, key: str, text: str) -> str:
         """Record that instruction ``key`` (with the exact text read) was given."""
-        return self._insert(t.instruction, "record the instruction", session_id=session_id,
+        return self._insert(S.instruction, "record the instruction", session_id=session_id,
                             given_at=db.utc_now(), key=key, text=text)
 
     # -- parts, tests, trials, stimuli, hits ---------------------------------------------
@@ -482,26 +482,26 @@ class Store:
         if (section == "human") != (mapping_code is None):
             raise StoreError(f"a {section} part takes "
                              f"{'no mapping code' if section == 'human' else 'a mapping code'}")
-        return self._insert(t.part, f"add part {index}",
+        return self._insert(S.part, f"add part {index}",
                             f"part {index} already exists in session {session_id}",
                             session_id=session_id, index=int(index), mapping_code=mapping_code,
                             started_at=db.utc_now())
 
     def add_test(self, part_id: str, name: str, index: int) -> str:
-        _check_in(name, t.TEST_NAMES, "test name")
-        return self._insert(t.test, f"add test {name}",
+        _check_in(name, S.TEST_NAMES, "test name")
+        return self._insert(S.test, f"add test {name}",
                             f"test {name} (or index {index}) already exists in this part",
                             part_id=part_id, name=name, index=int(index),
                             started_at=db.utc_now())
 
     def next_trial_number(self, test_id: str) -> int:
         with self._read("read the trial numbers") as conn:
-            top = conn.execute(sa.select(sa.func.max(t.trial.c.number))
-                               .where(t.trial.c.test_id == test_id)).scalar()
+            top = conn.execute(sa.select(sa.func.max(S.trial.c.number))
+                               .where(S.trial.c.test_id == test_id)).scalar()
         return (top or 0) + 1
 
     def start_trial(self, test_id: str, number: int, start_board_us: int | None = None) -> str:
-        return self._insert(t.trial, f"start trial {number}",
+        return self._insert(S.trial, f"start trial {number}",
                             f"trial {number} already exists in this test", test_id=test_id,
                             number=int(number), started_at=db.utc_now(),
                             start_board_us=_int_or_none(start_board_us))
@@ -509,14 +509,14 @@ class Store:
     def end_trial(self, trial_id: str, complete: bool, reason: str | None = None,
                   end_board_us: int | None = None) -> str:
         """The trial's end row, written once (complete, or incomplete with a reason)."""
-        return self._insert(t.trial_end, "end the trial", f"trial {trial_id} has already ended",
+        return self._insert(S.trial_end, "end the trial", f"trial {trial_id} has already ended",
                             trial_id=trial_id, complete=bool(complete), reason=reason,
                             ended_at=db.utc_now(), end_board_us=_int_or_none(end_board_us))
 
     def add_stimulus(self, trial_id: str, index: int, target: str,
                      planned_delay_us: int | None = None,
                      onset_board_us: int | None = None) -> str:
-        return self._insert(t.stimulus, f"add stimulus {index}",
+        return self._insert(S.stimulus, f"add stimulus {index}",
                             f"stimulus {index} already exists in this trial", trial_id=trial_id,
                             index=int(index), target=target,
                             planned_delay_us=_int_or_none(planned_delay_us),
@@ -530,10 +530,10 @@ class Store:
         A miss is a row with ``flag='miss'`` and no source (``board_us`` may then be None).
         """
         if source is not None:
-            _check_in(source, t.HIT_SOURCES, "hit source")
+            _check_in(source, S.HIT_SOURCES, "hit source")
         elif flag != "miss":
             raise StoreError("a hit needs a source ('button' or 'proximity') unless it is a miss")
-        return self._insert(t.hit, f"add hit {index}",
+        return self._insert(S.hit, f"add hit {index}",
                             f"hit {index} already exists in this trial", trial_id=trial_id,
                             stimulus_id=stimulus_id, index=int(index), target=target,
                             source=source, board_us=_int_or_none(board_us),
@@ -542,12 +542,12 @@ class Store:
     def add_correction(self, kind: str, reason: str, who: str, *, hit_id: str | None = None,
                        trial_id: str | None = None, value: str | None = None) -> str:
         """Exclude, reinstate or re-flag a hit or a trial, as a new row (never an update)."""
-        _check_in(kind, t.CORRECTION_KINDS, "correction kind")
+        _check_in(kind, S.CORRECTION_KINDS, "correction kind")
         if (hit_id is None) == (trial_id is None):
             raise StoreError("a correction names exactly one of hit_id and trial_id")
         if not reason.strip() or not who.strip():
             raise StoreError("a correction needs who and a reason")
-        return self._insert(t.correction, f"record the {kind}", hit_id=hit_id,
+        return self._insert(S.correction, f"record the {kind}", hit_id=hit_id,
                             trial_id=trial_id, kind=kind, value=value, reason=reason, who=who,
                             at=db.utc_now())
 
@@ -557,7 +557,7 @@ class Store:
                   board_us: int | None = None, part_id: str | None = None) -> str:
         """An event (mapping_switch, estop, safety, board_fault, note, pause, resume, ...)."""
         text = None if detail is None else json.dumps(detail, sort_keys=True, default=str)
-        return self._insert(t.event, f"record a {kind} event", session_id=session_id,
+        return self._insert(S.event, f"record a {kind} event", session_id=session_id,
                             part_id=part_id, kind=kind, at=db.utc_now(),
                             board_us=_int_or_none(board_us), detail=text)
 
@@ -567,7 +567,7 @@ class Store:
         try:
             with self._write("record the answers") as conn:
                 for key, text in answers.items():
-                    conn.execute(t.answer.insert().values(
+                    conn.execute(S.answer.insert().values(
                         id=db.new_id(), session_id=session_id, question_key=key,
                         answer=text, at=now))
         except StoreError as err:
@@ -590,11 +590,11 @@ class Store:
                  "t0_s": b.t0_s, "t1_s": b.t1_s, "n": b.n, "layout": b.layout,
                  "codec": b.codec, "data": b.data, "written_at": now} for b in blocks]
         with self._write("write samples") as conn:
-            top = conn.execute(sa.select(sa.func.max(t.sample_block.c.seq))
-                               .where(t.sample_block.c.session_id == session_id)).scalar()
+            top = conn.execute(sa.select(sa.func.max(S.sample_block.c.seq))
+                               .where(S.sample_block.c.session_id == session_id)).scalar()
             for seq, row in enumerate(rows, start=(top or 0) + 1):
                 row["seq"] = seq
-            conn.execute(t.sample_block.insert(), rows)
+            conn.execute(S.sample_block.insert(), rows)
         return [r["id"] for r in rows]
 
     # -- bulk reads for exports -----------------------------------------------------------
@@ -627,16 +627,16 @@ class Store:
 
     def corrections(self) -> pd.DataFrame:
         with self._read("read corrections") as conn:
-            return queries.frame(conn, sa.select(t.correction).order_by(t.correction.c.at))
+            return queries.frame(conn, sa.select(S.correction).order_by(S.correction.c.at))
 
     def table(self, name: str) -> pd.DataFrame:
         """Any table except the blinding key, as a DataFrame (for checks and exports)."""
-        if name == t.blinding_key.name:
+        if name == S.blinding_key.name:
             raise BlindingError("the blinding key is read only through reveal_mapping_key()")
-        if name not in t.metadata.tables:
-            raise StoreError(f"no table {name!r}; known: {', '.join(sorted(t.metadata.tables))}")
+        if name not in S.metadata.tables:
+            raise StoreError(f"no table {name!r}; known: {', '.join(sorted(S.metadata.tables))}")
         with self._read(f"read table {name}") as conn:
-            return queries.frame(conn, sa.select(t.metadata.tables[name]))
+            return queries.frame(conn, sa.select(S.metadata.tables[name]))
 
 
 def _is_unique(err: exc.IntegrityError) -> bool:
@@ -662,12 +662,12 @@ def _write_key(conn: sa.Connection, key: Mapping[str, str], now: str) -> None:
     for code in key:
         if not code or len(code) > 16 or not code.isalnum():
             raise StoreError(f"mapping code {code!r} must be 1-16 letters or digits")
-    if conn.execute(sa.select(sa.func.count()).select_from(t.blinding_key)).scalar():
+    if conn.execute(sa.select(sa.func.count()).select_from(S.blinding_key)).scalar():
         raise StoreError("blinding key already exists; it is written once")
     rows = [{"id": db.new_id(), "code": code, "mapping": name, "created_at": now}
             for code, name in key.items()]
-    conn.execute(t.blinding_key.insert(), rows)
-    conn.execute(t.blinding_seal.insert().values(
+    conn.execute(S.blinding_key.insert(), rows)
+    conn.execute(S.blinding_seal.insert().values(
         id=db.new_id(), created_at=now, sha256=key_digest(
             (r["id"], r["code"], r["mapping"], r["created_at"]) for r in rows)))
 
@@ -680,11 +680,11 @@ def _write_orders(conn: sa.Connection, orders: Sequence[Sequence[str]], seed: in
         if unknown or not order:
             raise StoreError(f"allocation order {list(order)} uses codes outside the "
                              f"blinding key ({', '.join(sorted(known))})")
-    count = conn.execute(sa.select(sa.func.count()).select_from(t.allocation)).scalar()
+    count = conn.execute(sa.select(sa.func.count()).select_from(S.allocation)).scalar()
     if count:
         raise StoreError(f"allocation already exists ({count} slots); "
                          "it is written once and never edited")
-    conn.execute(t.allocation.insert(), [
+    conn.execute(S.allocation.insert(), [
         {"id": db.new_id(), "slot": i, "mapping_order": ",".join(order),
          "seed": str(int(seed)), "created_at": now}
         for i, order in enumerate(orders, start=1)])
@@ -700,7 +700,7 @@ def _int_or_none(value: int | None) -> int | None:
 
 
 def _subject_id(conn: sa.Connection, code: str) -> str:
-    subject_id = conn.execute(sa.select(t.subject.c.id).where(t.subject.c.code == code)).scalar()
+    subject_id = conn.execute(sa.select(S.subject.c.id).where(S.subject.c.code == code)).scalar()
     if subject_id is None:
         raise StoreError(f"no subject {code!r} in this database")
     return subject_id

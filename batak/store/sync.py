@@ -24,7 +24,7 @@ from sqlalchemy import exc
 
 from batak.errors import StoreError
 from batak.store import db
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.store import Store, open_store
 
 #: What a rig needs before a session: the study definition, its blinding key (the
@@ -33,7 +33,7 @@ PULL_TABLES = ("study", "blinding_key", "blinding_seal", "subject", "allocation"
                "allocation_claim")
 #: Everything else follows the rows it refers to (FK order); open_session is rebuilt and
 #: a session lease belongs to the database its host writes to (never copied).
-PUSH_TABLES = tuple(tb.name for tb in t.metadata.sorted_tables
+PUSH_TABLES = tuple(tb.name for tb in S.metadata.sorted_tables
                     if tb.name not in ("open_session", "session_lease"))
 
 Progress = Callable[[str, int, int], None]
@@ -101,7 +101,7 @@ def _merge_urls(source: str, target: str, tables: Sequence[str], chunk_rows: int
 def merge(src: Store, dst: Store, tables: Iterable[str], *, chunk_rows: int = 500,
           progress: Progress | None = None, sessions: bool = True) -> SyncReport:
     """Union ``tables`` of ``src`` into ``dst`` by row id, in one target transaction."""
-    chosen = [t.metadata.tables[name] for name in tables]
+    chosen = [S.metadata.tables[name] for name in tables]
     counts: list[TableCount] = []
     opened = released = 0
     with db.converted("read the source database", src.where), src.engine.connect() as sconn, \
@@ -125,8 +125,8 @@ def merge(src: Store, dst: Store, tables: Iterable[str], *, chunk_rows: int = 50
 
 
 def _same_study(sconn: sa.Connection, tconn: sa.Connection, src: str, dst: str) -> None:
-    mine = sconn.execute(sa.select(t.study.c.id, t.study.c.name)).first()
-    theirs = tconn.execute(sa.select(t.study.c.id, t.study.c.name)).first()
+    mine = sconn.execute(sa.select(S.study.c.id, S.study.c.name)).first()
+    theirs = tconn.execute(sa.select(S.study.c.id, S.study.c.name)).first()
     if mine is not None and theirs is not None and mine.id != theirs.id:
         raise StoreError(f"{src} holds study {mine.name!r} ({mine.id}) but {dst} holds "
                          f"study {theirs.name!r} ({theirs.id}): not the same study")
@@ -184,7 +184,7 @@ def _insert(tconn: sa.Connection, table: sa.Table, rows: list[dict]) -> None:
 
 def _open_sessions(sconn: sa.Connection, tconn: sa.Connection) -> tuple[int, int]:
     """Open-session rows on the target: one per session without an end, no others."""
-    os_, end = t.open_session, t.session_end
+    os_, end = S.open_session, S.session_end
     ended = sa.select(end.c.session_id)
     released = tconn.execute(os_.delete().where(os_.c.session_id.in_(ended))).rowcount or 0
     have = set(tconn.execute(sa.select(os_.c.session_id)).scalars())

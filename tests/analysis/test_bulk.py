@@ -214,18 +214,18 @@ def codecs(new_db):
 
     import sqlalchemy as sa
 
-    from batak.store import schema as t
+    from batak.store import schema as S
 
     store = _study_store(new_db, "codecs")
     a = store.start_session("S01", "human", "op", "rig")
     for i, layout in enumerate(("v1-f4", "v1-f8", "v1-f4", "v1-f8")):
         store.add_samples(a, None, _rows(float(i), 40, i), layout=layout, block_rows=15)
     old = store.add_samples(a, None, _rows(9.0, 30, 9), compress=False, block_rows=10)
-    b = t.sample_block.c
+    b = S.sample_block.c
     with store.engine.begin() as conn:  # as zlib, the codec stores used to write
         for bid in old[:2]:
             raw = conn.execute(sa.select(b.data).where(b.id == bid)).scalar_one()
-            conn.execute(sa.update(t.sample_block).where(b.id == bid)
+            conn.execute(sa.update(S.sample_block).where(b.id == bid)
                          .values(codec="zlib", data=zlib.compress(raw, 1)))
     store.end_session(a, "complete")
     yield store, a

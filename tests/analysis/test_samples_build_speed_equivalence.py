@@ -15,7 +15,7 @@ from batak.analysis import samples_table as T
 from batak.analysis.load import HUMAN_MAPPING, load_samples, load_study
 from batak.errors import StoreError
 from batak.store import open_store, sample_dtype
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.bulk import SampleColumns, read_store_samples
 from batak.store.samples import VALUE_COLUMNS, encode_block
 from tests.analysis.known import L_R
@@ -164,9 +164,9 @@ def test_a_bad_block_in_a_group_is_reported_as_itself(new_db, data, message):
     sid = store.start_session("S01", "human", "op", "rig")
     ids = store.add_samples(sid, None, _rows(0.0, 60, 1), block_rows=10)
     wrong = encode_block(np.zeros((9, 24)))  # a block of 9 samples where 10 are indexed
-    b = t.sample_block.c
+    b = S.sample_block.c
     with store.engine.begin() as conn:
-        conn.execute(sa.update(t.sample_block).where(b.id == ids[3]).values(
+        conn.execute(sa.update(S.sample_block).where(b.id == ids[3]).values(
             data=wrong.data if data == "short" else b"\x28\xb5\x2f\xfd" + b"x" * 40))
     with pytest.raises(StoreError, match=message):
         read_store_samples(store, [sid])
@@ -183,10 +183,10 @@ def test_a_short_and_a_long_block_that_add_up_are_not_read_as_two_good_ones(new_
     sid = store.start_session("S01", "human", "op", "rig")
     rows = _rows(0.0, 60, 2)
     ids = store.add_samples(sid, None, rows, block_rows=10)
-    b = t.sample_block.c
+    b = S.sample_block.c
     with store.engine.begin() as conn:
         for bid, chunk in ((ids[3], rows[30:39]), (ids[4], rows[39:50])):
-            conn.execute(sa.update(t.sample_block).where(b.id == bid).values(
+            conn.execute(sa.update(S.sample_block).where(b.id == bid).values(
                 data=encode_block(chunk).data))
     with pytest.raises(StoreError, match="sample block"):
         read_store_samples(store, [sid])

@@ -6,7 +6,7 @@ import pytest
 
 from batak.sim.demo import run_demo
 from batak.store import open_store
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.samples import VALUE_COLUMNS
 
 MAPPING_NAMES = ("joint", "task", "task3d")
@@ -83,7 +83,7 @@ def test_short_demo_holds_the_engine_invariants(short2):
 
 def test_no_mapping_name_in_any_table_but_the_blinding_key(short2):
     _, store = short2
-    for name in t.metadata.tables:
+    for name in S.metadata.tables:
         if name in ("blinding_key", "sample_block", "alembic_version"):
             continue
         frame = store.table(name)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sqlalchemy as sa
 
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.db import make_engine, resolve_url
 from tests.engine.rig import make_rig, run_section
 
@@ -30,6 +30,6 @@ def dump(url: str) -> dict[str, list[tuple]]:
             return {table.name: sorted(
                 tuple(bytes(v) if isinstance(v, memoryview) else v for v in row)
                 for row in conn.execute(sa.select(table)))
-                for table in t.metadata.sorted_tables}
+                for table in S.metadata.sorted_tables}
     finally:
         engine.dispose()

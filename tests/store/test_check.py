@@ -7,7 +7,7 @@ import sqlite3
 import sqlalchemy as sa
 
 from batak.store import downgrade, open_store
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.check import check_database
 from batak.store.migrate import head_revision
 from tests.store.helpers import make_study
@@ -41,22 +41,22 @@ def test_a_healthy_study_passes(study, store_url):
 
 
 def test_an_edited_blinding_key_breaks_the_seal(study, store_url):
-    _raw(store_url, t.blinding_key.update().where(t.blinding_key.c.code == "A")
+    _raw(store_url, S.blinding_key.update().where(S.blinding_key.c.code == "A")
          .values(mapping="task3d"))
     assert check_database(store_url).problems == [
         "blinding key: altered since it was written (its rows no longer match the seal)"]
 
 
 def test_a_deleted_blinding_key_is_reported(study, store_url):
-    _raw(store_url, t.blinding_key.delete())
+    _raw(store_url, S.blinding_key.delete())
     problems = check_database(store_url).problems
     assert "blinding key: missing (the study has no code -> mapping key)" in problems
 
 
 def test_orphan_rows_name_table_and_column(study, store_url):
-    _raw(store_url, t.allocation_claim.insert().values(
+    _raw(store_url, S.allocation_claim.insert().values(
         id="claim-1", allocation_id="no-such-slot",
-        subject_id=sa.select(t.subject.c.id).where(t.subject.c.code == "S01").scalar_subquery(),
+        subject_id=sa.select(S.subject.c.id).where(S.subject.c.code == "S01").scalar_subquery(),
         claimed_at="2026-01-01T00:00:00+00:00"))
     problems = check_database(store_url).problems
     assert ("orphans: 1 allocation_claim row(s) whose allocation_id has no allocation.id "
@@ -83,7 +83,7 @@ def test_an_unbalanced_block_is_reported(store, store_url):
 
 def test_a_session_without_end_or_open_row_is_reported(study, store_url):
     sid = study.start_session("S01", "human", "op", "rig")
-    _raw(store_url, t.open_session.delete())
+    _raw(store_url, S.open_session.delete())
     assert check_database(store_url).problems == [
         f"sessions: session {sid} has no end and no open-session row"]
 

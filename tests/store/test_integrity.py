@@ -9,15 +9,15 @@ from batak.engine.protocol import load_protocol
 from batak.engine.study import create_study
 from batak.errors import ConfigError, StoreError
 from batak.store import open_store
-from batak.store import schema as t
+from batak.store import schema as S
 from tests.store.helpers import make_study, make_test
 
 
 def counts(store) -> dict[str, int]:
     with store.engine.connect() as conn:
         return {table.name: conn.execute(sa.select(sa.func.count()).select_from(table))
-                .scalar() for table in (t.study, t.blinding_key, t.blinding_seal,
-                                        t.allocation)}
+                .scalar() for table in (S.study, S.blinding_key, S.blinding_seal,
+                                        S.allocation)}
 
 
 def test_a_negative_seed_writes_no_study(store):
@@ -41,7 +41,7 @@ def test_a_failing_allocation_undoes_the_study_and_its_key(store):
 def test_unblinding_an_altered_key_is_refused(study):
     study.check_seal()
     with study.engine.begin() as conn:
-        conn.execute(t.blinding_key.update().where(t.blinding_key.c.code == "A")
+        conn.execute(S.blinding_key.update().where(S.blinding_key.c.code == "A")
                      .values(mapping="teleport"))
     with pytest.raises(StoreError, match="altered"):
         study.record_unblinding("pi", "analysis")

@@ -7,7 +7,7 @@ import sqlalchemy as sa
 
 from batak.errors import StoreError
 from batak.store import Store
-from batak.store import schema as t
+from batak.store import schema as S
 from tests.store.helpers import make_test
 
 
@@ -17,13 +17,13 @@ def test_foreign_key_violation_is_rejected(study: Store) -> None:
     with pytest.raises(StoreError):
         study.add_event("no-such-session", "note", {"text": "x"})
     with study.engine.connect() as conn:
-        assert conn.execute(sa.select(sa.func.count()).select_from(t.hit)).scalar() == 0
+        assert conn.execute(sa.select(sa.func.count()).select_from(S.hit)).scalar() == 0
 
 
 def test_foreign_keys_hold_for_raw_sql_too(study: Store) -> None:
     with pytest.raises(sa.exc.IntegrityError):
         with study.engine.begin() as conn:
-            conn.execute(t.part.insert().values(id="p", session_id="missing", index=1,
+            conn.execute(S.part.insert().values(id="p", session_id="missing", index=1,
                                                 started_at="now"))
 
 

@@ -7,7 +7,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
 from batak.store import downgrade, open_store, upgrade
-from batak.store import schema as t
+from batak.store import schema as S
 from batak.store.db import make_engine, resolve_url
 from batak.store.migrate import VERSION_TABLE, head_revision
 
@@ -22,7 +22,7 @@ def _tables(url: str) -> set[str]:
 
 def test_upgrade_creates_every_table(store_url: str) -> None:
     open_store(store_url, create=True).close()
-    assert _tables(store_url) == set(t.metadata.tables)
+    assert _tables(store_url) == set(S.metadata.tables)
 
 
 def test_migrated_schema_matches_schema_module(store_url: str) -> None:
@@ -31,7 +31,7 @@ def test_migrated_schema_matches_schema_module(store_url: str) -> None:
     try:
         with engine.connect() as conn:
             context = MigrationContext.configure(conn, opts={"version_table": VERSION_TABLE})
-            assert compare_metadata(context, t.metadata) == []
+            assert compare_metadata(context, S.metadata) == []
     finally:
         engine.dispose()
 
@@ -42,7 +42,7 @@ def test_downgrade_then_upgrade_round_trip(store_url: str) -> None:
     assert downgrade(store_url, "base") == "base"
     assert _tables(store_url) == set()
     assert upgrade(store_url) == head_revision()
-    assert _tables(store_url) == set(t.metadata.tables)
+    assert _tables(store_url) == set(S.metadata.tables)
     with open_store(store_url) as store:
         assert store.study() is None  # a downgrade to base drops the data with the tables
         store.create_study("again", "p", seed=2)

@@ -77,12 +77,12 @@ def test_a_simulation_store_commits_without_a_flush_each(store_url: str) -> None
 
 def test_savepoint_rollback_is_real(store) -> None:
     """The pysqlite BEGIN fix: a nested transaction rolls back alone."""
-    from batak.store import schema as t
+    from batak.store import schema as S
     with store.engine.begin() as conn:
-        conn.execute(t.unblinding.insert().values(id="u1", who="a", at="t", reason="r",
+        conn.execute(S.unblinding.insert().values(id="u1", who="a", at="t", reason="r",
                                                   scope="s"))
         nested = conn.begin_nested()
-        conn.execute(t.unblinding.insert().values(id="u2", who="a", at="t", reason="r",
+        conn.execute(S.unblinding.insert().values(id="u2", who="a", at="t", reason="r",
                                                   scope="s"))
         nested.rollback()
     assert [u.id for u in store.unblindings()] == ["u1"]
@@ -185,7 +185,7 @@ def test_errors_survive_pickling() -> None:
 
 
 def test_an_insert_naming_no_column_is_refused(store) -> None:
-    from batak.store import schema as t
+    from batak.store import schema as S
 
     with pytest.raises(StoreError, match="event has no column bogus"):
-        store._insert(t.event, "record an event", session_id=None, bogus=1)
+        store._insert(S.event, "record an event", session_id=None, bogus=1)

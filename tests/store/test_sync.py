@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from batak.errors import StoreError
 from batak.store import open_store, sync
-from batak.store import schema as t
+from batak.store import schema as S
 from tests.store.sync_helpers import dump, rig_study
 
 
@@ -82,8 +82,8 @@ def test_a_conflicting_row_is_an_error_naming_table_and_id(tmp_path, new_db):
     sync.push(rig, central)
     before = dump(central)
     with open_store(rig) as store, store.engine.begin() as conn:
-        hit_id = conn.execute(sa.select(t.hit.c.id).order_by(t.hit.c.id).limit(1)).scalar()
-        conn.execute(t.hit.update().where(t.hit.c.id == hit_id).values(rt_us=1))
+        hit_id = conn.execute(sa.select(S.hit.c.id).order_by(S.hit.c.id).limit(1)).scalar()
+        conn.execute(S.hit.update().where(S.hit.c.id == hit_id).values(rt_us=1))
     with pytest.raises(StoreError, match=f"conflict in table hit: row {hit_id} differs .*rt_us"):
         sync.push(rig, central)
     assert dump(central) == before  # nothing overwritten
