@@ -14,8 +14,8 @@ Block payload, column-major, ``n`` samples:
 
 Codecs: ``bs-zstd`` (written by default): each of the three sections byte-shuffled (its
 elements' first bytes, then their second bytes, ...: the slowly changing high bytes of
-neighbouring samples end up side by side), then zstd level 1, which compresses a block
-about 5x faster than zlib and a third smaller; ``zlib`` (written before, still read);
+neighbouring samples end up side by side), then zstd level 1, which compresses those
+planes both quicker and smaller than zlib does; ``zlib`` (written before, still read);
 ``raw``.
 """
 
@@ -63,7 +63,7 @@ def _sections(n: int, layout: str) -> tuple[tuple[int, int], ...]:
 
 def _shuffle(raw: np.ndarray, n: int, layout: str, inverse: bool = False) -> bytes:
     """Byte planes of each section (or, ``inverse``, the elements back from their planes:
-    one strided copy per plane, several times faster than a transposed copy of bytes)."""
+    one strided copy per plane into its byte column, cheaper than a transposed copy)."""
     out, at = [], 0
     for size, width in _sections(n, layout):
         part = raw[at:at + size]
