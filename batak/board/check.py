@@ -39,8 +39,11 @@ class Threshold:
 
 
 THRESHOLDS: dict[str, tuple[Threshold, str]] = {
-    "rtt_us_median": (Threshold(1000, 5000, "commands (the next Seq light) wait on it"), " us"),
-    "rtt_us_p99": (Threshold(3000, 20000, "the slowest commands"), " us"),
+    # A good USB serial link: under 1 ms each way, plus a frame's 0.87 ms on the wire each way
+    # at 115200 baud, so 2-3 ms there and back. Reaction times never depend on it (board
+    # clock); commands (the next Seq light) wait on it.
+    "rtt_us_median": (Threshold(3000, 10000, "commands (the next Seq light) wait on it"), " us"),
+    "rtt_us_p99": (Threshold(5000, 20000, "the slowest commands"), " us"),
     "pongs_lost_pct": (Threshold(0, 1, "a lossy link: resends, later lights"), " %"),
     "abs_drift_ppm": (Threshold(100, 1000, "a crystal is within 50 ppm; the host corrects "
                                            "drift, but over 0.1 % the board has no crystal"),

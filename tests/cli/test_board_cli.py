@@ -22,7 +22,7 @@ def test_board_check_gives_each_figure_a_threshold_and_a_verdict():
     assert judged["frames_lost"]["verdict"] == "pass" and judged["light BM"]["value"] is True
     assert report["verdict"] in ("pass", "warn")  # a virtual board has nothing to fail
     text = ok("board", "check", "--port", "virtual", "--pings", "20", "--sync-s", "0.5")
-    assert "pass <= 1000 us, warn <= 5000 us" in text and "verdict" in text
+    assert "pass <= 3000 us, warn <= 10000 us" in text and "verdict" in text
 
 
 def test_board_virtual_keeps_serving_when_its_input_closes():
