@@ -61,9 +61,9 @@ def test_the_wheel_carries_every_builtin_protocol_subject_and_module(tmp_path):
     src.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
-    for folder in ("batak", *SHIPPED):
+    for folder in ("batak", *SHIPPED, "firmware"):
         shutil.copytree(ROOT / folder, src / folder,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "build"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w",
                     str(tmp_path / "dist"), str(src)], check=True, timeout=600)
     (wheel,) = (tmp_path / "dist").glob("batak-*.whl")
@@ -71,6 +71,11 @@ def test_the_wheel_carries_every_builtin_protocol_subject_and_module(tmp_path):
     for folder in SHIPPED:
         for name in _checkout_files(folder):
             assert f"batak/{folder}/{name}" in names
+    firmware = ROOT / "firmware"  # its sources, so that the emulated board builds anywhere
+    for path in firmware.rglob("*"):
+        if (path.is_file() and not path.name.startswith(".")
+                and not {"build", "__pycache__"} & set(path.parts)):
+            assert f"batak/firmware/{path.relative_to(firmware).as_posix()}" in names
     package = ROOT / "batak"
     for path in package.rglob("*"):
         if path.is_file() and "__pycache__" not in path.parts and path.suffix != ".pyc":

@@ -20,6 +20,7 @@ after its LED-on edge.
 from __future__ import annotations
 
 import math
+import os
 import queue
 import random
 import select
@@ -29,16 +30,28 @@ import subprocess
 import threading
 import time
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 
 from batak.errors import BoardError
 
 CPU_HZ = 16_000_000
 CYCLES_PER_US = CPU_HZ // 1_000_000
-REPO = Path(__file__).resolve().parents[2]
-FIRMWARE_DIR = REPO / "firmware"
-ELF = FIRMWARE_DIR / "build" / "batak_board.elf"
-HARNESS = FIRMWARE_DIR / "build" / "batak_harness"
+FIRMWARE_DIR = Path(str(files("batak.firmware")))
+"""The firmware's sources: the checkout's firmware/ (editable install) or the wheel's copy."""
+
+
+def _build_dir() -> Path:
+    """firmware/build beside the sources where it can be written (a checkout), else the
+    user's cache: an installed package's folder may be read-only."""
+    if os.access(FIRMWARE_DIR, os.W_OK):
+        return FIRMWARE_DIR / "build"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "batak" / "firmware"
+
+
+BUILD_DIR = _build_dir()
+ELF = BUILD_DIR / "batak_board.elf"
+HARNESS = BUILD_DIR / "batak_harness"
 SOURCES = ("button", "prox")
 RT_MIN_US = 100_000
 RT_MAX_US = 600_000
@@ -59,13 +72,13 @@ def missing_tools() -> list[str]:
 
 
 def build() -> tuple[Path, Path]:
-    """Build (make -C firmware all harness) and return (elf, harness)."""
+    """Build (make -C firmware all harness, into ``BUILD_DIR``) and return (elf, harness)."""
     missing = missing_tools()
     if missing:
         raise BoardError(
             "the emulated firmware needs avr-gcc and simavr; missing: " + ", ".join(missing)
             + " (apt-get install gcc-avr avr-libc simavr libsimavr-dev libelf-dev)")
-    r = subprocess.run(["make", "-C", str(FIRMWARE_DIR), "all", "harness"],
+    r = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={BUILD_DIR}", "all", "harness"],
                        capture_output=True, text=True, check=False)
     if r.returncode != 0:
         raise BoardError(f"building the firmware failed:\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
