@@ -8,6 +8,7 @@ it equal to the classes)::
 
     BatakError              exit 1: base of every error batak raises on purpose
         ConfigError         exit 2: a protocol, rig or subject file is wrong
+            InvalidValue        a value's fault, until batak.tomlread names its file and key
         BoardError          exit 3: talking to the target board failed
             BoardNotFound       the board's serial port cannot be opened
             BoardTimeout        no answer within the retry budget
@@ -36,6 +37,18 @@ class ConfigError(BatakError):
     """A protocol, rig or subject file is missing, malformed or out of range."""
 
     exit_code = 2
+
+
+class InvalidValue(ConfigError):
+    """A fault a config file's field or rule finds in a value (``batak.tomlread``): the reader
+    adds the file and the key's dotted place (``key``, relative to where it was found)."""
+
+    def __init__(self, message: str, key: str | int | tuple[str | int, ...] = ()) -> None:
+        super().__init__(message)
+        self.key = key if isinstance(key, tuple) else (key,)
+
+    def __reduce__(self):  # picklable, as every error here is (see BoardNack)
+        return (type(self), (str(self), self.key))
 
 
 class BoardError(BatakError):

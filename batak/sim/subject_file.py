@@ -3,20 +3,20 @@
 A subject file holds everything that makes one simulated person differ from another:
 arm geometry (which drives the real kinematic chain), reaction-time distribution,
 Fitts' law constants, practice curves per mapping, transfer between mappings,
-fatigue, noise and error rates. Every value is range-checked here, once, so the
-models downstream can trust their inputs. Any problem raises ``ConfigError`` with
-one line naming the file, the key and what is allowed.
+fatigue, noise and error rates. Every value is range-checked here, once (the schema
+``SUBJECT``, read by ``batak.tomlread``), so the models downstream can trust their
+inputs. Any problem raises ``ConfigError`` with one line naming the file, the key and
+what is allowed.
 """
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from batak import tomlread as tl
 from batak.errors import ConfigError
-from batak.textfile import config_text
 
 SKILLS = ("human", "joint", "task", "task3d")
 """Learning curves: the human section ('human') and the robot-section mappings. 'task3d' (our
@@ -154,185 +154,81 @@ class SubjectParams:
     source: str = ""
 
 
-class _Reader:
-    """Checks one TOML table; every error names the file and the dotted key."""
-
-    def __init__(self, path: Path, table: Any, prefix: str) -> None:
-        self.path = path
-        self.prefix = prefix
-        if not isinstance(table, dict):
-            self.fail(prefix.rstrip("."), "a table", table)
-        self.table: dict[str, Any] = table
-        self.used: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.prefix}{name}"
-
-    def fail(self, key: str, allowed: str, got: Any) -> None:
-        raise ConfigError(f"{self.path}: key '{key}' must be {allowed}, got {got!r}")
-
-    def raw(self, name: str, allowed: str, default: Any = ...) -> Any:
-        self.used.add(name)
-        if name not in self.table:
-            if default is not ...:
-                return default
-            raise ConfigError(f"{self.path}: missing key '{self.key(name)}' ({allowed})")
-        return self.table[name]
-
-    def number(self, name: str, lo: float, hi: float, unit: str = "", default: Any = ...) -> float:
-        allowed = f"a number in [{lo}, {hi}]{' ' + unit if unit else ''}"
-        value = self.raw(name, allowed, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
-            self.fail(self.key(name), allowed, value)
-        return float(value)
-
-    def choice(self, name: str, allowed: tuple[str, ...]) -> str:
-        text = "one of " + ", ".join(repr(a) for a in allowed)
-        value = self.raw(name, text)
-        if value not in allowed:
-            self.fail(self.key(name), text, value)
-        return value
-
-    def string(self, name: str, default: Any = ...) -> str:
-        value = self.raw(name, "a string", default)
-        if not isinstance(value, str) or not value.strip():
-            self.fail(self.key(name), "a non-empty string", value)
-        return value
-
-    def sub(self, name: str) -> _Reader:
-        return _Reader(self.path, self.raw(name, "a table"), f"{self.prefix}{name}.")
-
-    def done(self) -> None:
-        extra = sorted(set(self.table) - self.used)
-        if extra:
-            allowed = ", ".join(sorted(self.used))
-            raise ConfigError(
-                f"{self.path}: unknown key '{self.key(extra[0])}' (allowed here: {allowed})"
-            )
+def _curve(hi: float) -> tl.Tagged:
+    """A practice curve's table; ``hi``: the largest asymptote (slowdown) allowed."""
+    shared = {
+        "gain": tl.Number(0.0, 5.0, hint="extra fraction of time on the first trial"),
+        "asymptote": tl.Number(1.0, hi, hint="slowdown after full practice", default=1.0),
+    }
+    return tl.Tagged(tag="model", tables={
+        "power": tl.Table({"model": tl.OneOf(("power",)), **shared,
+                           "alpha": tl.Number(0.05, 1.5),
+                           "offset": tl.Number(0.1, 1000.0, "trials")}, into=CurveParams),
+        "exponential": tl.Table({"model": tl.OneOf(("exponential",)), **shared,
+                                 "rate": tl.Number(0.001, 2.0, "per trial")}, into=CurveParams),
+    })
 
 
-def _curve(r: _Reader, skill: str) -> CurveParams:
-    c = r.sub(skill)
-    model = c.choice("model", CURVE_MODELS)
-    gain = c.number("gain", 0.0, 5.0, "(extra fraction of time on the first trial)")
-    # The human section has no teleoperation, so its asymptote is the person (1.0).
-    hi = 1.0 if skill == "human" else 3.0
-    asymptote = c.number("asymptote", 1.0, hi, "(slowdown after full practice)", default=1.0)
-    if model == "power":
-        curve = CurveParams(
-            model="power",
-            gain=gain,
-            asymptote=asymptote,
-            alpha=c.number("alpha", 0.05, 1.5),
-            offset=c.number("offset", 0.1, 1000.0, "trials"),
-        )
-    else:
-        curve = CurveParams(
-            model="exponential",
-            gain=gain,
-            asymptote=asymptote,
-            rate=c.number("rate", 0.001, 2.0, "per trial"),
-        )
-    c.done()
-    return curve
+SHARE = tl.Number(0.0, 1.0)
+TELEOP_CURVE = _curve(3.0)
+SUBJECT = tl.Table({
+    "code": tl.Text(),
+    "description": tl.Text(default=None, hint="default: the code"),
+    "anthropometrics": tl.Table(
+        {key: tl.Number(lo, hi, "m") for key, (lo, hi) in LENGTHS_M.items()},
+        into=Anthropometrics),
+    "reaction": tl.Table({
+        "mu_s": tl.Number(0.10, 0.40, "s"),
+        "sigma_s": tl.Number(0.0, 0.10, "s"),
+        "tau_s": tl.Number(0.0, 0.30, "s"),
+        "hick_b_s_per_bit": tl.Number(0.0, 0.30, "s/bit"),
+        "anticipation_p": tl.Number(0.0, 0.2),
+        "wrong_target_p": tl.Number(0.0, 0.2),
+        "lapse_p": tl.Number(0.0, 0.2),
+        "lapse_mean_s": tl.Number(0.0, 5.0, "s"),
+    }, into=ReactionParams),
+    "movement": tl.Table({
+        "fitts_a_s": tl.Number(0.0, 0.5, "s"),
+        "fitts_b_s_per_bit": tl.Number(0.01, 0.5, "s/bit"),
+        "duration_cv": tl.Number(0.0, 0.5),
+        "endpoint_sd_m": tl.Number(0.0, 0.05, "m"),
+        "seq_dwell_s": tl.Number(0.0, 0.5, "s"),
+        "return_pause_s": tl.Number(0.0, 1.0, "s"),
+    }, into=MovementParams),
+    "noise": tl.Table({
+        "trial_sd": tl.Number(0.0, 0.5, "log units"),
+        "trial_rho": tl.Number(0.0, 0.99),
+    }, into=NoiseParams),
+    "learning": tl.Table({
+        # The human section has no teleoperation, so its asymptote is the person (1.0).
+        "human": _curve(1.0),
+        "joint": TELEOP_CURVE,
+        "task": TELEOP_CURVE,
+        "task3d": replace(TELEOP_CURVE, default=None, hint="default: the task curve"),
+        "cross_test": SHARE,
+        "reaction_share": SHARE,
+    }, into=LearningParams),
+    "transfer": tl.Table({"joint_to_task": SHARE, "task_to_joint": SHARE}, into=TransferParams),
+    "fatigue": tl.Table({
+        "max_slowdown": tl.Number(0.0, 1.0, hint="fraction"),
+        "tau_h": tl.Number(0.1, 50.0, "h"),
+    }, into=FatigueParams),
+})
+"""The subject file's schema: every key, its kind, range and unit."""
 
 
 def parse_subject(data: dict[str, Any], path: Path) -> SubjectParams:
     """Validate a decoded subject file; ``path`` is only used in error messages."""
-    top = _Reader(path, data, "")
-    code = top.string("code")
-
-    a = top.sub("anthropometrics")
-    anthro = Anthropometrics(
-        **{key: a.number(key, lo, hi, "m") for key, (lo, hi) in LENGTHS_M.items()},
-    )
-    a.done()
-
-    r = top.sub("reaction")
-    reaction = ReactionParams(
-        mu_s=r.number("mu_s", 0.10, 0.40, "s"),
-        sigma_s=r.number("sigma_s", 0.0, 0.10, "s"),
-        tau_s=r.number("tau_s", 0.0, 0.30, "s"),
-        hick_b_s_per_bit=r.number("hick_b_s_per_bit", 0.0, 0.30, "s/bit"),
-        anticipation_p=r.number("anticipation_p", 0.0, 0.2),
-        wrong_target_p=r.number("wrong_target_p", 0.0, 0.2),
-        lapse_p=r.number("lapse_p", 0.0, 0.2),
-        lapse_mean_s=r.number("lapse_mean_s", 0.0, 5.0, "s"),
-    )
-    r.done()
-
-    m = top.sub("movement")
-    movement = MovementParams(
-        fitts_a_s=m.number("fitts_a_s", 0.0, 0.5, "s"),
-        fitts_b_s_per_bit=m.number("fitts_b_s_per_bit", 0.01, 0.5, "s/bit"),
-        duration_cv=m.number("duration_cv", 0.0, 0.5),
-        endpoint_sd_m=m.number("endpoint_sd_m", 0.0, 0.05, "m"),
-        seq_dwell_s=m.number("seq_dwell_s", 0.0, 0.5, "s"),
-        return_pause_s=m.number("return_pause_s", 0.0, 1.0, "s"),
-    )
-    m.done()
-
-    n = top.sub("noise")
-    noise = NoiseParams(
-        trial_sd=n.number("trial_sd", 0.0, 0.5, "(log units)"),
-        trial_rho=n.number("trial_rho", 0.0, 0.99),
-    )
-    n.done()
-
-    lr = top.sub("learning")
-    learning = LearningParams(
-        human=_curve(lr, "human"),
-        joint=_curve(lr, "joint"),
-        task=_curve(lr, "task"),
-        cross_test=lr.number("cross_test", 0.0, 1.0),
-        reaction_share=lr.number("reaction_share", 0.0, 1.0),
-        task3d=_curve(lr, "task3d") if "task3d" in lr.table else None,
-    )
-    lr.used.add("task3d")
-    lr.done()
-
-    t = top.sub("transfer")
-    transfer = TransferParams(
-        joint_to_task=t.number("joint_to_task", 0.0, 1.0),
-        task_to_joint=t.number("task_to_joint", 0.0, 1.0),
-    )
-    t.done()
-
-    f = top.sub("fatigue")
-    fatigue = FatigueParams(
-        max_slowdown=f.number("max_slowdown", 0.0, 1.0, "(fraction)"),
-        tau_h=f.number("tau_h", 0.1, 50.0, "h"),
-    )
-    f.done()
-
-    description = top.string("description", default=code)
-    top.done()
-    return SubjectParams(
-        code=code,
-        description=description,
-        anthropometrics=anthro,
-        reaction=reaction,
-        movement=movement,
-        noise=noise,
-        learning=learning,
-        transfer=transfer,
-        fatigue=fatigue,
-        source=str(path),
-    )
+    v = tl.check(data, SUBJECT, path)
+    if v["description"] is None:
+        v["description"] = v["code"]
+    return SubjectParams(**v, source=str(path))
 
 
 def load_subject(path: str | Path) -> SubjectParams:
     """Read and validate one subject file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(config_text(path.read_bytes(), str(path)))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: subject file not found") from exc
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read subject file ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    return parse_subject(data, path)
+    return parse_subject(tl.parse(tl.read(path, "subject"), path), path)
 
 
 def load_subjects(directory: str | Path) -> tuple[SubjectParams, ...]:
@@ -345,8 +241,6 @@ def load_subjects(directory: str | Path) -> tuple[SubjectParams, ...]:
     seen: dict[str, Path] = {}
     for p, s in zip(files, subjects, strict=True):
         if s.code in seen:
-            raise ConfigError(
-                f"{p}: key 'code' must be unique, {s.code!r} is also in {seen[s.code]}"
-            )
+            raise tl.fault(p, "code", f"must be unique, {s.code!r} is also in {seen[s.code]}")
         seen[s.code] = p
     return subjects

@@ -1,24 +1,24 @@
 """Load and validate the rig file (``protocols/rig_default.toml``) into frozen dataclasses.
 
-Every error is a ConfigError naming the file, the key and what is allowed, so a typo in a rig file
-stops a session before the loop starts instead of inside it.
+The file's schema is ``RIG`` (kinds, ranges and units, read by ``batak.tomlread``): every
+error is one ConfigError line naming the file, the key and what is allowed, so a typo in a rig
+file stops a session before the loop starts instead of inside it.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from batak.builtin import PROTOCOLS_DIR
-from batak.errors import ConfigError
+from batak.errors import InvalidValue
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDGains
 from batak.teleop.linkage import Linkage
 from batak.teleop.safety import SafetyLimits
 from batak.teleop.transmission import Transmission
-from batak.textfile import config_text
+from batak.tomlread import DEG, List, Number, OneOf, Table, expected, load
 
 DEFAULT_RIG = PROTOCOLS_DIR / "rig_default.toml"
 """The built-in rig file (``batak.protocols``, edited in the checkout's ``protocols/``)."""
@@ -75,184 +75,128 @@ class Rig:
         return PDController(self.gains, self.actuators)
 
 
-class _Reader:
-    """Typed access to a TOML table that reports file and dotted key on any error."""
-
-    def __init__(self, path: str, data: dict, prefix: str = "") -> None:
-        self.path, self.data, self.prefix = path, data, prefix
-        self.used: set[str] = set()
-        self.children: list[_Reader] = []
-
-    def _fail(self, key: str, expected: str, got) -> ConfigError:
-        return ConfigError(f"{self.path}: key {self.prefix}{key}: expected {expected}, got {got!r}")
-
-    def table(self, key: str) -> _Reader:
-        self.used.add(key)
-        v = self.data.get(key)
-        if not isinstance(v, dict):
-            raise self._fail(key, "a table", v)
-        child = _Reader(self.path, v, f"{self.prefix}{key}.")
-        self.children.append(child)
-        return child
-
-    def done(self) -> None:
-        """Refuse keys nothing read (a typo would otherwise be silently ignored), depth first."""
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            raise ConfigError(f"{self.path}: key {self.prefix}{extra[0]}: not a known key; "
-                              f"allowed: {', '.join(sorted(self.used))}")
-        for child in self.children:
-            child.done()
-
-    def num(self, key: str, lo: float = -math.inf, hi: float = math.inf, default=None) -> float:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if (isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi
-                or not math.isfinite(v)):
-            raise self._fail(key, f"a number in [{lo}, {hi}]", v)
-        return float(v)
-
-    def nums(self, key: str, n: int, lo: float = -math.inf,
-             hi: float = math.inf) -> tuple[float, ...]:
-        self.used.add(key)
-        v = self.data.get(key)
-        if (
-            not isinstance(v, list)
-            or len(v) != n
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not lo <= x <= hi
-                   for x in v)
-        ):
-            raise self._fail(key, f"a list of {n} numbers in [{lo}, {hi}]", v)
-        return tuple(float(x) for x in v)
-
-    def choices(self, key: str, n: int, allowed) -> tuple[str, ...]:
-        self.used.add(key)
-        v = self.data.get(key)
-        if not isinstance(v, list) or len(v) != n or any(x not in allowed for x in v):
-            raise self._fail(key, f"a list of {n} names from {sorted(allowed)}", v)
-        return tuple(v)
+def _publish_within_rate(v: dict) -> None:
+    if v["publish_hz"] > v["rate_hz"]:
+        raise InvalidValue(f"must not exceed loop.rate_hz ({v['rate_hz']:g}), "
+                           f"got {v['publish_hz']:g}", "publish_hz")
 
 
-def _arm(r: _Reader) -> ArmGeometry:
-    geom = ArmGeometry(
-        r.num("deltoid_offset_m", 0.0, 0.3),
-        r.num("upper_arm_m", 0.05, 0.6),
-        r.num("forearm_m", 0.05, 0.7),
-        math.radians(r.num("elbow_max_deg", 30.0, 180.0, default=180.0)),
-    )
-    return geom
+def _min_below_max(v: dict) -> None:
+    for i, (lo, hi) in enumerate(zip(v["joint_min_deg"], v["joint_max_deg"], strict=True)):
+        if lo >= hi:
+            raise InvalidValue(f"must be below joint_max_deg[{i + 1}] ({math.degrees(hi):g}), got "
+                          f"{math.degrees(lo):g}", ("joint_min_deg", i))
 
 
-def _board(r: _Reader) -> TargetBoard:
-    return TargetBoard(r.num("plane_x_m", 0.05, 2.0), r.nums("cols_y_m", 3, -2, 2),
-                       r.nums("rows_z_m", 2, -2, 2))
+def _nonzero_axis(v: dict) -> None:
+    if math.hypot(*v["axis"]) < 1e-6:
+        raise InvalidValue(expected("a non-zero vector", list(v["axis"])), "axis")
+
+
+def _four(lo: float, hi: float, unit: str = "", scale: float = 1.0, **kw) -> List:
+    """One number per robot joint or actuator."""
+    return List(Number(lo, hi, unit, scale=scale), 4, **kw)
+
+
+SIGN = OneOf((1.0, -1.0))
+ARM = {
+    "deltoid_offset_m": Number(0.0, 0.3, "m", to="L1"),
+    "upper_arm_m": Number(0.05, 0.6, "m", to="upper"),
+    "forearm_m": Number(0.05, 0.7, "m", to="forearm"),
+    "elbow_max_deg": Number(30.0, 180.0, "deg", scale=DEG, default=math.pi, to="elbow_max"),
+}
+BOARD = Table({
+    "plane_x_m": Number(0.05, 2.0, "m", to="plane_x"),
+    "cols_y_m": List(Number(-2, 2, "m"), 3, to="cols_y"),
+    "rows_z_m": List(Number(-2, 2, "m"), 2, to="rows_z"),
+}, into=TargetBoard)
+JOINT = Table({
+    "axis": List(Number(-1, 1), 3),
+    "sign": SIGN,
+    "zero_deg": Number(-360, 360, "deg", scale=DEG),
+    "nominal_deg": Number(-180, 180, "deg", scale=DEG),
+}, checks=(_nonzero_axis,))
+RIG = Table({
+    "loop": Table({
+        "rate_hz": Number(100, 10000, "Hz"),
+        "publish_hz": Number(1, 10000, "Hz"),
+        "velocity_cutoff_hz": Number(0.1, 100, "Hz"),
+        "blend_time_s": Number(0.0, 10.0, "s"),
+        "blend_rate_rad_s": Number(0.01, 100.0, "rad/s"),
+    }, into=LoopConfig, checks=(_publish_within_rate,)),
+    "human": Table(ARM, into=ArmGeometry),
+    "robot": Table({
+        **ARM,
+        "transmission": Table({
+            "differential_ratio": Number(0.05, 20),
+            "pitch_ratio": Number(0.05, 20),
+            "elbow_ratio": Number(0.05, 20),
+            "elbow_coupling": Number(-2, 2),
+            "signs": List(SIGN, 4),
+            "offsets_deg": _four(-360, 360, "deg", DEG, to="offsets"),
+        }, into=Transmission),
+        "actuators": Table({
+            "kind": List(OneOf(tuple(ACTUATOR_KINDS)), 4),
+            "link_inertia_kgm2": _four(0.0, 10.0, "kg m^2"),
+        }),
+        "control": Table({
+            "kp": _four(0, 1e4, "N m/rad"),
+            "kd": _four(0, 1e3, "N m s/rad"),
+            "sim_substeps": Number(1, 64, integer=True),
+        }),
+    }),
+    "targets": Table({"robot": BOARD, "human": BOARD}),
+    "safety": Table({
+        "joint_min_deg": _four(-180, 180, "deg", DEG),
+        "joint_max_deg": _four(-180, 180, "deg", DEG),
+        "velocity_limit_rad_s": _four(1e-3, 1e3, "rad/s"),
+        "acceleration_limit_rad_s2": _four(1e-3, 1e5, "rad/s^2"),
+        "wall_margin_m": Number(0.0, 0.5, "m"),
+        "watchdog_s": Number(1e-4, 1.0, "s"),
+    }, checks=(_min_below_max,)),
+    "linkage": Table({
+        "counts_per_rev": Number(16, 1 << 24, integer=True),
+        "base_rpy_deg": List(Number(-360, 360, "deg", scale=DEG), 3, to="base_rpy"),
+        "cuff_rpy_deg": List(Number(-360, 360, "deg", scale=DEG), 3, to="cuff_rpy"),
+        "joint": List(JOINT, 7, hint="one [[linkage.joint]] table per encoder"),
+    }),
+})
+"""The rig file's schema: every key, its kind, range and unit."""
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
     """The rig at ``path`` (default: protocols/rig_default.toml), validated."""
     p = Path(path) if path is not None else DEFAULT_RIG
-    name = str(p)
-    try:
-        data = tomllib.loads(config_text(p.read_bytes(), name))
-    except OSError as exc:
-        raise ConfigError(f"{name}: cannot read rig file ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{name}: not valid TOML ({exc})") from exc
-    top = _Reader(name, data)
-
-    lp = top.table("loop")
-    loop = LoopConfig(
-        lp.num("rate_hz", 100, 10000),
-        lp.num("publish_hz", 1, 10000),
-        lp.num("velocity_cutoff_hz", 0.1, 100),
-        lp.num("blend_time_s", 0.0, 10.0),
-        lp.num("blend_rate_rad_s", 0.01, 100.0),
-    )
-    if loop.publish_hz > loop.rate_hz:
-        raise ConfigError(
-            f"{name}: key loop.publish_hz: must not exceed loop.rate_hz ({loop.rate_hz})")
-
-    human = _arm(top.table("human"))
-    rob = top.table("robot")
-    robot = _arm(rob)
-
-    tr = rob.table("transmission")
-    signs = tr.nums("signs", 4, -1, 1)
-    if any(s not in (-1.0, 1.0) for s in signs):
-        raise ConfigError(f"{name}: key robot.transmission.signs: allowed values are 1 and -1,"
-                          f" got {list(signs)}")
-    transmission = Transmission(
-        tr.num("differential_ratio", 0.05, 20),
-        tr.num("pitch_ratio", 0.05, 20),
-        tr.num("elbow_ratio", 0.05, 20),
-        tr.num("elbow_coupling", -2, 2),
-        signs,
-        tuple(math.radians(v) for v in tr.nums("offsets_deg", 4, -360, 360)),
+    v = load(p, RIG, "rig")
+    robot, control, sf, lk = v["robot"], v["robot"]["control"], v["safety"], v["linkage"]
+    targets = v["targets"]
+    ac = robot["actuators"]
+    joints = lk["joint"]
+    return Rig(
+        source=str(p),
+        loop=v["loop"],
+        human=v["human"],
+        robot=Table(ARM, into=ArmGeometry).build({k: robot[k] for k in ARM}),
+        transmission=robot["transmission"],
+        actuators=tuple(ACTUATOR_KINDS[k](j)
+                        for k, j in zip(ac["kind"], ac["link_inertia_kgm2"], strict=True)),
+        gains=PDGains(control["kp"], control["kd"]),
+        sim_substeps=control["sim_substeps"],
+        safety=SafetyLimits(sf["joint_min_deg"], sf["joint_max_deg"], sf["velocity_limit_rad_s"],
+                            sf["acceleration_limit_rad_s2"], targets["robot"].plane_x,
+                            sf["wall_margin_m"], sf["watchdog_s"]),
+        linkage=Linkage(
+            axes=tuple(_unit(j["axis"]) for j in joints[:5]),
+            signs=tuple(j["sign"] for j in joints),
+            zeros=tuple(j["zero_deg"] for j in joints),
+            nominal=tuple(j["nominal_deg"] for j in joints),
+            base_rpy=lk["base_rpy_deg"], cuff_rpy=lk["cuff_rpy_deg"],
+            counts_per_rev=lk["counts_per_rev"]),
+        robot_targets=targets["robot"],
+        human_targets=targets["human"],
     )
 
-    ac = rob.table("actuators")
-    kinds = ac.choices("kind", 4, ACTUATOR_KINDS)
-    inertias = ac.nums("link_inertia_kgm2", 4, 0.0, 10.0)
-    actuators = tuple(ACTUATOR_KINDS[k](j) for k, j in zip(kinds, inertias, strict=True))
 
-    ct = rob.table("control")
-    gains = PDGains(ct.nums("kp", 4, 0, 1e4), ct.nums("kd", 4, 0, 1e3))
-    substeps = int(ct.num("sim_substeps", 1, 64))
-
-    tg = top.table("targets")
-    robot_targets = _board(tg.table("robot"))
-    human_targets = _board(tg.table("human"))
-
-    sf = top.table("safety")
-    jmin = tuple(math.radians(v) for v in sf.nums("joint_min_deg", 4, -180, 180))
-    jmax = tuple(math.radians(v) for v in sf.nums("joint_max_deg", 4, -180, 180))
-    for i in range(4):
-        if jmin[i] >= jmax[i]:
-            raise ConfigError(
-                f"{name}: keys safety.joint_min_deg / joint_max_deg: joint {i + 1} needs min < max"
-            )
-    safety = SafetyLimits(
-        jmin,
-        jmax,
-        sf.nums("velocity_limit_rad_s", 4, 1e-3, 1e3),
-        sf.nums("acceleration_limit_rad_s2", 4, 1e-3, 1e5),
-        robot_targets.plane_x,
-        sf.num("wall_margin_m", 0.0, 0.5),
-        sf.num("watchdog_s", 1e-4, 1.0),
-    )
-
-    lk = top.table("linkage")
-    lk.used.add("joint")
-    joints = lk.data.get("joint")
-    if (not isinstance(joints, list) or len(joints) != 7
-            or not all(isinstance(j, dict) for j in joints)):
-        raise ConfigError(
-            f"{name}: key linkage.joint: expected 7 [[linkage.joint]] tables, got {joints!r}")
-    axes, jsigns, zeros, nominal = [], [], [], []
-    for k, j in enumerate(joints):
-        jr = _Reader(name, j, f"linkage.joint[{k + 1}].")
-        lk.children.append(jr)
-        ax = jr.nums("axis", 3, -1, 1)
-        norm = math.sqrt(sum(a * a for a in ax))
-        if norm < 1e-6:
-            raise ConfigError(f"{name}: key linkage.joint[{k + 1}].axis: must be a non-zero vector")
-        axes.append(tuple(a / norm for a in ax))
-        s = jr.num("sign", -1, 1)
-        if s not in (-1.0, 1.0):
-            raise ConfigError(f"{name}: key linkage.joint[{k + 1}].sign: allowed values are 1"
-                              f" and -1, got {s}")
-        jsigns.append(s)
-        zeros.append(math.radians(jr.num("zero_deg", -360, 360)))
-        nominal.append(math.radians(jr.num("nominal_deg", -180, 180)))
-    linkage = Linkage(
-        tuple(axes[:5]),
-        tuple(jsigns),
-        tuple(zeros),
-        tuple(nominal),
-        tuple(math.radians(v) for v in lk.nums("base_rpy_deg", 3, -360, 360)),
-        tuple(math.radians(v) for v in lk.nums("cuff_rpy_deg", 3, -360, 360)),
-        int(lk.num("counts_per_rev", 16, 1 << 24)),
-    )
-    top.done()
-    return Rig(name, loop, human, robot, transmission, actuators, gains, substeps, safety, linkage,
-               robot_targets, human_targets)
+def _unit(axis: tuple[float, ...]) -> tuple[float, ...]:
+    norm = math.hypot(*axis)
+    return tuple(a / norm for a in axis)

@@ -103,7 +103,7 @@ def test_a_test_listed_twice_in_a_section_says_so():
     assert old in WANG
     msg = _one_line_error(parse_protocol,
                           WANG.replace(old, '[sections.human]\ntests = ["Seq", "Seq"]'), "bad.toml")
-    assert "'sections.human.tests'" in msg and "Seq listed twice" in msg
+    assert "'sections.human.tests'" in msg and "lists 'Seq' twice" in msg
 
 
 # ------------------------------------------------------------------ rig keys (bug 6)
@@ -120,13 +120,13 @@ def test_rig_unknown_keys_are_refused(tmp_path, old, new, key):
     bad = tmp_path / "rig.toml"
     bad.write_text(RIG.replace(old, new, 1))
     msg = _one_line_error(load_rig, bad)
-    assert msg.startswith(f"{bad}: key {key}: not a known key; allowed: ")
+    assert msg.startswith(f"{bad}: key '{key}': not a known key; allowed: ")
 
 
 # ------------------------------------------------------------------ unknown protocol (bug 7)
 
 def test_unknown_protocol_name_lists_the_known_ones(tmp_path):
     msg = _one_line_error(load_protocol, "wang2012")
-    assert "cannot read protocol file" in msg and "known protocols: short, wang2021" in msg
+    assert "wang2012: protocol file not found" in msg and "known protocols: short, wang2021" in msg
     msg = _one_line_error(load_protocol, tmp_path / "nope.toml")
     assert "known protocols: short, wang2021" in msg and "rig_default" not in msg

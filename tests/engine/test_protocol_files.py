@@ -36,15 +36,16 @@ def test_every_shipped_protocol_loads():
 
 
 @pytest.mark.parametrize("old,new,key,allowed", [
-    ('mappings = ["joint", "task"]', 'mappings = ["joint", "cartesian"]', "study.mappings",
-     "joint, task, task3d"),
-    ('target = "TM"', 'target = "XX"', "tests.RxnS.target", "TL, TM, TR"),
+    ('mappings = ["joint", "task"]', 'mappings = ["joint", "cartesian"]', "study.mappings[2]",
+     "expected one of 'joint', 'task', 'task3d', got 'cartesian'"),
+    ('target = "TM"', 'target = "XX"', "tests.RxnS.target", "'TL', 'TM', 'TR'"),
     ("delay_s = [0.5, 1.0]", "delay_s = [1.0, 0.5]", "timing.delay_s", "low <= high"),
     ('Seq = { rule = "fixed", trials = 20 }', 'Seq = { rule = "often", trials = 20 }',
-     "sections.human.stop.Seq.rule", "fixed, stable"),
-    ("rate_hz = 200", "rate_hz = 5000", "logging.rate_hz", "1.0 to 1000.0"),
-    ("rate_hz = 200", 'rate_hz = "fast"', "logging.rate_hz", "must be float"),
-    ("[logging]", "[logging]\nspeed = 3", "logging.speed", "rate_hz"),
+     "sections.human.stop.Seq.rule", "expected one of 'fixed', 'stable', got 'often'"),
+    ("rate_hz = 200", "rate_hz = 5000", "logging.rate_hz",
+     "expected a number in [1, 1000] Hz, got 5000"),
+    ("rate_hz = 200", 'rate_hz = "fast"', "logging.rate_hz", "expected a number in [1, 1000] Hz"),
+    ("[logging]", "[logging]\nspeed = 3", "logging.speed", "not a known key; allowed: rate_hz"),
 ])
 def test_errors_name_file_key_and_allowed_values(old, new, key, allowed):
     assert old in WANG
@@ -56,7 +57,7 @@ def test_errors_name_file_key_and_allowed_values(old, new, key, allowed):
 
 
 def test_missing_file_and_bad_toml(tmp_path: Path):
-    with pytest.raises(ConfigError, match="cannot read protocol file"):
+    with pytest.raises(ConfigError, match=r"nope\.toml: protocol file not found"):
         load_protocol(tmp_path / "nope.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[study\n")

@@ -42,17 +42,18 @@ def write(tmp_path, text, name="S09.toml"):
 @pytest.mark.parametrize(
     "old,new,key,allowed",
     [
-        ("mu_s = 0.172", 'mu_s = "fast"', "reaction.mu_s", "[0.1, 0.4]"),
-        ("mu_s = 0.172", "mu_s = 0.9", "reaction.mu_s", "[0.1, 0.4]"),
-        ("forearm_m = 0.335", "forearm_m = -1", "anthropometrics.forearm_m", "[0.22, 0.45]"),
+        ("mu_s = 0.172", 'mu_s = "fast"', "reaction.mu_s", "[0.1, 0.4] s, got 'fast'"),
+        ("mu_s = 0.172", "mu_s = 0.9", "reaction.mu_s", "[0.1, 0.4] s, got 0.9"),
+        ("forearm_m = 0.335", "forearm_m = -1", "anthropometrics.forearm_m", "[0.22, 0.45] m"),
         (
             'model = "exponential"',
             'model = "sigmoid"',
             "learning.joint.model",
             "'power', 'exponential'",
         ),
-        ("joint_to_task = 0.55", "joint_to_task = true", "transfer.joint_to_task", "[0.0, 1.0]"),
-        ("tau_h = 1.5", "tau_h = 0", "fatigue.tau_h", "[0.1, 50.0]"),
+        ("joint_to_task = 0.55", "joint_to_task = true", "transfer.joint_to_task",
+         "[0, 1], got True"),
+        ("tau_h = 1.5", "tau_h = 0", "fatigue.tau_h", "expected a number in [0.1, 50] h, got 0"),
     ],
 )
 def test_bad_values_name_file_key_and_allowed_values(tmp_path, old, new, key, allowed):
@@ -67,7 +68,8 @@ def test_bad_values_name_file_key_and_allowed_values(tmp_path, old, new, key, al
 
 def test_missing_key(tmp_path):
     path = write(tmp_path, S01_TEXT.replace("hick_b_s_per_bit = 0.150", ""))
-    with pytest.raises(ConfigError, match=r"S09\.toml: missing key 'reaction\.hick_b_s_per_bit'"):
+    with pytest.raises(ConfigError, match=r"S09\.toml: key 'reaction\.hick_b_s_per_bit': missing; "
+                                          r"expected a number in \[0, 0\.3\] s/bit$"):
         load_subject(path)
 
 
@@ -80,7 +82,7 @@ def test_unknown_key_lists_allowed_keys(tmp_path):
 
 def test_missing_table(tmp_path):
     text = S01_TEXT.split("[fatigue]")[0]
-    with pytest.raises(ConfigError, match="missing key 'fatigue'"):
+    with pytest.raises(ConfigError, match="key 'fatigue': missing; expected a table"):
         load_subject(write(tmp_path, text))
 
 
@@ -102,7 +104,7 @@ def test_missing_file_and_empty_directory(tmp_path):
 def test_duplicate_codes_rejected(tmp_path):
     write(tmp_path, S01_TEXT, "A.toml")
     write(tmp_path, S01_TEXT, "B.toml")
-    with pytest.raises(ConfigError, match="key 'code' must be unique"):
+    with pytest.raises(ConfigError, match=r"B\.toml: key 'code': must be unique, 'S01' is also in"):
         load_subjects(tmp_path)
 
 

@@ -45,7 +45,7 @@ def test_rig_errors_name_file_key_and_allowed(tmp_path):
     p.write_text("not = [toml")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_rig(p)
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match=r"missing\.toml: rig file not found"):
         load_rig(tmp_path / "missing.toml")
 
 
