@@ -50,8 +50,41 @@ def test_init_with_a_bad_protocol_writes_nothing(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('[study]\nname = "x"\nmappings = ["joint", "teleport"]\n')
     code, line = fails("init", "--protocol", str(bad), "--db", str(tmp_path / "s.sqlite"))
-    assert code == 2 and "study.mappings" in line and "joint, task, task3d" in line
+    assert code == 2 and line == (f"error: {bad}: key 'study.mappings[2]': expected one of "
+                                  f"'joint', 'task', 'task3d', got 'teleport'")
     assert not (tmp_path / "s.sqlite").exists()
+
+
+def _broken(tmp_path, shipped, old, new):
+    text = shipped.read_text()
+    assert old in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(old, new, 1))
+    return bad
+
+
+def test_a_bad_file_on_any_command_is_one_line_exit_2_and_nothing_written(tmp_path):
+    """The protocol of init and demo, a subject file, the rig: each says the file and the key
+    in the one wording; no database appears and none is changed."""
+    bad = _broken(tmp_path, PROJECT_PROTOCOLS / "short.toml", "[logging]", "[logging]\nspeed = 3")
+    for cmd in ("init", "demo"):
+        db = tmp_path / f"{cmd}.sqlite"
+        assert fails(cmd, "--protocol", str(bad), "--db", str(db)) == (
+            2, f"error: {bad}: key 'logging.speed': not a known key; allowed: rate_hz")
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+    db = str(tmp_path / "study.sqlite")
+    ok("init", "--protocol", "short", "--seed", "5", "--db", db)
+    bad = _broken(tmp_path, SUBJECTS / "S01.toml", "forearm_m = 0.335", "forearm_m = 33.5")
+    assert fails("subject", "add", "--file", str(bad), "--db", db) == (
+        2, f"error: {bad}: key 'anthropometrics.forearm_m': expected a number in [0.22, 0.45] m,"
+           f" got 33.5")
+    assert open_store(db).subjects() == []
+    bad = _broken(tmp_path, PROJECT_PROTOCOLS / "rig_default.toml", "watchdog_s = 0.010",
+                  "watchdog_s = 10")
+    for cmd in ("offsets", "steps"):
+        assert fails("teleop", cmd, "--rig", str(bad)) == (
+            2, f"error: {bad}: key 'safety.watchdog_s': expected a number in [0.0001, 1] s,"
+               f" got 10")
 
 
 def test_paths_and_names_print_as_written_not_as_markup(tmp_path):
