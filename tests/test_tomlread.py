@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import pickle
 from dataclasses import FrozenInstanceError, dataclass
+from pathlib import Path
 
 import pytest
 
@@ -196,3 +197,33 @@ def test_a_section_another_module_declares_plugs_into_its_parent(tmp_path):
         load(path, parent, "rig")
     assert str(exc.value) == (f"{path}: key 'arm.joint[1].angle_deg': expected a number in "
                               f"[-180, 180] deg, got 181")
+
+
+# ------------------------------------------------------------------ the README's examples
+
+README_FAULTS = {  # each example line of the README -> the file and the change that makes it
+    "mine.toml: key 'timing.miss_timeout_s'": ("wang2021.toml", "miss_timeout_s = 3.0",
+                                               "miss_timeout_s = 0"),
+    "mine.toml: key 'logging.rate_hz'": ("wang2021.toml", "rate_hz = 200", ""),
+    "mine.toml: key 'logging.speed'": ("wang2021.toml", "[logging]", "[logging]\nspeed = 1"),
+    "rig.toml: key 'linkage.joint[2].sign'": ("rig_default.toml", "sign = -1", "sign = 2"),
+    "rig.toml: key 'loop.publish_hz'": ("rig_default.toml", "publish_hz = 200",
+                                        "publish_hz = 2000"),
+}
+
+
+def test_the_readme_shows_what_batak_says(tmp_path):
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme[readme.index("```text\nerror: "):]
+    lines = [x.removeprefix("error: ") for x in block[8:block.index("\n```")].splitlines()]
+    assert len(lines) == len(README_FAULTS)
+    for line in lines:
+        start = line[:line.index("': ") + 1]
+        shipped, old, new = README_FAULTS[start]
+        name = line.split(":")[0]
+        path = tmp_path / name
+        text = (PROTOCOLS_DIR / shipped).read_text()
+        assert old in text
+        path.write_text(text.replace(old, new, 1))
+        loader = load_rig if shipped.startswith("rig") else load_protocol
+        assert _error(loader, path) == f"{path}{line.removeprefix(name)}"
