@@ -13,6 +13,12 @@ in every file, is one ``ConfigError`` line in one wording::
 List items are named by their place from 1 (``linkage.joint[2].axis``, ``robot.control.kp[3]``).
 A loader's rule between fields is a ``check`` of the table that holds them, raising
 ``InvalidValue(why, key)``; a rule across files (unique subject codes) calls ``fault``.
+
+A new section joins a file as a ``Table`` its own module declares, placed among the fields
+of the file's schema (a key a schema does not hold is refused, so it must be placed there):
+``BUS = Table({"port": Text(), "baud": Number(9600, 4_000_000, "baud", integer=True)},
+into=BusConfig)`` in its module, ``"bus": List(BUS, default=())`` in the rig's ``robot``
+table, and the loader hands the tuple of ``BusConfig`` on; its faults read as all others.
 """
 
 from __future__ import annotations
