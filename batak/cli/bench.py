@@ -47,8 +47,30 @@ def board(
 def teleop(
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
     loop_seconds: float = typer.Option(2.0, min=0.5, help="Seconds of each wall-clock loop run."),
+    stress: bool = typer.Option(
+        False, "--stress",
+        help="Instead: the loop process's period error with and without the real-time "
+             "measures (SCHED_FIFO, mlockall, CPU affinity, no GC), idle and beside a CPU "
+             "and memory load of its own, stopped by itself."),
+    robot: str = typer.Option("sim", "--robot",
+                              help="With --stress: the loop's robot link, sim or serial:URL; "
+                                   "its time per tick is reported (the bus time of a real "
+                                   "actuator link)."),
+    workers: int = typer.Option(None, min=1,
+                                help="With --stress: load processes (default: cores + 1)."),
+    mem_mb: int = typer.Option(64, "--mem-mb", min=1, max=4096,
+                               help="With --stress: MiB each load process maps and writes."),
 ) -> None:
     """Loop step cost per mapping, batch mapping throughput, robot sim speed, loop jitter."""
+    if stress:
+        from batak.teleop.bench import run_stress_bench
+
+        figures = run_stress_bench(loop_seconds, robot=robot, workers=workers, mem_mb=mem_mb)
+        if not as_json:
+            figures = {k: v for k, v in figures.items() if not k.startswith("floor_")
+                       and "_median" not in k and "_max" not in k}
+        _show("batak bench teleop --stress", figures, as_json)
+        return
     from batak.teleop.bench import run_bench
 
     _show("batak bench teleop", run_bench(loop_seconds=loop_seconds), as_json)

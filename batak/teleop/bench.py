@@ -8,19 +8,34 @@ Measured for real, in this process:
 * ``loop_period_error_us_*``: |actual period - 1 ms| of the full loop (simulated pilot and robot)
   on the wall clock with its deadline schedule, beside a naive ``time.sleep(T)`` loop doing the
   same work, same run.
+
+``run_stress_bench()`` (``--stress``) runs the loop process itself (``TeleopProcess``: simulated
+pilot, ``--robot``'s link) with the real-time measures of ``batak.teleop.realtime`` and without
+them ("off"), idle and then beside ``StressLoad``: ``loop_period_error_us_p99[_idle|_stress]
+[_rt]``; beside each, a bare sleep-and-spin loop with no work under the same measures
+(``floor_*``: what the machine gives any loop, the loop's own work is the difference); and the
+robot link's time per tick (``robot_link_us_per_tick_*``: the bus time of an actuator link, the
+physics of the simulated robot).
 """
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
+from multiprocessing import get_context
 
 import numpy as np
 
 from batak.clock import WallClock
+from batak.errors import TeleopError
+from batak.teleop import realtime
 from batak.teleop.chain import build_loop, build_robot
 from batak.teleop.mappings import MAPPINGS
 from batak.teleop.rig import load_rig
 from batak.teleop.sources import SimulatedPilot
+from batak.teleop.stress import StressLoad
 
 
 def _pilot(rig, repeat=False, t0=0.0):
@@ -106,3 +121,77 @@ def _timed(fn) -> float:
     a = time.perf_counter()
     fn()
     return time.perf_counter() - a
+
+
+GOAL_P99_US = 100.0
+GOAL_RATIO = 5.0
+BUS_PENDING = ("pending: no actuator bus on --robot sim (the emulated DYNAMIXEL and "
+               "Cheetah-type rigs of issue 19 parts 1-2 are not in this build)")
+
+
+def _loop_process_ticks(seconds: float, mode: str, robot: str) -> tuple[dict, dict]:
+    """Run the loop process for ``seconds`` and return (its tick record, its final health)."""
+    from batak.teleop.ipc import LoopSpec, TeleopProcess
+
+    proc = TeleopProcess(LoopSpec(mapping="task3d", robot=robot, max_s=seconds, realtime=mode,
+                                  record_ticks=True))
+    try:
+        proc.start(timeout=120.0)
+        health = proc.wait_stopped(timeout=seconds + 60.0)
+    finally:
+        proc.stop()
+    if proc.ticks is None:
+        raise TeleopError(f"the loop process ({mode}) ended without its tick record")
+    return proc.ticks, health
+
+
+def bare_loop_ticks(steps: int, mode: str, T: float = 0.001) -> np.ndarray:
+    """A sleep-and-spin loop doing nothing, under ``mode``'s measures (run in a child)."""
+    realtime.apply(realtime.plan(mode, frozenset(os.sched_getaffinity(0))))
+    clock = WallClock()
+    times = np.empty(steps)
+    t0 = clock.now()
+    for k in range(steps):
+        clock.sleep_until(t0 + (k + 1) * T)
+        times[k] = clock.now()
+    return times
+
+
+def _stats(base: str, suffix: str, values_us: np.ndarray, out: dict) -> None:
+    out[f"{base}_median{suffix}"] = round(float(np.median(values_us)), 2)
+    out[f"{base}_p99{suffix}"] = round(float(np.percentile(values_us, 99)), 2)
+    out[f"{base}_max{suffix}"] = round(float(values_us.max()), 2)
+
+
+def run_stress_bench(loop_seconds: float = 2.0, robot: str = "sim", workers: int | None = None,
+                     mem_mb: int = 64) -> dict:
+    """Period error of the loop process with and without the real-time measures, idle and
+    beside a load of ``workers`` processes of ``mem_mb`` each (all in this one run)."""
+    out: dict = {}
+    steps = int(loop_seconds * 1000)
+    budget = 4 * loop_seconds + 240.0  # two loop starts on a busy machine, then it stops
+    for phase in ("idle", "stress"):
+        load = StressLoad(workers, mem_mb, budget) if phase == "stress" else nullcontext()
+        with load, ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+            if phase == "stress":
+                out["stress_workers"], out["stress_mem_mb"] = load.workers, mem_mb
+            for mode, tag in (("fifo", "_rt"), ("off", "")):
+                sfx = f"_{phase}{tag}"
+                ticks, health = _loop_process_ticks(loop_seconds, mode, robot)
+                _stats("loop_period_error_us", sfx,
+                       _period_errors(ticks["tick_times"], ticks["T"]), out)
+                out[f"loop_overruns{sfx}"] = health["overruns"]
+                if mode != "off":
+                    out[f"realtime_{phase}"] = health["realtime"]
+                    _stats("robot_link_us_per_tick", f"_{phase}", ticks["link_s"] * 1e6, out)
+                bare = pool.submit(bare_loop_ticks, steps, mode).result()
+                _stats("floor_period_error_us", sfx, _period_errors(bare, 0.001), out)
+    if robot == "sim":
+        out["bus_us_per_tick"] = BUS_PENDING
+    else:
+        out["bus_us_per_tick_p99"] = out["robot_link_us_per_tick_p99_stress"]
+    rt, plain = out["loop_period_error_us_p99_stress_rt"], out["loop_period_error_us_p99_stress"]
+    met = rt <= GOAL_P99_US and rt * GOAL_RATIO <= plain
+    out["stress_goal"] = (f"{'met' if met else 'not met'}: p99 {rt:.0f} us with the measures "
+                          f"(goal <= {GOAL_P99_US:.0f} us and <= {plain:.0f} / {GOAL_RATIO:.0f})")
+    return out

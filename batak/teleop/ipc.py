@@ -9,16 +9,25 @@ Database writes and console rendering happen in the engine's process, so they ca
 * loop -> engine, a bounded Queue written with ``put_nowait`` (a slow engine costs dropped
   batches, counted in health, never a late tick): ``("ready", health)``,
   ``("samples", SAMPLE_DTYPE array)`` about every ``FLUSH_TICKS`` ticks, ``("events", [dict])``
-  for safety events, ``("health", dict)`` on request, ``("stopped", health)``, ``("error", text)``.
+  for safety events, ``("health", dict)`` on request, ``("ticks", dict)`` before ``stopped``
+  when the spec records ticks (each tick's start and robot link time, for the benchmark),
+  ``("stopped", health)``, ``("error", text)``.
+
+Real time: the child asks for the measures of ``batak.teleop.realtime`` before ``ready``, so the
+queue's feeder thread, started by that first put, inherits the loop thread's policy and CPU: it
+holds the GIL only for a pickle at a time, and no ordinary process can preempt it while it
+holds the GIL the loop needs (a priority inversion). The GC is off while the loop runs.
 
 Health: ticks, overruns, dropped batches, e-stop state, active mapping, blend state, safety
-counts, loop time. The mapping names are the only thing the engine sends; which one is active
-stays the (blinded) engine's business.
+counts, loop time, and ``realtime``: ``batak.teleop.realtime.report``'s one line (what the
+loop process got of SCHED_FIFO, mlockall, its CPU and no GC, and why not). The mapping names
+are the only thing the engine sends; which one is active stays the (blinded) engine's business.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue
 import time
 from dataclasses import asdict, dataclass
@@ -27,6 +36,7 @@ import numpy as np
 
 from batak.clock import WallClock
 from batak.errors import TeleopError
+from batak.teleop import realtime
 
 POLL_TICKS = 5
 FLUSH_TICKS = 50
@@ -39,7 +49,10 @@ class LoopSpec:
     ``held``: the safety layer is latched in its e-stop hold from the first tick, so the
     robot keeps its pose until ``reset_estop`` (the e-stop's own release) lets it go. An
     e-stop sent after ``start`` would come too late: the loop runs from the moment the child
-    is up, and the limits would engage on its first strokes before the e-stop is read."""
+    is up, and the limits would engage on its first strokes before the e-stop is read.
+    ``realtime``: one of ``realtime.MODES`` ("off" for none of the measures: the baseline).
+    ``record_ticks``: send each tick's time and robot link time at the end (benchmarks; a
+    buffer of max_s * rate entries)."""
 
     mapping: str = "joint"
     rig_path: str | None = None
@@ -48,9 +61,42 @@ class LoopSpec:
     human: tuple[float, float, float] | None = None
     max_s: float = 3600.0
     held: bool = False
+    realtime: str = "fifo"
+    record_ticks: bool = False
 
 
 HELD_REASON = "held from the first tick until released"
+
+
+class TimedLink:
+    """A robot link that times itself: per tick, the wall time spent in ``send`` and in the
+    ``read`` calls before it (the bus time of an actuator link; the physics of the simulated
+    robot), into a buffer allocated up front (a ring when the run is longer)."""
+
+    def __init__(self, link, size: int) -> None:
+        self.link = link
+        self.times = np.zeros(max(1, size))
+        self.n = 0
+        self._pending = 0.0
+
+    def send(self, t, theta_cmd, theta_dot_cmd) -> None:
+        a = time.perf_counter()
+        self.link.send(t, theta_cmd, theta_dot_cmd)
+        self.times[self.n % len(self.times)] = self._pending + time.perf_counter() - a
+        self.n += 1
+        self._pending = 0.0
+
+    def read(self, t):
+        a = time.perf_counter()
+        out = self.link.read(t)
+        self._pending += time.perf_counter() - a
+        return out
+
+    def recorded(self) -> np.ndarray:
+        if self.n <= len(self.times):
+            return self.times[: self.n].copy()
+        i = self.n % len(self.times)
+        return np.concatenate([self.times[i:], self.times[:i]])
 
 
 def _make_source(spec: LoopSpec, rig, human):
@@ -72,7 +118,7 @@ def _make_source(spec: LoopSpec, rig, human):
 
 def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
     from batak.teleop.arm import ArmGeometry
-    from batak.teleop.chain import build_loop
+    from batak.teleop.chain import build_loop, build_robot
     from batak.teleop.loop import samples_to_array
     from batak.teleop.mappings import make_mapping
     from batak.teleop.rig import load_rig
@@ -90,11 +136,14 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         rig = load_rig(spec.rig_path)
         human = ArmGeometry(*spec.human) if spec.human else rig.human
         source = _make_source(spec, rig, human)
-        robot = None
         if spec.robot.startswith("serial:"):
             robot = SerialRobotLink(open_port(spec.robot.partition(":")[2]))
-        elif spec.robot != "sim":
+        elif spec.robot == "sim":
+            robot = build_robot(rig)
+        else:
             raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>")
+        steps = int(spec.max_s * rig.loop.rate_hz)
+        robot = TimedLink(robot, steps if spec.record_ticks else 1024)
         clock = WallClock()
         samples: list = []
         loop = build_loop(rig, spec.mapping, source, clock, human=human, robot=robot,
@@ -102,6 +151,8 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         if spec.held:
             loop.start()  # aligns the safety layer with the robot's pose, which clears a latch
             loop.estop(HELD_REASON)
+        request = realtime.plan(spec.realtime, frozenset(os.sched_getaffinity(0)))
+        rt_line = realtime.report(realtime.apply(request))
     except Exception as exc:  # report, do not hang the engine waiting for "ready"
         put(("error", f"{type(exc).__name__}: {exc}"))
         return
@@ -111,6 +162,7 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
             "ticks": loop.ticks, "overruns": loop.overruns, "dropped": dropped[0],
             "estopped": loop.safety.estopped, "mapping": loop.mapping.name,
             "blending": loop.blending, "safety_counts": dict(loop.safety.counts), "t": clock.now(),
+            "realtime": rt_line,
         }
 
     state = {"n": 0}
@@ -142,11 +194,18 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
 
     put(("ready", health()))
     try:
-        loop.run(int(spec.max_s * rig.loop.rate_hz), between=between)
+        with realtime.gc_paused(request.gc_off):
+            loop.run(steps, record_ticks=spec.record_ticks, between=between)
     except Exception as exc:
         put(("error", f"{type(exc).__name__}: {exc}"))
     if samples:
         put(("samples", samples_to_array(samples)))
+    if spec.record_ticks:
+        try:  # the loop is over: this one may wait for room rather than be dropped
+            out_q.put(("ticks", {"tick_times": loop.tick_times, "link_s": robot.recorded(),
+                                 "T": loop.T}), timeout=5.0)
+        except queue.Full:
+            dropped[0] += 1
     put(("stopped", health()))
 
 
@@ -163,6 +222,7 @@ class TeleopProcess:
         self._events: list[dict] = []
         self._health: dict | None = None
         self.stopped_health: dict | None = None
+        self.ticks: dict | None = None
 
     def start(self, timeout: float = 20.0) -> dict:
         self._proc.start()
@@ -181,6 +241,8 @@ class TeleopProcess:
             self._health = msg[1]
         elif kind == "stopped":
             self.stopped_health = msg[1]
+        elif kind == "ticks":
+            self.ticks = msg[1]
 
     def _wait(self, kinds: set, timeout: float):
         deadline = time.monotonic() + timeout
@@ -200,6 +262,10 @@ class TeleopProcess:
                 return msg
             if msg[0] == "error":
                 raise TeleopError(f"teleop loop error: {msg[1]}")
+
+    def wait_stopped(self, timeout: float) -> dict:
+        """Wait for the loop to end by itself (``max_s``) and return its final health."""
+        return self._wait({"stopped"}, timeout)[1]
 
     def pump(self) -> None:
         """Collect whatever the loop has sent."""

@@ -85,7 +85,7 @@ class TeleopLoop:
         self.theta_h = None
         self.ticks = 0
         self.overruns = 0
-        self.tick_times: list[float] | None = None
+        self.tick_times: np.ndarray | None = None
         self._flags = 0
         self._since_publish = 0
         self.last = None
@@ -198,14 +198,15 @@ class TeleopLoop:
         """Run ``steps`` ticks on the deadline schedule t0 + k T.
 
         ``between`` (optional callable) runs after each tick within the same period, e.g. to poll
-        an IPC pipe; it must be quick.
+        an IPC pipe; it must be quick. ``record_ticks``: ``tick_times`` holds the clock at each
+        tick's start, in a buffer allocated before the first tick (nothing grows per tick).
         """
         clock, T = self.clock, self.T
         if not self._started:
             self.start()
         t0 = clock.now()
-        if record_ticks:
-            self.tick_times = []
+        times = np.empty(steps if record_ticks else 0)
+        n = 0
         k = 0
         self._stop = False
         while k < steps and not self._stop:
@@ -219,7 +220,10 @@ class TeleopLoop:
                 due = t0 + k * T
             clock.sleep_until(due)
             if record_ticks:
-                self.tick_times.append(clock.now())
+                times[n] = clock.now()
+                n += 1
             self.tick(due)
             if between is not None:
                 between()
+        if record_ticks:
+            self.tick_times = times[:n]
