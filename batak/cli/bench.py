@@ -7,7 +7,7 @@ import json
 import typer
 from rich.table import Table
 
-from batak.cli.common import console
+from batak.cli.common import console, err_console
 
 app = typer.Typer(help="Benchmarks: measured figures for each part of batak.",
                   no_args_is_help=True)
@@ -65,7 +65,12 @@ def teleop(
     if stress:
         from batak.teleop.bench import run_stress_bench
 
-        figures = run_stress_bench(loop_seconds, robot=robot, workers=workers, mem_mb=mem_mb)
+        try:
+            figures = run_stress_bench(loop_seconds, robot=robot, workers=workers,
+                                       mem_mb=mem_mb)
+        except KeyboardInterrupt:
+            err_console.print("interrupted: the load and the loop process are stopped")
+            raise typer.Exit(130) from None
         if not as_json:
             figures = {k: v for k, v in figures.items() if not k.startswith("floor_")
                        and "_median" not in k and "_max" not in k}

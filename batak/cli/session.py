@@ -53,6 +53,7 @@ def _teleop(spec: str, store, subject: str, section: str):
                                   human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m),
                                   held=section == "robot"))
     proc.start()
+    console.print(proc.realtime)  # what the loop got of SCHED_FIFO, mlockall, ..., and why not
     return proc
 
 
@@ -175,6 +176,8 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
             firmware=f"{hello.fw_major}.{hello.fw_minor}.{hello.fw_patch}",
             board_id=f"{hello.board_id:08x}", boot_count=hello.boot_count,
             track_home=proc is not None and teleop != "sim")
+        if proc is not None:
+            store.add_event(sid, "teleop_realtime", {"report": proc.realtime})
         est = client.sync(n=10, spacing_s=0.02)
         store.add_clock_sync(sid, est.offset_us, est.drift_ppm, est.residual_us,
                              est.rtt_us_min)

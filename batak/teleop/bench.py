@@ -32,6 +32,7 @@ from batak.clock import WallClock
 from batak.errors import TeleopError
 from batak.teleop import realtime
 from batak.teleop.chain import build_loop, build_robot
+from batak.teleop.ipc import LoopSpec, TeleopProcess, sigint_ignored
 from batak.teleop.mappings import MAPPINGS
 from batak.teleop.rig import load_rig
 from batak.teleop.sources import SimulatedPilot
@@ -131,8 +132,6 @@ BUS_PENDING = ("pending: no actuator bus on --robot sim (the emulated DYNAMIXEL 
 
 def _loop_process_ticks(seconds: float, mode: str, robot: str) -> tuple[dict, dict]:
     """Run the loop process for ``seconds`` and return (its tick record, its final health)."""
-    from batak.teleop.ipc import LoopSpec, TeleopProcess
-
     proc = TeleopProcess(LoopSpec(mapping="task3d", robot=robot, max_s=seconds, realtime=mode,
                                   record_ticks=True))
     try:
@@ -184,7 +183,9 @@ def run_stress_bench(loop_seconds: float = 2.0, robot: str = "sim", workers: int
                 if mode != "off":
                     out[f"realtime_{phase}"] = health["realtime"]
                     _stats("robot_link_us_per_tick", f"_{phase}", ticks["link_s"] * 1e6, out)
-                bare = pool.submit(bare_loop_ticks, steps, mode).result()
+                with sigint_ignored():  # the pool starts its worker here
+                    job = pool.submit(bare_loop_ticks, steps, mode)
+                bare = job.result()
                 _stats("floor_period_error_us", sfx, _period_errors(bare, 0.001), out)
     if robot == "sim":
         out["bus_us_per_tick"] = BUS_PENDING

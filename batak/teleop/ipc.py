@@ -29,7 +29,11 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import queue
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -66,6 +70,21 @@ class LoopSpec:
 
 
 HELD_REASON = "held from the first tick until released"
+
+
+@contextmanager
+def sigint_ignored() -> Iterator[None]:
+    """Processes started inside inherit SIGINT ignored (Python keeps an ignored SIGINT).
+    Ctrl-C at the terminal reaches the whole process group; the engine, not its children,
+    decides what it means (the console's pause, a benchmark's clean stop) and stops them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, saved)
 
 
 class TimedLink:
@@ -223,12 +242,15 @@ class TeleopProcess:
         self._health: dict | None = None
         self.stopped_health: dict | None = None
         self.ticks: dict | None = None
+        self.realtime: str | None = None  # the loop's one line of real-time measures
 
     def start(self, timeout: float = 20.0) -> dict:
-        self._proc.start()
+        with sigint_ignored():
+            self._proc.start()
         msg = self._wait({"ready", "error"}, timeout)
         if msg[0] == "error":
             raise TeleopError(f"teleop loop failed to start: {msg[1]}")
+        self.realtime = msg[1].get("realtime")
         return msg[1]
 
     def _handle(self, msg) -> None:

@@ -5,7 +5,8 @@ of it (page faults, memory bandwidth, the shared cache flushed), frees it, then 
 in arithmetic for as long again; the kind of neighbour a lab PC has (a browser, a compile, the
 database). Bounded three ways: in size (``workers`` x ``mem_mb``), in time (each process stops
 itself at its deadline, so a killed benchmark leaves nothing running past it) and by
-``StressLoad.__exit__``, which stops and reaps every child, on Ctrl-C too.
+``StressLoad.__exit__``, which stops and reaps every child, on Ctrl-C too (the children
+ignore SIGINT: the parent stops them).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import os
 import time
 
 from batak.errors import TeleopError
+from batak.teleop.ipc import sigint_ignored
 
 PAGE = 4096
 
@@ -23,19 +25,16 @@ def _burn(until: float, mem_bytes: int, up) -> None:
     """One load process (top level, so that the spawn context can start it)."""
     up.put(os.getpid())
     x = 1
-    try:
-        while time.monotonic() < until:
-            a = time.monotonic()
-            buf = bytearray(mem_bytes)  # a fresh mapping: every page faults in below
-            buf[::PAGE] = b"\x01" * len(range(0, mem_bytes, PAGE))
-            del buf
-            spent = time.monotonic() - a
-            end = min(until, time.monotonic() + max(spent, 0.005))
-            while time.monotonic() < end:
-                for i in range(1000):
-                    x = (x * 1103515245 + i) & 0xFFFFFFFF
-    except KeyboardInterrupt:  # Ctrl-C reaches the whole process group; the parent reaps
-        pass
+    while time.monotonic() < until:
+        a = time.monotonic()
+        buf = bytearray(mem_bytes)  # a fresh mapping: every page faults in below
+        buf[::PAGE] = b"\x01" * len(range(0, mem_bytes, PAGE))
+        del buf
+        spent = time.monotonic() - a
+        end = min(until, time.monotonic() + max(spent, 0.005))
+        while time.monotonic() < end:
+            for i in range(1000):
+                x = (x * 1103515245 + i) & 0xFFFFFFFF
 
 
 class StressLoad:
@@ -59,7 +58,8 @@ class StressLoad:
         try:
             for _ in range(self.workers):
                 p = ctx.Process(target=_burn, args=(until, self.mem_bytes, up), daemon=True)
-                p.start()
+                with sigint_ignored():
+                    p.start()
                 self.procs.append(p)
             for _ in self.procs:  # running, not just forked
                 up.get(timeout=self.start_timeout_s)

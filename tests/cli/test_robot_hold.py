@@ -32,6 +32,9 @@ def test_nothing_moves_and_nothing_is_counted_before_the_mapping_is_chosen(tmp_p
         term.type("ay")
         term.finish()
     events = open_store(db).events()
+    (line,) = [json.loads(d)["report"] if isinstance(d, str) else d["report"]
+               for d in events[events["kind"] == "teleop_realtime"]["detail"]]
+    assert line.startswith("real-time: ")  # the loop's measures, logged with the session
     safety = [d if isinstance(d, dict) else json.loads(d)
               for d in events[events["kind"] == "safety"]["detail"]]
     kinds = [d["kind"] for d in safety]

@@ -23,6 +23,8 @@ def test_ipc_round_trip_with_a_real_subprocess():
     try:
         ready = proc.start()
         assert ready["mapping"] == "joint"
+        assert ready["realtime"].startswith("real-time: SCHED_FIFO")  # granted or refused
+        assert "\n" not in ready["realtime"]
         proc.set_mapping("task3d")
         h = wait_for(proc, lambda h: h["mapping"] == "task3d" and h["ticks"] > 300)
         assert h["mapping"] == "task3d"

@@ -1,0 +1,125 @@
+"""The loop process's real-time measures: what is requested, the one line when refused (the
+pure part, with given capabilities and errnos), the OS edge where it can refuse without root,
+and a tick that allocates nothing that stays (tracemalloc over many ticks)."""
+
+import errno
+import gc
+import tracemalloc
+
+import pytest
+
+from batak.clock import VirtualClock
+from batak.teleop import realtime as rt
+from batak.teleop.chain import build_loop, build_robot
+from batak.teleop.ipc import TimedLink
+from batak.teleop.sources import SimulatedPilot
+
+ROOT = rt.Permissions(frozenset({rt.CAP_SYS_NICE, rt.CAP_IPC_LOCK}), 0, 8 << 20,
+                      frozenset({0, 1}))
+USER = rt.Permissions(frozenset(), 0, 8 << 20, frozenset({0, 1}))
+
+
+def test_plan_asks_for_every_measure_and_off_for_none():
+    assert rt.plan("fifo", frozenset({0, 1, 2, 3})) == rt.Request("fifo", 50, True, 3, True)
+    assert rt.plan("rr", frozenset({0, 1}), priority_max=10) == rt.Request("rr", 10, True, 1, True)
+    assert rt.plan("fifo", frozenset({2})).cpu is None  # nowhere else to go
+    assert rt.plan("off", frozenset({0, 1})) == rt.Request(None, 0, False, None, False)
+    with pytest.raises(ValueError, match="allowed: fifo, rr, off"):
+        rt.plan("deadline", frozenset({0}))
+
+
+def test_capabilities_are_read_from_the_effective_set():
+    status = "Name:\tpython\nCapInh:\t0000000000000000\nCapEff:\t0000000000804000\n"
+    assert rt.capabilities_from_status(status) == {rt.CAP_IPC_LOCK, rt.CAP_SYS_NICE}
+    assert rt.capabilities_from_status("Name:\tx\n") == frozenset()
+
+
+def test_all_granted_is_one_line_naming_each_measure():
+    req = rt.plan("fifo", ROOT.cpus)
+    line = rt.report(rt.Outcome(req))
+    assert line == ("real-time: SCHED_FIFO priority 50, memory locked, on CPU 1, "
+                    "no GC in the loop")
+
+
+def test_an_unprivileged_user_is_told_why_in_one_line():
+    req = rt.plan("fifo", USER.cpus)
+    refused = (("sched", rt.why_refused("sched", errno.EPERM, USER, req)),
+               ("mlock", rt.why_refused("mlock", errno.ENOMEM, USER, req)))
+    line = rt.report(rt.Outcome(req, refused))
+    assert line == ("real-time: SCHED_FIFO refused (no CAP_SYS_NICE, RLIMIT_RTPRIO 0); "
+                    "mlockall refused (no CAP_IPC_LOCK, RLIMIT_MEMLOCK 8192 KiB); "
+                    "running at normal priority")
+    assert "\n" not in line
+
+
+def test_a_refusal_despite_permission_blames_the_container_and_keeps_the_rest():
+    req = rt.plan("rr", ROOT.cpus)
+    why = rt.why_refused("sched", errno.EPERM, ROOT, req)
+    assert "cgroup or container" in why
+    line = rt.report(rt.Outcome(req, (("sched", why),)))
+    assert line.startswith("real-time: SCHED_RR refused (EPERM although permitted")
+    assert line.endswith("running at normal priority")
+    rtprio_user = rt.Permissions(frozenset(), 99, 8 << 20, frozenset({0, 1}))
+    assert "cgroup" in rt.why_refused("sched", errno.EPERM, rtprio_user, req)  # RLIMIT allows
+    cpu = rt.why_refused("cpu", errno.EINVAL, ROOT, req)
+    assert rt.report(rt.Outcome(req, (("cpu", cpu),))) == (
+        "real-time: CPU 1 refused (CPU 1 not allowed (allowed: [0, 1])); running with "
+        "SCHED_RR priority 50, memory locked, no GC in the loop")
+
+
+def test_off_reports_the_baseline():
+    assert rt.report(rt.Outcome(rt.plan("off", ROOT.cpus))).startswith("real-time: off")
+
+
+def test_the_os_edge_collects_a_refusal_instead_of_raising():
+    """A CPU this machine does not have: the kernel refuses without needing root."""
+    perms = rt.probe()
+    req = rt.Request(None, 0, False, 4095, False)
+    out = rt.apply(req, perms)
+    assert out.refused == (("cpu", rt.why_refused("cpu", errno.EINVAL, perms, req)),)
+    assert rt.report(rt.apply(rt.plan("off", perms.cpus), perms)).startswith("real-time: off")
+
+
+def test_gc_is_off_inside_and_back_on_after():
+    assert gc.isenabled()
+    with rt.gc_paused(True):
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    with rt.gc_paused(False):
+        assert gc.isenabled()
+
+
+def test_the_tick_keeps_no_allocation(rig):
+    """Memory traced over 5,000 ticks of the loop as its process runs it (simulated pilot,
+    timed robot link, tick times recorded, samples handed on and dropped, GC off) does not
+    grow: nothing is kept per tick, and no tick makes a reference cycle for the GC to find."""
+    clock = VirtualClock()
+    c = rig.human_targets.centres()
+    seq = [c["TM"], c["BL"], c["TR"], c["BM"], c["TL"], c["BR"], c["TM"]]
+    pilot = SimulatedPilot(rig.human, seq, [0.6] * 6, rate_hz=rig.loop.rate_hz, hold_s=0.3,
+                           t0=0.0, repeat=True)
+    samples: list = []
+    robot = TimedLink(build_robot(rig), 1024)
+    loop = build_loop(rig, "task3d", pilot, clock, robot=robot, sink=samples.append)
+    warm, n = 2000, 5000
+    traced = [0, 0]
+    state = {"k": 0}
+
+    def between() -> None:
+        state["k"] += 1
+        if len(samples) >= 10:
+            samples.clear()
+            loop.drain_events()
+        if state["k"] == warm:
+            traced[0] = tracemalloc.get_traced_memory()[0]
+        elif state["k"] == warm + n:
+            traced[1] = tracemalloc.get_traced_memory()[0]
+
+    tracemalloc.start()
+    try:
+        with rt.gc_paused(True):
+            loop.run(warm + n + 1, record_ticks=True, between=between)
+    finally:
+        tracemalloc.stop()
+    assert loop.ticks == warm + n + 1
+    assert traced[1] - traced[0] < 1024, f"{traced[1] - traced[0]} bytes kept over {n} ticks"
