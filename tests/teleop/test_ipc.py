@@ -88,3 +88,18 @@ def test_a_held_loop_moves_nothing_and_reports_no_intervention_until_released():
         assert events[0]["kind"] == "estop_reset"  # released the way an e-stop is
     finally:
         proc.stop()
+
+
+def test_the_timed_link_passes_through_and_keeps_the_last_ticks(rig):
+    from batak.teleop.chain import build_robot
+    from batak.teleop.ipc import TimedLink
+
+    robot = build_robot(rig)
+    link = TimedLink(robot, 3)
+    for k in range(5):
+        link.send(k * 0.001, (0.1, 0.0, 0.0, 0.0), (0.0,) * 4)
+        assert link.read(k * 0.001) == robot.read(k * 0.001)
+    assert robot.phi_cmd == list(rig.transmission.phi_from_theta((0.1, 0.0, 0.0, 0.0)))
+    times = link.recorded()
+    assert link.n == 5 and len(times) == 3 and (times >= 0).all()
+    assert len(TimedLink(robot, 8).recorded()) == 0
