@@ -33,6 +33,7 @@ from batak.errors import TeleopError
 from batak.teleop import realtime
 from batak.teleop.chain import build_loop, build_robot
 from batak.teleop.ipc import LoopSpec, TeleopProcess, sigint_ignored
+from batak.teleop.loop import next_tick
 from batak.teleop.mappings import MAPPINGS
 from batak.teleop.rig import load_rig
 from batak.teleop.sources import SimulatedPilot
@@ -145,15 +146,30 @@ def _loop_process_ticks(seconds: float, mode: str, robot: str) -> tuple[dict, di
 
 
 def bare_loop_ticks(steps: int, mode: str, T: float = 0.001) -> np.ndarray:
-    """A sleep-and-spin loop doing nothing, under ``mode``'s measures (run in a child)."""
+    """A sleep-and-spin loop doing nothing, under ``mode``'s measures (run in a child): the
+    loop's schedule (WallClock, next_tick's skipping) without the loop's work."""
     realtime.apply(realtime.plan(mode, frozenset(os.sched_getaffinity(0))))
     clock = WallClock()
     times = np.empty(steps)
     t0 = clock.now()
-    for k in range(steps):
-        clock.sleep_until(t0 + (k + 1) * T)
-        times[k] = clock.now()
-    return times
+    k = n = 0
+    while k < steps:
+        k = next_tick(t0, k + 1, T, clock.now())
+        clock.sleep_until(t0 + k * T)
+        times[n] = clock.now()
+        n += 1
+    return times[:n]
+
+
+def _in_child(fn, *args):
+    """``fn(*args)`` in a fresh spawned process (its real-time measures die with it)."""
+    pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"))
+    try:
+        with sigint_ignored():  # the pool starts its worker here
+            job = pool.submit(fn, *args)
+        return job.result()
+    finally:
+        pool.shutdown(cancel_futures=True)
 
 
 def _stats(base: str, suffix: str, values_us: np.ndarray, out: dict) -> None:
@@ -171,7 +187,7 @@ def run_stress_bench(loop_seconds: float = 2.0, robot: str = "sim", workers: int
     budget = 4 * loop_seconds + 240.0  # two loop starts on a busy machine, then it stops
     for phase in ("idle", "stress"):
         load = StressLoad(workers, mem_mb, budget) if phase == "stress" else nullcontext()
-        with load, ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+        with load:
             if phase == "stress":
                 out["stress_workers"], out["stress_mem_mb"] = load.workers, mem_mb
             for mode, tag in (("fifo", "_rt"), ("off", "")):
@@ -183,10 +199,10 @@ def run_stress_bench(loop_seconds: float = 2.0, robot: str = "sim", workers: int
                 if mode != "off":
                     out[f"realtime_{phase}"] = health["realtime"]
                     _stats("robot_link_us_per_tick", f"_{phase}", ticks["link_s"] * 1e6, out)
-                with sigint_ignored():  # the pool starts its worker here
-                    job = pool.submit(bare_loop_ticks, steps, mode)
-                bare = job.result()
+                bare = _in_child(bare_loop_ticks, steps, mode)
                 _stats("floor_period_error_us", sfx, _period_errors(bare, 0.001), out)
+            if phase == "stress":  # else the figures were not measured beside it
+                out["stress_load_ran_throughout"] = all(p.is_alive() for p in load.procs)
     if robot == "sim":
         out["bus_us_per_tick"] = BUS_PENDING
     else:

@@ -51,6 +51,15 @@ class Sample:
     mapping: str
 
 
+def next_tick(t0: float, k: int, T: float, now: float) -> int:
+    """The tick to run when tick ``k`` (due t0 + k T) is next and the clock reads ``now``:
+    ``k`` itself, or, when it is more than a period late, the latest tick already due (the
+    ones between are skipped: overruns)."""
+    if now > t0 + (k + 1) * T:
+        return int((now - t0) / T)
+    return k
+
+
 def samples_to_array(samples) -> np.ndarray:
     return np.array(
         [
@@ -211,13 +220,10 @@ class TeleopLoop:
         self._stop = False
         while k < steps and not self._stop:
             k += 1
+            skip_to = next_tick(t0, k, T, clock.now())
+            self.overruns += skip_to - k
+            k = skip_to
             due = t0 + k * T
-            now = clock.now()
-            if now > due + T:
-                missed = int((now - t0) / T) - k
-                self.overruns += missed
-                k += missed
-                due = t0 + k * T
             clock.sleep_until(due)
             if record_ticks:
                 times[n] = clock.now()

@@ -123,3 +123,12 @@ def test_the_tick_keeps_no_allocation(rig):
         tracemalloc.stop()
     assert loop.ticks == warm + n + 1
     assert traced[1] - traced[0] < 1024, f"{traced[1] - traced[0]} bytes kept over {n} ticks"
+
+
+def test_the_schedule_skips_ticks_only_when_more_than_a_period_late():
+    from batak.teleop.loop import next_tick
+
+    T = 0.001
+    assert next_tick(10.0, 5, T, 10.0042) == 5  # early: sleep until it is due
+    assert next_tick(10.0, 5, T, 10.0059) == 5  # late by less than a period: run it now
+    assert next_tick(10.0, 5, T, 10.0094) == 9  # 4.4 periods late: 5-8 skipped, 9 runs
