@@ -42,8 +42,9 @@ def test_leaving_early_as_on_ctrl_c_reaps_every_child():
 
 
 HOLDER = """
-import sys, time
+import signal, time
 from batak.teleop.stress import StressLoad
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal, whatever we inherit
 with StressLoad(workers=2, mem_mb=1, max_s=600) as load:
     print(" ".join(str(p.pid) for p in load.procs), flush=True)
     time.sleep(600)
