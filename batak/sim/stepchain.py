@@ -14,6 +14,7 @@ import numpy as np
 
 from batak.board import messages as m
 from batak.clock import VirtualClock
+from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.sim import batchstages as bs
 from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
@@ -21,18 +22,16 @@ from batak.teleop.chain import build_robot
 from batak.teleop.loop import TeleopLoop
 from batak.teleop.sources import NATURAL_SWIVEL
 
-NAN15 = [float("nan")] * 15
-
 
 class StepChain:
     def __init__(self, ctx) -> None:
         self.ctx = ctx
         self.rate = RATE_HZ
         self.k = ctx.k0
-        self.rows_buf: list[tuple[int, list[float]]] = []
+        self.rows_buf: list[tuple[int, np.ndarray]] = []
+        self.logging = Decimation(ctx.rig.loop.publish_every, ctx.k0)  # the loop logs alike
         self._pos = None
         self._inside = np.zeros(6, bool)
-        self._since = 0
         self.loop = None
         if ctx.board.positions is None:
             raise ValueError("the virtual board needs target positions (BoardWorld.positions)")
@@ -53,8 +52,7 @@ class StepChain:
         return self._theta_h(self.ctx.plan.position(t))
 
     def _sink(self, s) -> None:
-        self.rows_buf.append((self.k, [s.t, *s.theta_h, *s.human_ee, *s.theta_cmd,
-                                       *s.theta_dot_cmd, *s.phi, *s.robot_ee, float(s.flags)]))
+        self.rows_buf.append((self.k, SAMPLE_ROW.row_of(s)))
 
     # --- one millisecond ------------------------------------------------------------------
     def _tick(self) -> None:
@@ -63,11 +61,10 @@ class StepChain:
         t = k / self.rate
         if self.loop is None:
             pos = ctx.plan.position(t)
-            self._since += 1
-            if self._since >= 5:
-                self._since = 0
+            if self.logging.logs(k):
                 th = self._theta_h(pos)
-                self.rows_buf.append((k, [t, *th, *arm.end_effector(ctx.human, th), *NAN15, 0.0]))
+                row = SAMPLE_ROW.rows(t=t, theta_h=th, human_ee=arm.end_effector(ctx.human, th))
+                self.rows_buf.append((k, row[0]))
         else:
             self.clock.sleep_until(t)
             self.loop.tick(t)
@@ -98,7 +95,7 @@ class StepChain:
     def rows(self, k_lo: int, k_hi: int):
         out = [r for kk, r in self.rows_buf if k_lo < kk <= k_hi]
         self.rows_buf = [(kk, r) for kk, r in self.rows_buf if kk > k_hi]
-        return np.array(out, dtype=float).reshape(-1, 24) if out else None
+        return np.vstack(out) if out else None
 
     def set_mapping(self, mapping, k_from: int) -> None:
         self.loop.set_mapping(mapping)

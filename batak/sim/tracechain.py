@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from batak.board import messages as m
+from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.sim import batchstages as bs
 from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
@@ -28,12 +29,12 @@ SETTLE_TICKS = 300
 MIN_TICKS = 1000
 WATCH_TICKS = 500
 """Look-ahead while a stroke's hit is being looked for (see ``TraceChain._plan_may_change``)."""
-HUMAN_FIELDS = {"striker": 3, "row": 23}
+HUMAN_FIELDS = {"striker": 3, "row": SAMPLE_ROW.width}
 ROBOT_FIELDS = {**HUMAN_FIELDS, "cmd": 4, "phi": 4, "v": 4, "z": 4, "vprev": 4, "alpha": 0}
 """Per-tick window fields (with ``inside`` and ``flags``): what is read back, the striker,
-the state a cut restores (robot section) and ``row``, the sample row's values
-(SAMPLE_COLUMNS less flags), filled on the logged ticks only (every 5th, which ``rows``
-reads with one strided slice)."""
+the state a cut restores (robot section) and ``row``, the sample row (``SAMPLE_ROW``),
+filled on the logged ticks only (``TraceChain.logging``, which ``rows`` reads with one
+strided slice, OR-ing the flags in then)."""
 TRIM_TICKS = 4096
 """The window's consumed head is dropped once it is this long (not on every read)."""
 
@@ -84,6 +85,7 @@ class TraceChain:
         self.ctx = ctx
         self.rate = RATE_HZ
         self.kw = self.H = ctx.k0
+        self.logging = Decimation(ctx.rig.loop.publish_every, ctx.k0)  # as the loop logs
         self.robot = ctx.section == "robot"
         fields = ROBOT_FIELDS if self.robot else HUMAN_FIELDS
         self.win = Window({**{k: (n, float) for k, n in fields.items()},
@@ -120,13 +122,13 @@ class TraceChain:
         t = np.arange(ka, kb) / self.rate
         n = len(t)
         fist = ctx.plan.positions(t)
-        logged = slice((ctx.k0 + 4 - ka) % 5, None, 5)  # the ticks ``rows`` reads
-        row = np.empty((n, 23))
-        row[logged, 0] = t[logged]
+        logged = self.logging.logged_in(ka)  # the ticks ``rows`` reads
+        n_logged = len(range(n)[logged])
+        row = np.empty((n, SAMPLE_ROW.width))
         radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
         if not self.robot:  # no loop runs on the arm angles: only the logged ones are needed
-            row[logged, 1:5], row[logged, 5:8] = self._human_ik(fist[logged])
-            row[logged, 8:] = np.nan
+            th, hee = self._human_ik(fist[logged])
+            row[logged] = SAMPLE_ROW.rows(n_logged, t=t[logged], theta_h=th, human_ee=hee)
             inside = bs.inside_targets(ctx.board.positions, radii, fist)
             out = {"striker": fist, "flags": np.zeros(n, np.uint32), "inside": inside}
         else:
@@ -142,10 +144,10 @@ class TraceChain:
             out = {"cmd": r["cmd"], "phi": r["phi"], "v": r["v"], "z": r["z"],
                    "vprev": r["vprev"], "striker": r["robot_ee"], "flags": r["flags"],
                    "alpha": alpha, "inside": inside}
-            col = 1
-            for a in (th, hee, r["cmd"], r["theta_dot"], r["phi"], r["robot_ee"]):
-                row[logged, col:col + a.shape[1]] = a[logged]
-                col += a.shape[1]
+            row[logged] = SAMPLE_ROW.rows(
+                n_logged, t=t[logged], theta_h=th[logged], human_ee=hee[logged],
+                theta_cmd=r["cmd"][logged], theta_dot_cmd=r["theta_dot"][logged],
+                phi=r["phi"][logged], robot_ee=r["robot_ee"][logged])
         out["row"] = row
         self._edges(ka, inside, out["striker"])
         self.win.append(out)
@@ -300,22 +302,16 @@ class TraceChain:
     def rows(self, k_lo: int, k_hi: int):
         self.ensure(k_hi)
         kw, w = self.kw, self.win
-        first = k_lo + 1 + ((self.ctx.k0 + 4 - (k_lo + 1)) % 5)
+        every = self.logging.every
+        first = self.logging.first_from(k_lo + 1)
         out = None
         if first <= k_hi:
-            # rows every 5th tick; a row's flags are the OR over its tick and the 4 before
-            # (ticks before the session's first one, window index < 0, count as no flags)
-            cnt = (k_hi - first) // 5 + 1
+            cnt = (k_hi - first) // every + 1
             i0 = first - kw
-            i1 = i0 + 5 * (cnt - 1)
-            out = np.empty((cnt, 24))
-            out[:, :23] = w["row"][i0:i1 + 1:5]
-            lo = i0 - 4
-            f = w["flags"]
-            seg = f[lo:i1 + 1] if lo >= 0 else np.concatenate([np.zeros(-lo, f.dtype),
-                                                                f[:i1 + 1]])
-            out[:, 23] = np.bitwise_or.reduce(seg.reshape(cnt, 5), axis=1)
-        cut = max(k_hi - 8, self.kw) - self.kw
+            out = w["row"][i0:i0 + every * (cnt - 1) + 1:every].copy()
+            out[:, SAMPLE_ROW["flags"].start] = self.logging.flags(w["flags"], i0, cnt)
+        # the window keeps the ticks the next row's flags OR over (and a cut's margin)
+        cut = max(k_hi - max(8, every), self.kw) - self.kw
         if cut >= TRIM_TICKS:
             self.win.drop_head(cut)
             self.kw += cut

@@ -2,8 +2,8 @@
 
 At 1 kHz for six hours a row per sample would be 21.6 million rows; a block of about
 one second is one row of raw little-endian bytes. The column layout is fixed and
-documented here (``SAMPLE_COLUMNS``); NaN means "not measured" (e.g. the robot columns
-in the human section).
+documented in ``batak.samplerow`` (``SAMPLE_COLUMNS``); NaN means "not measured" (e.g.
+the robot columns in the human section).
 
 Block payload, column-major, ``n`` samples:
 
@@ -29,19 +29,13 @@ import pandas as pd
 import pyarrow as pa
 
 from batak.errors import StoreError
+from batak.samplerow import SAMPLE_ROW
 
-SAMPLE_COLUMNS: tuple[str, ...] = (
-    "t_s",
-    "theta_h1", "theta_h2", "theta_h3", "theta_h4",
-    "human_ee_x", "human_ee_y", "human_ee_z",
-    "theta_cmd1", "theta_cmd2", "theta_cmd3", "theta_cmd4",
-    "theta_dot_cmd1", "theta_dot_cmd2", "theta_dot_cmd3", "theta_dot_cmd4",
-    "phi1", "phi2", "phi3", "phi4",
-    "robot_ee_x", "robot_ee_y", "robot_ee_z",
-    "flags",
-)
+SAMPLE_COLUMNS: tuple[str, ...] = SAMPLE_ROW.columns
 N_COLUMNS = len(SAMPLE_COLUMNS)
-VALUE_COLUMNS = SAMPLE_COLUMNS[1:-1]
+T_COLUMN, VALUES, FLAGS_COLUMN = SAMPLE_ROW["t"].start, slice(1, -1), SAMPLE_ROW["flags"].start
+"""A block's three sections in the row's order: t_s first, the values, flags last."""
+VALUE_COLUMNS = SAMPLE_COLUMNS[VALUES]
 LAYOUTS = {"v1-f4": np.dtype("<f4"), "v1-f8": np.dtype("<f8")}
 DEFAULT_LAYOUT = "v1-f4"
 CODECS = ("bs-zstd", "zlib", "raw")
@@ -108,10 +102,10 @@ def sample_dtype() -> np.dtype:
 
 
 def as_matrix(samples: np.ndarray) -> np.ndarray:
-    """Samples as an (n, 24) float64 matrix in ``SAMPLE_COLUMNS`` order.
+    """Samples as an (n, N_COLUMNS) float64 matrix in ``SAMPLE_COLUMNS`` order.
 
-    Accepts a structured array with those field names, a 2-D array with 24 columns,
-    or one sample as a 1-D array of 24 values.
+    Accepts a structured array with those field names, a 2-D array with
+    ``N_COLUMNS`` columns, or one sample as a 1-D array of ``N_COLUMNS`` values.
     """
     array = np.asarray(samples)
     if array.dtype.names is not None:
@@ -142,13 +136,13 @@ def check_matrix(matrix: np.ndarray, layout: str = DEFAULT_LAYOUT) -> None:
     """Refuse what a block cannot store, so a writer finds out at append time."""
     if layout not in LAYOUTS:
         raise StoreError(f"unknown sample layout {layout!r}; known: {', '.join(LAYOUTS)}")
-    if not np.all(np.isfinite(matrix[:, 0])):
+    if not np.all(np.isfinite(matrix[:, T_COLUMN])):
         raise StoreError("sample times t_s must be finite")
-    flags = matrix[:, -1]
+    flags = matrix[:, FLAGS_COLUMN]
     if not np.all((flags >= 0) & (flags <= 0xFFFFFFFF) & (flags == np.floor(flags))):
         raise StoreError("sample flags must be integers in 0..2**32-1")
     if layout == "v1-f4":
-        values = matrix[:, 1:-1]
+        values = matrix[:, VALUES]
         too_big = np.isfinite(values) & (np.abs(values) > np.finfo(np.float32).max)
         if np.any(too_big):
             raise StoreError("a sample value is too large for float32; use layout v1-f8")
@@ -156,16 +150,16 @@ def check_matrix(matrix: np.ndarray, layout: str = DEFAULT_LAYOUT) -> None:
 
 def encode_block(matrix: np.ndarray, layout: str = DEFAULT_LAYOUT,
                  compress: bool = True) -> EncodedBlock:
-    """Pack an (n, 24) float64 matrix into one block's bytes."""
+    """Pack an (n, N_COLUMNS) float64 matrix into one block's bytes."""
     matrix = as_matrix(matrix)
     n = matrix.shape[0]
     if n == 0:
         raise StoreError("a sample block needs at least one sample")
     check_matrix(matrix, layout)
-    t = matrix[:, 0]
-    flags = matrix[:, -1]
+    t = matrix[:, T_COLUMN]
+    flags = matrix[:, FLAGS_COLUMN]
     with np.errstate(over="ignore"):
-        values = matrix[:, 1:-1].T.astype(LAYOUTS[layout])
+        values = matrix[:, VALUES].T.astype(LAYOUTS[layout])
     payload = (t.astype("<f8").tobytes() + np.ascontiguousarray(values).tobytes()
                + flags.astype("<u4").tobytes())
     codec = DEFAULT_CODEC if compress else "raw"
@@ -176,15 +170,15 @@ def encode_block(matrix: np.ndarray, layout: str = DEFAULT_LAYOUT,
 
 
 def decode_block(data: bytes, n: int, layout: str, codec: str) -> np.ndarray:
-    """The (n, 24) float64 matrix stored in one block."""
+    """The (n, N_COLUMNS) float64 matrix stored in one block."""
     raw = inflate(data, n, layout, codec)
     value_dtype = LAYOUTS[layout]
     t_end = n * 8
     v_end = t_end + n * len(VALUE_COLUMNS) * value_dtype.itemsize
     matrix = np.empty((n, N_COLUMNS), dtype=np.float64)
-    matrix[:, 0] = np.frombuffer(raw[:t_end], dtype="<f8")
-    matrix[:, 1:-1] = np.frombuffer(raw[t_end:v_end], dtype=value_dtype).reshape(-1, n).T
-    matrix[:, -1] = np.frombuffer(raw[v_end:], dtype="<u4")
+    matrix[:, T_COLUMN] = np.frombuffer(raw[:t_end], dtype="<f8")
+    matrix[:, VALUES] = np.frombuffer(raw[t_end:v_end], dtype=value_dtype).reshape(-1, n).T
+    matrix[:, FLAGS_COLUMN] = np.frombuffer(raw[v_end:], dtype="<u4")
     return matrix
 
 

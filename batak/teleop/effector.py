@@ -2,33 +2,17 @@
 
 ``LoopEffector`` adapts a running ``TeleopProcess`` to the session runner's
 ``EffectorSource``: the latest end-effector position (the fist in the human
-section, the robot in the robot section), the loop's samples in the store's column
-layout, and its safety interventions as events. The loop's samples and health name
-the active mapping; this adapter drops that name, so nothing it hands on can
-unblind a study.
+section, the robot in the robot section), the loop's samples as sample rows
+(``SAMPLE_ROW``), and its safety interventions as events. The loop's samples and
+health name the active mapping; this adapter drops that name, so nothing it hands on
+can unblind a study.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from batak.store.samples import SAMPLE_COLUMNS
-
-_GROUPS = (("theta_h", 4), ("human_ee", 3), ("theta_cmd", 4), ("theta_dot_cmd", 4), ("phi", 4),
-           ("robot_ee", 3))
-
-
-def store_rows(samples: np.ndarray) -> np.ndarray:
-    """Loop samples (``SAMPLE_DTYPE``) as rows in the store's ``SAMPLE_COLUMNS`` order."""
-    n = len(samples)
-    out = np.empty((n, len(SAMPLE_COLUMNS)), dtype=np.float64)
-    out[:, 0] = samples["t"]
-    col = 1
-    for name, width in _GROUPS:
-        out[:, col:col + width] = samples[name].reshape(n, width)
-        col += width
-    out[:, col] = samples["flags"]
-    return out
+from batak.samplerow import SAMPLE_ROW
 
 
 class LoopEffector:
@@ -47,7 +31,7 @@ class LoopEffector:
         s = self.process.samples()
         if s is not None and len(s):
             self._latest = tuple(float(v) for v in s[self.key][-1])
-            self._rows.append(store_rows(s))
+            self._rows.append(SAMPLE_ROW.rows_from_records(s))
 
     def position(self, now: float) -> tuple[float, float, float] | None:
         self._pull()

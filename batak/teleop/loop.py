@@ -18,28 +18,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.teleop import arm
 from batak.teleop.filters import VelocityApproximator
 from batak.teleop.safety import SafetyEvent, SafetyLayer
 
-SAMPLE_DTYPE = np.dtype(
-    [
-        ("t", "f8"),
-        ("theta_h", "f8", 4),
-        ("human_ee", "f8", 3),
-        ("theta_cmd", "f8", 4),
-        ("theta_dot_cmd", "f8", 4),
-        ("phi", "f8", 4),
-        ("robot_ee", "f8", 3),
-        ("flags", "u4"),
-        ("mapping", "U8"),
-    ]
-)
-"""Samples as a numpy record array (logging, IPC, replay)."""
+SAMPLE_DTYPE = SAMPLE_ROW.record_dtype(("mapping", "U8"))
+"""Samples as a numpy record array (logging, IPC, replay): a field per sample row group."""
 
 
 @dataclass(frozen=True, slots=True)
 class Sample:
+    """One published sample: the sample row's groups by name, and the active mapping."""
+
     t: float
     theta_h: tuple
     human_ee: tuple
@@ -61,14 +52,8 @@ def next_tick(t0: float, k: int, T: float, now: float) -> int:
 
 
 def samples_to_array(samples) -> np.ndarray:
-    return np.array(
-        [
-            (s.t, s.theta_h, s.human_ee, s.theta_cmd, s.theta_dot_cmd, s.phi, s.robot_ee, s.flags,
-             s.mapping)
-            for s in samples
-        ],
-        dtype=SAMPLE_DTYPE,
-    )
+    names = SAMPLE_DTYPE.names
+    return np.array([tuple(getattr(s, f) for f in names) for s in samples], dtype=SAMPLE_DTYPE)
 
 
 class TeleopLoop:
@@ -82,7 +67,7 @@ class TeleopLoop:
         self.source, self.robot, self.clock = source, robot, clock
         self.sink = sink
         self.T = rig.loop.period_s
-        self.publish_every = publish_every or rig.loop.publish_every
+        self.logging = Decimation(publish_every or rig.loop.publish_every)
         self.transmission = rig.transmission
         self.velocity = VelocityApproximator(rig.loop.velocity_cutoff_hz, self.T)
         self.safety = SafetyLayer(rig.safety, rig.robot, self.T)
@@ -96,7 +81,6 @@ class TeleopLoop:
         self.overruns = 0
         self.tick_times: np.ndarray | None = None
         self._flags = 0
-        self._since_publish = 0
         self.last = None
         self._started = False
         self._stop = False
@@ -183,11 +167,10 @@ class TeleopLoop:
         theta_h = self.source.read(t)
         theta, theta_dot, _, _, flags = self.compute(t, theta_h, theta_h is not None)
         self.robot.send(t, theta, theta_dot)
+        k = self.ticks
         self.ticks += 1
         self._flags |= flags
-        self._since_publish += 1
-        if self._since_publish >= self.publish_every:
-            self._since_publish = 0
+        if self.logging.logs(k):
             self._publish(t, theta, theta_dot)
 
     def _publish(self, t, theta, theta_dot) -> None:

@@ -4,20 +4,21 @@ import time
 
 import numpy as np
 
+from batak.samplerow import SAMPLE_ROW
 from batak.store.samples import SAMPLE_COLUMNS
-from batak.teleop.effector import LoopEffector, store_rows
+from batak.teleop.effector import LoopEffector
 from batak.teleop.ipc import LoopSpec, TeleopProcess
 from batak.teleop.loop import SAMPLE_DTYPE
 
 
-def test_store_rows_keep_every_column_in_order():
+def test_loop_records_become_rows_with_every_column_in_order():
     s = np.zeros(3, dtype=SAMPLE_DTYPE)
     s["t"] = [1.0, 2.0, 3.0]
     s["theta_h"][:, 2] = 0.5
     s["robot_ee"][:, 0] = [0.1, 0.2, 0.3]
     s["flags"] = 7
     s["mapping"] = "task3d"
-    rows = store_rows(s)
+    rows = SAMPLE_ROW.rows_from_records(s)
     assert rows.shape == (3, len(SAMPLE_COLUMNS))
     col = dict(zip(SAMPLE_COLUMNS, rows.T, strict=True))
     assert col["t_s"].tolist() == [1.0, 2.0, 3.0] and (col["theta_h3"] == 0.5).all()

@@ -4,6 +4,7 @@ import numpy as np
 import serial
 
 from batak.clock import VirtualClock
+from batak.samplerow import Decimation
 from batak.teleop.chain import build_loop, build_robot, simulate_chain
 from batak.teleop.loop import samples_to_array
 from batak.teleop.mappings import make_mapping
@@ -57,7 +58,7 @@ def test_bumpless_switch_bounds_the_command_step(rig):
     samples = []
     p = ReplaySource(np.arange(3000) * 1e-3, np.tile([0.1, 0.6, 0.5, 1.3], (3000, 1)))
     loop = build_loop(rig, "joint", p, clock, sink=samples.append, theta0=(0.1, 0.6, 0.5, 1.3))
-    loop.publish_every = 1
+    loop.logging = Decimation(1)
     loop.run(300)
     new = make_mapping("task3d", rig.human, rig.robot)
     gap = np.max(np.abs(np.array(new.command((0.1, 0.6, 0.5, 1.3))) - (0.1, 0.6, 0.5, 1.3)))
