@@ -1,9 +1,11 @@
 """The study database: SQLAlchemy 2.0 Core, SQLite by default or PostgreSQL, Alembic migrations.
 
 Modules: ``db`` (engine, pragmas, error conversion), ``schema`` (tables and the rules
-they follow), ``migrate`` + ``migrations/`` (schema versions), ``store`` (the Store),
-``queries`` (joined reads), ``records`` (returned records), ``samples`` and
-``sample_writer`` (trajectory blocks), ``bench`` (``batak bench store``), ``seal``
+they follow), ``migrate`` + ``migrations/`` (schema versions), ``store`` (opening, and
+the Store: ``transactions`` under the records of ``study_records``, ``session_records``
+and ``trial_records`` and the DataFrame reads of ``table_reads``), ``queries`` (joined
+reads), ``records`` (returned records), ``samples`` and ``sample_writer`` (trajectory
+blocks; their row is ``batak.samplerow``), ``bench`` (``batak bench store``), ``seal``
 (the blinding key's digest), ``sync`` (``batak db push|pull``), ``check``
 (``batak db check``). Multi-rig studies on PostgreSQL: MULTIRIG.md.
 """
