@@ -37,7 +37,7 @@ def board(
 
     figures = run_bench(trials=trials)
     if firmware:
-        from batak.board.emulated import firmware_timing_bench
+        from batak.board.firmware_bench import firmware_timing_bench
 
         figures.update(firmware_timing_bench())
     _show("batak bench board", figures, as_json)

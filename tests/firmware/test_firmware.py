@@ -16,9 +16,9 @@ from batak.board.emulated import (
     CYCLES_PER_US,
     FIRMWARE_DIR,
     EmulatedBoard,
-    firmware_timing_bench,
     missing_tools,
 )
+from batak.board.firmware_bench import firmware_timing_bench
 
 _missing = missing_tools()
 pytestmark = [pytest.mark.skipif(
