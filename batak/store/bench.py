@@ -22,7 +22,7 @@ import sqlalchemy as sa
 from batak.clock import VirtualClock
 from batak.store.db import sqlite_file
 from batak.store.sample_writer import SampleWriter
-from batak.store.samples import N_COLUMNS
+from batak.store.samples import FLAGS_COLUMN, N_COLUMNS, T_COLUMN, VALUE_COLUMNS, VALUES
 from batak.store.store import Store, open_store
 
 TARGETS = ("TL", "TM", "TR", "BL", "BM", "BR")
@@ -127,17 +127,18 @@ class _Motion:
     def __init__(self, rng: np.random.Generator, rate_hz: int) -> None:
         self._rng = rng
         self._rate = rate_hz
-        self._freq = rng.uniform(0.3, 1.2, size=N_COLUMNS - 2)
-        self._phase = rng.uniform(0, 2 * np.pi, size=N_COLUMNS - 2)
-        self._amp = rng.uniform(0.05, 0.8, size=N_COLUMNS - 2)
+        n = len(VALUE_COLUMNS)
+        self._freq = rng.uniform(0.3, 1.2, size=n)
+        self._phase = rng.uniform(0, 2 * np.pi, size=n)
+        self._amp = rng.uniform(0.05, 0.8, size=n)
 
     def second(self, second: int) -> np.ndarray:
         t = second + np.arange(self._rate) / self._rate
         block = np.empty((self._rate, N_COLUMNS))
-        block[:, 0] = t
-        block[:, 1:-1] = self._amp * np.sin(2 * np.pi * self._freq * t[:, None] + self._phase)
-        block[:, 1:-1] += self._rng.normal(0, 1e-4, size=(self._rate, N_COLUMNS - 2))
-        block[:, -1] = 0
+        block[:, T_COLUMN] = t
+        block[:, VALUES] = self._amp * np.sin(2 * np.pi * self._freq * t[:, None] + self._phase)
+        block[:, VALUES] += self._rng.normal(0, 1e-4, size=(self._rate, len(VALUE_COLUMNS)))
+        block[:, FLAGS_COLUMN] = 0
         return block
 
 
