@@ -74,11 +74,13 @@ class RowLayout:
     def slice(self, name: str) -> slice:
         return self._by_name[name].slice
 
-    def rows(self, n: int | None = None, **values) -> np.ndarray:
+    def rows(self, n: int | None = None, *, out: np.ndarray | None = None,
+             **values) -> np.ndarray:
         """(n, width) float64 rows from each group's values, by group name: an (n, w)
         array, or one w-vector (a scalar for a one-column group) for every row; a
         one-column group also takes an n-vector. A group not given holds its ``fill``
-        (NaN, "not measured", unless stated). ``n`` defaults to the arrays' rows, else 1."""
+        (NaN, "not measured", unless stated). ``n`` defaults to the arrays' rows, else 1;
+        ``out`` (n, width), e.g. a view of a larger array, is filled instead of a new one."""
         unknown = set(values) - set(self._by_name)
         if unknown:
             raise KeyError(f"no sample column group {', '.join(sorted(unknown))}; "
@@ -87,9 +89,10 @@ class RowLayout:
         for name, v in values.items():
             a = np.asarray(v, dtype=np.float64)
             arrays[name] = a[:, None] if a.ndim == 1 and self[name].width == 1 else a
-        if n is None:
-            n = max((a.shape[0] for a in arrays.values() if a.ndim == 2), default=1)
-        out = np.empty((n, self.width), dtype=np.float64)
+        if out is None:
+            if n is None:
+                n = max((a.shape[0] for a in arrays.values() if a.ndim == 2), default=1)
+            out = np.empty((n, self.width), dtype=np.float64)
         for g in self.groups:
             out[:, g.slice] = arrays.get(g.name, self.fill.get(g.name, np.nan))
         return out

@@ -72,6 +72,15 @@ def test_one_row_from_vectors_and_scalars_and_unknown_groups_refused():
         SAMPLE_ROW.rows(theta=[1, 2, 3, 4])
 
 
+def test_rows_fill_a_view_of_a_larger_array_in_place():
+    big = np.full((10, SAMPLE_ROW.width), -1.0)
+    every_third = big[2::3]
+    got = SAMPLE_ROW.rows(out=every_third, t=np.arange(3.0), phi=np.ones((3, 4)))
+    assert got is every_third
+    np.testing.assert_array_equal(big[2::3], SAMPLE_ROW.rows(t=np.arange(3.0), phi=np.ones((3, 4))))
+    assert (np.delete(big, [2, 5, 8], axis=0) == -1).all()  # the other rows untouched
+
+
 def test_loop_records_and_samples_name_the_groups():
     assert SAMPLE_DTYPE.names == (*(g.name for g in SAMPLE_ROW.groups), "mapping")
     rec = np.zeros(2, SAMPLE_DTYPE)

@@ -123,12 +123,11 @@ class TraceChain:
         n = len(t)
         fist = ctx.plan.positions(t)
         logged = self.logging.logged_in(ka)  # the ticks ``rows`` reads
-        n_logged = len(range(n)[logged])
         row = np.empty((n, SAMPLE_ROW.width))
         radii = np.array([tg.proximity_mm for tg in ctx.board.core.targets], float)
         if not self.robot:  # no loop runs on the arm angles: only the logged ones are needed
             th, hee = self._human_ik(fist[logged])
-            row[logged] = SAMPLE_ROW.rows(n_logged, t=t[logged], theta_h=th, human_ee=hee)
+            SAMPLE_ROW.rows(out=row[logged], t=t[logged], theta_h=th, human_ee=hee)
             inside = bs.inside_targets(ctx.board.positions, radii, fist)
             out = {"striker": fist, "flags": np.zeros(n, np.uint32), "inside": inside}
         else:
@@ -144,8 +143,8 @@ class TraceChain:
             out = {"cmd": r["cmd"], "phi": r["phi"], "v": r["v"], "z": r["z"],
                    "vprev": r["vprev"], "striker": r["robot_ee"], "flags": r["flags"],
                    "alpha": alpha, "inside": inside}
-            row[logged] = SAMPLE_ROW.rows(
-                n_logged, t=t[logged], theta_h=th[logged], human_ee=hee[logged],
+            SAMPLE_ROW.rows(
+                out=row[logged], t=t[logged], theta_h=th[logged], human_ee=hee[logged],
                 theta_cmd=r["cmd"][logged], theta_dot_cmd=r["theta_dot"][logged],
                 phi=r["phi"][logged], robot_ee=r["robot_ee"][logged])
         out["row"] = row
