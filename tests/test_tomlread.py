@@ -13,6 +13,7 @@ import pytest
 from batak.builtin import PROTOCOLS_DIR, SUBJECTS_DIR
 from batak.engine.protocol import load_protocol
 from batak.errors import ConfigError, InvalidValue
+from batak.sim.population import load_population
 from batak.sim.subject_file import load_subject
 from batak.teleop.rig import load_rig
 from batak.tomlread import (
@@ -86,7 +87,9 @@ def test_every_shipped_file_loads():
     shipped = sorted(PROTOCOLS_DIR.glob("*.toml")) + sorted(SUBJECTS_DIR.glob("*.toml"))
     assert len(shipped) >= 9  # rig_default, short, wang2021, S01..S06
     for path in shipped:
-        if path.parent == SUBJECTS_DIR:
+        if path.name == "population.toml":
+            assert load_population(path).source == str(path)
+        elif path.parent == SUBJECTS_DIR:
             assert load_subject(path).source == str(path)
         elif path.name.startswith("rig"):
             assert load_rig(path).source == str(path)

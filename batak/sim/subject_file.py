@@ -232,9 +232,10 @@ def load_subject(path: str | Path) -> SubjectParams:
 
 
 def load_subjects(directory: str | Path) -> tuple[SubjectParams, ...]:
-    """Every ``*.toml`` in a directory, sorted by file name; codes must be unique."""
+    """Every ``*.toml`` in a directory but a population file (``population.toml``, see
+    ``batak.sim.population``), sorted by file name; codes must be unique."""
     directory = Path(directory)
-    files = sorted(directory.glob("*.toml"))
+    files = sorted(p for p in directory.glob("*.toml") if p.name != "population.toml")
     if not files:
         raise ConfigError(f"{directory}: no subject files (*.toml) found")
     subjects = tuple(load_subject(p) for p in files)
