@@ -11,7 +11,7 @@ import sys
 import typer
 
 from batak import __version__
-from batak.cli import bench, board, db, demo, export, protocol, session, study, teleop
+from batak.cli import bench, board, db, demo, export, power, protocol, session, study, teleop
 from batak.errors import BatakError
 
 app = typer.Typer(
@@ -33,6 +33,7 @@ app.command("unblind")(study.unblind)
 app.command("demo")(demo.demo)
 app.command("export")(export.export)
 app.command("report")(export.report)
+app.command("power")(power.power)
 app.add_typer(board.app, name="board")
 app.add_typer(teleop.app, name="teleop")
 app.add_typer(bench.app, name="bench")

@@ -124,3 +124,16 @@ def sim(
     from batak.sim.bench import run_bench
 
     _show("batak bench sim", run_bench(n_subjects=subjects, workers=workers), as_json)
+
+
+@app.command("power")
+def power(
+    as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
+    studies: int = typer.Option(500, min=10, help="Simulated studies per N."),
+    ns: str = typer.Option("4..24:2", "--n", help="Numbers of subjects: FROM..TO[:STEP]."),
+) -> None:
+    """A power curve's speed (wang2021, the shipped population): studies_per_s."""
+    from batak.cli.power import _ns
+    from batak.sim.power import run_bench
+
+    _show("batak bench power", run_bench(_ns(ns), studies), as_json)

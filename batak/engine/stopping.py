@@ -18,13 +18,19 @@ from batak.engine.protocol import StopRule
 def is_stable(means: Sequence[float], window: int, max_cv: float, max_trend: float) -> bool:
     if len(means) < window:
         return False
-    y = np.asarray(means[-window:], float)
-    mu = float(y.mean())
-    if mu <= 0:
-        return False
-    cv = float(y.std(ddof=1)) / mu
-    slope = float(np.polyfit(np.arange(window), y, 1)[0])
-    return cv < max_cv and abs(slope * (window - 1)) < max_trend * mu
+    return bool(stable_windows(np.asarray(means[-window:], float)[None], max_cv, max_trend)[0])
+
+
+def stable_windows(y: np.ndarray, max_cv: float, max_trend: float) -> np.ndarray:
+    """``is_stable`` for many windows at once: rows of ``y`` (k, window) -> (k,) bools (the
+    power surrogate checks every simulated subject's last trials in one call)."""
+    w = y.shape[-1]
+    mu = y.mean(axis=-1)
+    x = np.arange(w) - (w - 1) / 2.0
+    slope = (y * x).sum(axis=-1) / (x * x).sum()  # the least-squares line's slope
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cv = y.std(axis=-1, ddof=1) / mu
+        return (mu > 0) & (cv < max_cv) & (np.abs(slope * (w - 1)) < max_trend * mu)
 
 
 def should_stop(rule: StopRule, means: Sequence[float]) -> bool:

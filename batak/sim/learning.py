@@ -53,22 +53,31 @@ def practice_factor(curve: CurveParams, n) -> float | np.ndarray:
     return curve.asymptote * (1.0 + curve.gain * practice_remaining(curve, n))
 
 
-def fatigue_factor(params: FatigueParams, time_on_task_s: float) -> float:
-    """Slow saturating drift: 1 + max * (1 - exp(-t / tau)); 1.0 when rested."""
-    if time_on_task_s <= 0:
-        return 1.0
-    return 1.0 + params.max_slowdown * (1.0 - math.exp(-time_on_task_s / (3600.0 * params.tau_h)))
+def fatigue_factor(params: FatigueParams, time_on_task_s):
+    """Slow saturating drift: 1 + max * (1 - exp(-t / tau)); 1.0 when rested. Arrays of
+    parameters and times (the power surrogate's many subjects at once) broadcast."""
+    if np.ndim(time_on_task_s) == 0 and np.ndim(params.max_slowdown) == 0:
+        if time_on_task_s <= 0:
+            return 1.0
+        return 1.0 + params.max_slowdown * (
+            1.0 - math.exp(-time_on_task_s / (3600.0 * params.tau_h)))
+    t = np.maximum(np.asarray(time_on_task_s, dtype=float), 0.0)
+    return 1.0 + params.max_slowdown * (1.0 - np.exp(-t / (3600.0 * params.tau_h)))
 
 
-def next_trial_noise(z_prev: float, params: NoiseParams, rng: np.random.Generator) -> float:
+def next_trial_noise(z_prev, params: NoiseParams, rng: np.random.Generator):
     """AR(1) step of the log speed factor; stationary sd is ``trial_sd``.
 
-    Attention and arousal wander slowly, so neighbouring trials are correlated.
+    Attention and arousal wander slowly, so neighbouring trials are correlated. An array
+    ``z_prev`` (with arrays of parameters) steps many subjects at once.
     """
     rho = params.trial_rho
-    return rho * z_prev + math.sqrt(1.0 - rho * rho) * params.trial_sd * float(
-        rng.standard_normal()
-    )
+    if np.ndim(z_prev) == 0:
+        return rho * z_prev + math.sqrt(1.0 - rho * rho) * params.trial_sd * float(
+            rng.standard_normal()
+        )
+    eps = rng.standard_normal(np.shape(z_prev))
+    return rho * z_prev + np.sqrt(1.0 - rho * rho) * params.trial_sd * eps
 
 
 def transfer_share(transfer: TransferParams, source: str, target: str) -> float:
@@ -97,14 +106,16 @@ class LearningState:
         self.transfer = transfer
         self._counts: dict[tuple[str, str], int] = {}
 
-    def trials(self, skill: str, test: str) -> int:
+    def trials(self, skill: str, test: str):
         return self._counts.get((skill, test), 0)
 
-    def record_trial(self, skill: str, test: str) -> None:
+    def record_trial(self, skill: str, test: str, n=1) -> None:
+        """One more trial; ``n``: an array of 0/1 when the state holds many subjects (arrays
+        as the parameters), those still running this test (the power surrogate)."""
         if skill not in SKILLS:
             raise ValueError(f"skill must be one of {', '.join(SKILLS)}, got {skill!r}")
         check_test(test)
-        self._counts[(skill, test)] = self.trials(skill, test) + 1
+        self._counts[(skill, test)] = self.trials(skill, test) + n
 
     def _own(self, skill: str, test: str) -> float:
         others = sum(self.trials(skill, t) for t in TESTS if t != test)
@@ -116,9 +127,8 @@ class LearningState:
 
     def factor(self, skill: str, test: str) -> float:
         """Practice slowdown for the next trial of this (skill, test)."""
-        return float(
-            practice_factor(self.learning.curve(skill), self.effective_practice(skill, test))
-        )
+        f = practice_factor(self.learning.curve(skill), self.effective_practice(skill, test))
+        return float(f) if np.ndim(f) == 0 else f
 
     def split(self, skill: str, test: str) -> tuple[float, float]:
         """(reaction factor, movement factor): the practice excess shared out."""
