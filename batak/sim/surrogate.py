@@ -24,6 +24,7 @@ import numpy as np
 
 from batak.engine.protocol import Protocol, StopRule
 from batak.engine.stopping import stable_windows
+from batak.errors import ConfigError
 from batak.sim.learning import LearningState, fatigue_factor, next_trial_noise
 from batak.sim.reaching import fitts_duration, min_jerk_shape
 from batak.sim.subject_file import (
@@ -37,6 +38,8 @@ from batak.sim.subject_file import (
 from batak.teleop.rig import load_rig
 
 MAPPINGS = ("joint", "task")
+STABLE_TRIALS = 10
+"""Trials a stable mean is the mean of (the last ten, as the report's)."""
 RIG_FACTOR = {("joint", "Seq"): 1.19, ("task", "Seq"): 1.15, ("joint", "RxnS"): 1.065,
               ("task", "RxnS"): 0.99, ("joint", "RxnM"): 1.057, ("task", "RxnM"): 1.07}
 """Per mapping and test, the full chain's per-trial means over the fist's (what the robot,
@@ -61,10 +64,22 @@ class Design:
 
     @property
     def section(self):
-        return next(s for s in self.protocol.sections if s.name == "robot")
+        return self.protocol.section("robot")
 
 
 def design(protocol: Protocol, rig=None) -> Design:
+    """The protocol's robot section as the surrogate runs it; a protocol it cannot run (no
+    robot section, not both mappings, a test with fewer than ten trials for a stable mean,
+    a mapping 'task3d') is a ConfigError naming what is missing."""
+    where = protocol.source or protocol.name
+    robot = protocol.section("robot")
+    if set(protocol.mappings) != set(MAPPINGS):
+        raise ConfigError(f"{where}: a power analysis compares the mappings joint and task, "
+                          f"the protocol has {', '.join(protocol.mappings)}")
+    for t in robot.tests:
+        if t.stop.limit < STABLE_TRIALS:
+            raise ConfigError(f"{where}: robot test {t.name} runs at most {t.stop.limit} "
+                              f"trials; a stable mean needs {STABLE_TRIALS}")
     return Design(protocol, (rig or load_rig()).robot.length)
 
 
@@ -79,7 +94,7 @@ class Trials:
     def n_trials(self, test: str, mapping: str) -> np.ndarray:
         return np.isfinite(self.means[(test, mapping)]).sum(axis=1)
 
-    def stable_means(self, test: str, mapping: str, n_last: int = 10) -> np.ndarray:
+    def stable_means(self, test: str, mapping: str, n_last: int = STABLE_TRIALS) -> np.ndarray:
         """Mean of each subject's last ``n_last`` trials (the stable mean)."""
         y = self.means[(test, mapping)]
         n = self.n_trials(test, mapping)

@@ -182,3 +182,16 @@ def test_stable_windows_is_the_stop_rules_check_for_many_windows():
         cv = row.std(ddof=1) / row.mean()
         assert ok == (cv < 0.1 and abs(slope * 9) < 0.08 * row.mean()) == is_stable(
             list(row), 10, 0.1, 0.08)
+
+
+def test_batak_power_refuses_a_protocol_it_cannot_run(tmp_path):
+    res = runner.invoke(app, ["power", "--protocol", "short", "--studies", "20"])
+    assert "compares the mappings joint and task, the protocol has joint, task, task3d" in str(
+        res.exception)
+    text = PROTOCOL.text
+    few = text.replace('RxnS = { rule = "stable", min_trials = 12, max_trials = 30, window = 10, '
+                       'max_cv = 0.15, max_trend = 0.10 }', 'RxnS = { rule = "fixed", trials = 8 }')
+    assert few != text
+    (tmp_path / "few.toml").write_text(few)
+    res = runner.invoke(app, ["power", "--protocol", str(tmp_path / "few.toml")])
+    assert "robot test RxnS runs at most 8 trials; a stable mean needs 10" in str(res.exception)
