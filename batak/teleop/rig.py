@@ -13,6 +13,7 @@ from pathlib import Path
 
 from batak.builtin import PROTOCOLS_DIR
 from batak.errors import ConfigError
+from batak.teleop.actuators.config import parse_buses
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDGains
 from batak.teleop.linkage import Linkage
@@ -70,6 +71,7 @@ class Rig:
     linkage: Linkage
     robot_targets: TargetBoard
     human_targets: TargetBoard
+    buses: tuple = ()  # actuators.config.BusConfig per [[robot.bus]]: none = the C/S link
 
     def controller(self) -> PDController:
         return PDController(self.gains, self.actuators)
@@ -198,6 +200,8 @@ def load_rig(path: str | Path | None = None) -> Rig:
     ct = rob.table("control")
     gains = PDGains(ct.nums("kp", 4, 0, 1e4), ct.nums("kd", 4, 0, 1e3))
     substeps = int(ct.num("sim_substeps", 1, 64))
+    rob.used.add("bus")  # [[robot.bus]]: validated by the actuators' own reader
+    buses = parse_buses(rob.data.get("bus"), name)
 
     tg = top.table("targets")
     robot_targets = _board(tg.table("robot"))
@@ -255,4 +259,4 @@ def load_rig(path: str | Path | None = None) -> Rig:
     )
     top.done()
     return Rig(name, loop, human, robot, transmission, actuators, gains, substeps, safety, linkage,
-               robot_targets, human_targets)
+               robot_targets, human_targets, buses)
