@@ -31,18 +31,23 @@ from batak.board.virtual import BoardWorld, VirtualBoard
 from batak.clock import WallClock
 
 
+def open_raw_pty() -> tuple[int, int, str]:
+    """A pseudo-terminal in raw mode without echo: (master fd, slave fd, slave path)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    attrs = termios.tcgetattr(slave)
+    attrs[3] &= ~termios.ECHO
+    termios.tcsetattr(slave, termios.TCSANOW, attrs)
+    return master, slave, os.ttyname(slave)
+
+
 class PtyBoard:
     """A ``VirtualBoard`` on the wall clock with its link on a pty master."""
 
     def __init__(self, world: BoardWorld, out: TextIO = sys.stdout) -> None:
         self.clock = WallClock()
         self.board = VirtualBoard(self.clock, world)
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        attrs = termios.tcgetattr(self.slave)
-        attrs[3] &= ~termios.ECHO
-        termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
-        self.path = os.ttyname(self.slave)
+        self.master, self.slave, self.path = open_raw_pty()
         self.out = out
         self.reflex_us: int | None = None
         self.board.listeners.append(self._on_leds)
