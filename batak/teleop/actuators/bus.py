@@ -229,19 +229,17 @@ class ActuatorRobot:
         tr = self.transmission
         th = tr.theta_from_phi(self.phi)
         m = self.limit_margin
-        for i in range(4):
+        for i in range(4):  # joint i is named by actuator i: it moves it (G^-1[i][i] != 0)
             if not self.joint_min[i] - m <= th[i] <= self.joint_max[i] + m:
-                joints = [j for j in range(4) if tr.G[j][i] != 0]
                 self._fail(ActuatorFault(
-                    joints[-1], f"joint {i + 1} measured at {math.degrees(th[i]):.1f} deg, "
+                    i, f"joint {i + 1} measured at {math.degrees(th[i]):.1f} deg, "
                     f"outside its limits [{math.degrees(self.joint_min[i]):.1f}, "
                     f"{math.degrees(self.joint_max[i]):.1f}] deg"))
         thd = tr.theta_dot_from_phi_dot(self.phi_dot)
         for i in range(4):
             if abs(thd[i]) > 1.5 * self.velocity_limit[i]:
-                joints = [j for j in range(4) if tr.G[j][i] != 0]
                 self._fail(ActuatorFault(
-                    joints[-1], f"joint {i + 1} measured moving at {thd[i]:.2f} rad/s, over "
+                    i, f"joint {i + 1} measured moving at {thd[i]:.2f} rad/s, over "
                     f"1.5 x its limit {self.velocity_limit[i]:.2f} rad/s"))
 
     # ----------------------------------------------------------------- health

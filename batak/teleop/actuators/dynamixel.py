@@ -10,9 +10,10 @@ first bad reply and drops the error byte), so one corrupt or missing reply costs
 servo's sample, counted.
 
 At ``start``, with torque off: ping each ID (model must be an XM540-W270), write return delay,
-operating mode, position and current limits, gains, profile, the indirect addresses and the
+operating mode, position and current limits, gains, profile and the indirect addresses, clear the
 bus watchdog, and read every one back (a mismatch is an error naming the ID and entry). A
 latched hardware error refuses the start: a servo that shut itself down needs a look first.
+``enable`` arms the bus watchdog just before torque on.
 """
 
 from __future__ import annotations
@@ -189,11 +190,6 @@ class DynamixelBus:
                                       f"wrote {value}")
         self.writer = sdk.GroupSyncWrite(port, self.ph, X.GOAL_POSITION[0], 4)
         self.reader = sdk.GroupSyncRead(port, self.ph, X.INDIRECT_DATA_1, _FEEDBACK_SIZE)
-        wd = max(1, round(s.bus_watchdog_ms / 20))
-        for k in range(len(self.ids)):  # last, all at once: configuring takes longer than it
-            self._write(k, X.BUS_WATCHDOG, wd)
-            if self._read(k, X.BUS_WATCHDOG) != wd:
-                raise TeleopError(f"{self._where(k)}: the bus watchdog does not read back {wd}")
         for ident in self.ids:
             self.writer.addParam(ident, [0, 0, 0, 0])
             self.reader.addParam(ident)
@@ -218,7 +214,7 @@ class DynamixelBus:
                (X.FEEDFORWARD_2ND_GAIN, s.feedforward_2nd_gain),
                (X.PROFILE_ACCELERATION, s.profile_acceleration),
                (X.PROFILE_VELOCITY, s.profile_velocity),
-               (X.BUS_WATCHDOG, 0)]  # clears an old trip; set for real below
+               (X.BUS_WATCHDOG, 0)]  # clears an old trip; armed by enable()
         n = 0
         for addr, size, _ in X.FEEDBACK_ORDER:
             for b in range(size):
@@ -295,6 +291,13 @@ class DynamixelBus:
             self.counters.last_error = f"sync write failed: {self.ph.getTxRxResult(res)}"
 
     def enable(self) -> None:
+        """Arm the bus watchdog, then torque on: from here the loop's ticks keep it fed (armed
+        at start, a slow start of another bus could trip it before the first tick)."""
+        wd = max(1, round(self.settings.bus_watchdog_ms / 20))
+        for k in range(len(self.ids)):
+            self._write(k, X.BUS_WATCHDOG, wd)
+            if self._read(k, X.BUS_WATCHDOG) != wd:
+                raise TeleopError(f"{self._where(k)}: the bus watchdog does not read back {wd}")
         for k in range(len(self.ids)):
             self._write(k, X.TORQUE_ENABLE, 1)
         self.torque = True

@@ -12,7 +12,8 @@ Faults for tests (``drop``, ``corrupt``: the next status packet of a servo is lo
 wrong CRC; ``fail``: latch a hardware error) come through the methods or, when served
 (``python -m batak.teleop.actuators.xm540_emulator --rig R``), through standard input:
 
-    stdout: ``pty <path>`` first, then ``watchdog <id> <t>``, ``ok``/``error ...``, ``state ...``
+    stdout: ``pty <path>`` first, then ``watchdog <id> <t> heard <t>`` (a trip, and when the
+            host was last heard; time.monotonic), ``ok``/``error ...``, ``state ...``
     stdin:  ``drop <id>`` | ``corrupt <id>`` | ``fail <id> overload|overheating`` |
             ``state <id>`` | ``quit``
 """
@@ -58,9 +59,11 @@ class XM540Bus:
             self.robot.phi[self.joint[i]] = s.present_angle()
 
     # ------------------------------------------------------------------ host bytes in, out
-    def handle(self, data: bytes, t: float) -> bytes:
-        """Feed the host's bytes at time ``t``; the status packets the servos send back."""
-        self.advance(t)
+    def handle(self, data: bytes, t: float, since: float | None = None) -> bytes:
+        """Feed the host's bytes, heard at time ``t``; the status packets the servos send back.
+        ``since``: the bytes arrived somewhere in (since, t]; the servos move to ``since`` first,
+        and count the host as heard at ``t`` (the benefit of the doubt goes to the host)."""
+        self.advance(t if since is None else since)
         out = bytearray()
         bad = len(self.parser.bad)
         for pkt in self.parser.feed(data):
@@ -222,7 +225,8 @@ class PtyXM540Bus:
         self.out = out
         self.master, self.slave, self.path = open_raw_pty()
         self.running = True
-        bus.on_trip = lambda ident, t: self._say(f"watchdog {ident} {t:.4f}")
+        bus.on_trip = lambda ident, t: self._say(
+            f"watchdog {ident} {t:.4f} heard {bus.servos[ident].last_heard:.4f}")
 
     def _say(self, line: str) -> None:
         try:
@@ -262,9 +266,10 @@ class PtyXM540Bus:
         self._say("ok")
 
     def serve(self, stdin=sys.stdin) -> None:
-        """Serve until ``quit``. Bytes found on a wake-up are taken as heard at the previous
-        wake-up (the earliest they can have come): a servo's MCU is never descheduled, this
-        process is, and its lateness must not trip a watchdog the host kept fed."""
+        """Serve until ``quit``. Bytes found on a wake-up came after the previous one: the
+        servos move to then and count the host as heard now (a servo's MCU is never
+        descheduled, this process is, and its lateness must not trip a watchdog the host kept
+        fed)."""
         self._say(f"pty {self.path}")
         polled = time.monotonic()
         while self.running:
@@ -276,7 +281,7 @@ class PtyXM540Bus:
                     data = os.read(self.master, 4096)
                 except OSError:
                     data = b""
-                reply = self.bus.handle(data, max(polled, self.bus.t or polled))
+                reply = self.bus.handle(data, now, polled)
                 if reply:
                     try:
                         os.write(self.master, reply)
