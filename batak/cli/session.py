@@ -29,7 +29,9 @@ def _arm_length(store, subject: str, section: str) -> float:
 
 
 TELEOP_HELP = ("Teleop loop: 'none' (no end-effector tracking), 'sim' (a simulated pilot and "
-               "robot), or 'source=serial:URL,robot=serial:URL' for the rig's linkage and robot.")
+               "robot), or 'source=serial:URL,robot=serial:URL' for the rig's linkage and robot; "
+               "robot=RIG.toml drives the actuator buses of that rig file, "
+               "robot=emulated:RIG.toml the same through emulated actuators.")
 
 
 def _teleop(spec: str, store, subject: str, section: str):
@@ -46,13 +48,27 @@ def _teleop(spec: str, store, subject: str, section: str):
             if not sep or key not in opts:
                 raise ConfigError(f"--teleop {spec!r}: expected none, sim, or "
                                   "source=...,robot=... (source: sim|replay:F|serial:URL; "
-                                  "robot: sim|serial:URL)")
+                                  "robot: sim|serial:URL|RIG.toml|emulated:RIG.toml)")
             opts[key] = value
+    robot, rig_path, emulated = opts["robot"], None, None
+    if robot.endswith(".toml"):  # the rig file's [[robot.bus]] actuators, maybe emulated
+        rig_path, robot = robot, "rig"
+        if rig_path.startswith("emulated:"):
+            from batak.teleop.actuators.emulate import EmulatedRig
+
+            emulated = EmulatedRig(rig_path.partition(":")[2])
+            rig_path = str(emulated.path)
     subj = {x.code: x for x in store.subjects()}[subject]
-    proc = TeleopProcess(LoopSpec(source=opts["source"], robot=opts["robot"],
+    proc = TeleopProcess(LoopSpec(source=opts["source"], robot=robot, rig_path=rig_path,
                                   human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m),
                                   held=section == "robot"))
-    proc.start()
+    proc.emulated = emulated  # closed after the loop stops
+    try:
+        proc.start()
+    except Exception:
+        if emulated is not None:
+            emulated.close()
+        raise
     return proc
 
 
@@ -202,7 +218,8 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
         signals = _Signals(live.ctrl_c)
 
         def stop(e) -> bool:
-            return signals.stop is not None or (calibrate_only and e._calibrated)
+            return (signals.stop is not None or (calibrate_only and e._calibrated)
+                    or (proc is not None and proc.failed is not None))
 
         try:
             with live, signals:
@@ -210,6 +227,8 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                 if signals.stop is not None:
                     signum = signals.stop
                     runner.leave_open("interrupted")
+                elif proc is not None and proc.failed is not None:  # an actuator fault ...
+                    runner.leave_open(f"teleop loop stopped: {proc.failed}")
         except KeyboardInterrupt:  # before the console took Ctrl-C over
             runner.interrupt()
             status = "aborted"
@@ -220,6 +239,10 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                 err_console.print(f"{report.dropped} samples could not be written", style="red")
         if proc is not None:
             proc.stop()
+            if proc.emulated is not None:
+                proc.emulated.close()
+            if proc.failed is not None:
+                err_console.print(f"teleop loop stopped: {proc.failed}", style="red")
         client.close()
     return sid, status, signum
 

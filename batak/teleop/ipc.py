@@ -35,7 +35,9 @@ FLUSH_TICKS = 50
 @dataclass(frozen=True)
 class LoopSpec:
     """Everything the child needs, picklable. ``source``: "sim" | "replay:<file.npy>" |
-    "serial:<url>"; ``robot``: "sim" | "serial:<url>"; ``human``: (L1, upper, forearm) or None.
+    "serial:<url>"; ``robot``: "sim" | "serial:<url>" | "rig" (the actuator buses of the rig
+    file's ``[[robot.bus]]`` tables, ``batak.teleop.actuators``); ``human``: (L1, upper,
+    forearm) or None.
     ``held``: the safety layer is latched in its e-stop hold from the first tick, so the
     robot keeps its pose until ``reset_estop`` (the e-stop's own release) lets it go. An
     e-stop sent after ``start`` would come too late: the loop runs from the moment the child
@@ -90,11 +92,15 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         rig = load_rig(spec.rig_path)
         human = ArmGeometry(*spec.human) if spec.human else rig.human
         source = _make_source(spec, rig, human)
-        robot = None
+        robot = actuators = None
         if spec.robot.startswith("serial:"):
             robot = SerialRobotLink(open_port(spec.robot.partition(":")[2]))
+        elif spec.robot == "rig":
+            from batak.teleop.actuators import open_robot
+
+            robot = actuators = open_robot(rig)
         elif spec.robot != "sim":
-            raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>")
+            raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>, rig")
         clock = WallClock()
         samples: list = []
         loop = build_loop(rig, spec.mapping, source, clock, human=human, robot=robot,
@@ -103,8 +109,19 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
             loop.start()  # aligns the safety layer with the robot's pose, which clears a latch
             loop.estop(HELD_REASON)
     except Exception as exc:  # report, do not hang the engine waiting for "ready"
+        if actuators is not None:
+            actuators.close()
         put(("error", f"{type(exc).__name__}: {exc}"))
         return
+
+    def notices() -> list[dict]:
+        """What the actuator link did with torque, and why, as study-log events."""
+        if actuators is None or not actuators.notices:
+            return []
+        out = [{"t": clock.now(), "kind": "actuators", "joints": (), "reason": n}
+               for n in actuators.notices]
+        actuators.notices.clear()
+        return out
 
     def health() -> dict:
         return {
@@ -126,8 +143,12 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
                     loop.set_mapping(make_mapping(msg[1], human, rig.robot))
                 elif kind == "estop":
                     loop.estop(msg[1] if len(msg) > 1 else "engine e-stop")
+                    if actuators is not None:
+                        actuators.estop(msg[1] if len(msg) > 1 else "engine e-stop")
                 elif kind == "reset_estop":
                     loop.reset_estop()
+                    if actuators is not None:
+                        actuators.release()
                 elif kind == "health":
                     put(("health", health()))
                 elif kind == "stop":
@@ -137,14 +158,18 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
                 put(("samples", samples_to_array(samples)))
                 samples.clear()
             events = loop.drain_events()
-            if events:
-                put(("events", [asdict(e) for e in events]))
+            if events or (actuators is not None and actuators.notices):
+                put(("events", [asdict(e) for e in events] + notices()))
 
     put(("ready", health()))
     try:
         loop.run(int(spec.max_s * rig.loop.rate_hz), between=between)
     except Exception as exc:
         put(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        if actuators is not None:  # torque off on every way out, and say so
+            actuators.close()
+            put(("events", notices()))
     if samples:
         put(("samples", samples_to_array(samples)))
     put(("stopped", health()))
@@ -163,6 +188,8 @@ class TeleopProcess:
         self._events: list[dict] = []
         self._health: dict | None = None
         self.stopped_health: dict | None = None
+        self.failed: str | None = None  # the loop's error (an actuator fault ...), once it came
+        self.emulated = None  # an emulated rig the caller started for it: closed after it
 
     def start(self, timeout: float = 20.0) -> dict:
         self._proc.start()
@@ -181,6 +208,8 @@ class TeleopProcess:
             self._health = msg[1]
         elif kind == "stopped":
             self.stopped_health = msg[1]
+        elif kind == "error":
+            self.failed = msg[1]
 
     def _wait(self, kinds: set, timeout: float):
         deadline = time.monotonic() + timeout

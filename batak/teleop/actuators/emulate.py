@@ -103,8 +103,14 @@ class EmulatedBus:
 class EmulatedRig:
     """Every serial bus of ``rig_path`` emulated; ``path`` is the rig file that points at them."""
 
-    def __init__(self, rig_path: str | Path, out_path: str | Path) -> None:
+    def __init__(self, rig_path: str | Path, out_path: str | Path | None = None) -> None:
+        """``out_path``: where the copy goes (default: a new temporary folder)."""
+        import tempfile
+
         from batak.teleop.rig import load_rig
+
+        if out_path is None:
+            out_path = Path(tempfile.mkdtemp(prefix="batak-rig-")) / Path(rig_path).name
 
         rig = load_rig(rig_path)
         self.buses: dict[int, EmulatedBus] = {}
