@@ -182,7 +182,7 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
 
     hello = client.connect()
     proc = _teleop(teleop, store, subject, section)
-    effector = writer = None
+    effector = writer = sid = None
     signum = None
     try:
         sid, engine = open_or_resume(
@@ -239,6 +239,11 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                 err_console.print(f"{report.dropped} samples could not be written", style="red")
         if proc is not None:
             proc.stop()
+            for e in proc.events():  # what the actuators did last: torque off, and why
+                if e["kind"] == "actuators":
+                    console.print(e["reason"])
+                    if sid is not None:
+                        store.add_event(sid, "safety", e)
             if proc.emulated is not None:
                 proc.emulated.close()
             if proc.failed is not None:

@@ -60,3 +60,33 @@ def steps(
         console.print(f"{dof:>10}: rise {m['rise_time'] * 1e3:6.1f} ms  overshoot "
                       f"{m['overshoot'] * 100:5.1f} %  settling {settle:>9}  steady-state error "
                       f"{m['steady_state_error'] * 100:5.2f} %")
+
+
+@app.command("emulate")
+def emulate(
+    rig: Path = typer.Option(..., help="Rig file with [[robot.bus]] tables."),
+    out: Path = typer.Option(None, help="Where to write the emulated rig file (default: a "
+                             "temporary folder)."),
+) -> None:
+    """Serve the rig's serial actuator buses from emulated actuators, for manual rehearsal.
+
+    Prints each bus's pty and the rig file that points at them; run the robot section with
+    --teleop source=sim,robot=<that file> in another terminal. Ctrl-C stops the emulators.
+    """
+    import time
+
+    from batak.teleop.actuators.emulate import EmulatedRig
+
+    with EmulatedRig(rig, out) as emu:
+        for n, bus in emu.buses.items():
+            typer.echo(f"robot.bus[{n}]: emulated on {bus.path}")
+        typer.echo(f"rig file: {emu.path}")
+        typer.echo(f"run: batak run --section robot --teleop source=sim,robot={emu.path}")
+        try:
+            while all(b.proc.poll() is None for b in emu.buses.values()):
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        for n, bus in emu.buses.items():
+            for line in bus.events:
+                typer.echo(f"robot.bus[{n}]: {line}")

@@ -33,7 +33,7 @@ class EmulatedBus:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", EMULATORS[kind], "--rig", str(rig_path), "--bus", str(bus)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            bufsize=1)
+            bufsize=1, start_new_session=True)  # Ctrl-C is for the parent, which quits it
         self.lines: queue.Queue[str] = queue.Queue()
         self.events: list[str] = []  # "watchdog <id> <t>" lines, as they came
         threading.Thread(target=self._pump, daemon=True).start()

@@ -15,7 +15,7 @@ wrong CRC; ``fail``: latch a hardware error) come through the methods or, when s
     stdout: ``pty <path>`` first, then ``watchdog <id> <t> heard <t>`` (a trip, and when the
             host was last heard; time.monotonic), ``ok``/``error ...``, ``state ...``
     stdin:  ``drop <id>`` | ``corrupt <id>`` | ``fail <id> overload|overheating`` |
-            ``state <id>`` | ``quit``
+            ``state <id>`` | ``quit`` (and the end of input: the parent is gone)
 """
 
 from __future__ import annotations
@@ -293,8 +293,8 @@ class PtyXM540Bus:
                 line = stdin.readline()
                 if line:
                     self.control(line)
-                else:
-                    stdin = None
+                else:  # whoever started it is gone: so are the servos (no orphans)
+                    self.running = False
         os.close(self.master)
         os.close(self.slave)
 

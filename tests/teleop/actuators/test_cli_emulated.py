@@ -1,0 +1,54 @@
+"""``batak run --section robot --teleop source=sim,robot=emulated:RIG`` on a pty, end to end:
+the session starts the rig's emulated DYNAMIXEL buses, the loop drives them through
+dynamixel-sdk, torque comes on only when the mapping switch releases the hold, and the safe
+abort leaves torque off and says so. ``batak teleop emulate`` prints the ptys and the rig."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from batak.store import open_store
+from tests.cli.terminal import calibrate, session, study
+from tests.teleop.actuators.rigs import write_rig
+from tests.teleop.actuators.test_dynamixel_link import two_buses
+
+
+def test_a_robot_section_runs_through_emulated_dynamixel_buses(tmp_path):
+    rig = write_rig(tmp_path / "rig.toml", *two_buses())
+    db = study(tmp_path)
+    with session(db, section="robot", teleop=f"source=sim,robot=emulated:{rig}") as term:
+        calibrate(term)
+        term.wait_for("then confirm", timeout=60)
+        assert "E-STOP held" in term.frame("teleop ")
+        term.type("c")
+        term.frame("Seq  trial 1 of")
+        term.type("ay")
+        code, out = term.finish(timeout=60)
+    assert "link closed: torque disabled on all actuators" in term.seen + out
+    events = open_store(db).events()
+    safety = [d if isinstance(d, dict) else json.loads(d)
+              for d in events[events["kind"] == "safety"]["detail"]]
+    said = [d["reason"] for d in safety if d["kind"] == "actuators"]
+    assert said[0].startswith("torque enabled on all actuators")  # only after the release
+    kinds = [d["kind"] for d in safety]
+    assert kinds.index("estop_reset") < kinds.index("actuators")
+    assert said[-1] == "link closed: torque disabled on all actuators"
+
+
+def test_emulate_prints_the_ports_and_the_rig_file(tmp_path):
+    rig = write_rig(tmp_path / "rig.toml", *two_buses())
+    out = tmp_path / "emulated.toml"
+    proc = subprocess.Popen([sys.executable, "-m", "batak", "teleop", "emulate", "--rig",
+                             str(rig), "--out", str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        lines = [proc.stdout.readline().strip() for _ in range(4)]
+    finally:
+        proc.terminate()
+        proc.wait(20)
+    assert lines[0].startswith("robot.bus[1]: emulated on /dev/pts/")
+    assert lines[1].startswith("robot.bus[2]: emulated on /dev/pts/")
+    assert lines[2] == f"rig file: {out}"
+    text = out.read_text()
+    assert lines[0].split()[-1] in text and lines[1].split()[-1] in text
