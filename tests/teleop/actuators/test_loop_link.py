@@ -14,8 +14,8 @@ import pytest
 from batak.errors import TeleopError
 from batak.teleop.actuators.emulate import EmulatedRig
 from batak.teleop.ipc import LoopSpec, TeleopProcess
-from tests.teleop.actuators.test_dynamixel_link import servo, two_buses
 from tests.teleop.actuators.rigs import write_rig
+from tests.teleop.actuators.test_dynamixel_link import servo, two_buses
 
 
 def until(cond, timeout=20.0):
