@@ -8,6 +8,8 @@ ID 1 and 2, an XM430 answering ping with model 1060, firmware 38, and present po
 from __future__ import annotations
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from batak.teleop.actuators import dxl_packets as P
 
@@ -79,3 +81,27 @@ def test_parser_skips_noise_counts_bad_crc_and_keeps_the_next_packet():
     assert [p.inst for p in out] == [P.PING]
     assert parser.crc_errors == 1 and parser.bad == [1]
     assert parser.noise == 3
+
+
+# ------------------------------------------------------------------ properties
+IDS = st.sampled_from([*range(253), P.BROADCAST_ID])
+
+
+@given(IDS, st.integers(0, 255), st.binary(max_size=300))
+def test_any_packet_round_trips_through_stuffing(ident, inst, params):
+    (pkt,) = P.PacketParser().feed(P.encode(ident, inst, params))
+    assert (pkt.ident, pkt.inst, pkt.params) == (ident, inst, params)
+
+
+@given(st.binary(max_size=400), st.binary(max_size=40), st.integers(1, 50))
+def test_garbage_never_raises_and_the_parser_resyncs_within_one_max_length(garbage, params,
+                                                                           chunk):
+    # the length field is trusted once a header is seen (a servo trusts it too): a bogus header
+    # in noise can swallow up to MAX_LENGTH + 7 bytes, never more
+    good = P.encode(7, P.WRITE, params)
+    stream = garbage + bytes(P.MAX_LENGTH + 7) + good
+    parser = P.PacketParser()
+    out = []
+    for i in range(0, len(stream), chunk):
+        out += parser.feed(stream[i:i + chunk])
+    assert out and (out[-1].ident, out[-1].inst, out[-1].params) == (7, P.WRITE, params)
