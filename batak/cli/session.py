@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from batak.cli.common import DB_HELP, console, err_console, open_db
-from batak.errors import ConfigError, EngineError, SessionStopped, StoreError
+from batak.errors import ConfigError, EngineError, SessionStopped, StoreError, TeleopError
 
 SECTION_HELP = "Section: human or robot."
 BOARD_HELP = "Board serial port or pyserial URL, or 'virtual' for the virtual board."
@@ -246,9 +246,11 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                         store.add_event(sid, "safety", e)
             if proc.emulated is not None:
                 proc.emulated.close()
-            if proc.failed is not None:
-                err_console.print(f"teleop loop stopped: {proc.failed}", style="red")
         client.close()
+    if proc is not None and proc.failed is not None:
+        raise TeleopError(f"teleop loop stopped: {proc.failed}; session {sid} left open, the "
+                          f"trial in progress ended incomplete: once the cause is fixed, 'batak "
+                          f"resume --subject {subject} --section {section}' goes on from there")
     return sid, status, signum
 
 

@@ -248,8 +248,16 @@ class TeleopProcess:
         self._cmd_send.send(("reset_estop",))
 
     def health(self, timeout: float = 5.0) -> dict:
-        self._cmd_send.send(("health",))
-        return self._wait({"health"}, timeout)[1]
+        """The loop's health; once it has failed, its last health with ``failed`` (the
+        reason), so that whoever polls it can stop the session in order."""
+        if self.failed is None:
+            self._cmd_send.send(("health",))
+            try:
+                return self._wait({"health"}, timeout)[1]
+            except TeleopError:
+                if self.failed is None:
+                    raise
+        return dict(self.stopped_health or self._health or {}, failed=self.failed)
 
     def samples(self) -> np.ndarray | None:
         """All samples received so far (SAMPLE_DTYPE), drained."""

@@ -52,3 +52,31 @@ def test_emulate_prints_the_ports_and_the_rig_file(tmp_path):
     assert lines[2] == f"rig file: {out}"
     text = out.read_text()
     assert lines[0].split()[-1] in text and lines[1].split()[-1] in text
+
+
+def test_an_actuator_overload_stops_the_section_open_and_names_the_joint(tmp_path):
+    from batak.teleop.actuators.emulate import EmulatedRig
+    from tests.teleop.actuators.test_dynamixel_link import servo
+
+    rig = write_rig(tmp_path / "rig.toml", *two_buses())
+    db = study(tmp_path)
+    with EmulatedRig(rig, tmp_path / "emulated.toml") as emu:
+        with session(db, section="robot", teleop=f"source=sim,robot={emu.path}") as term:
+            calibrate(term)
+            term.wait_for("then confirm", timeout=60)
+            term.type("c")
+            term.frame("Seq  trial 1 of")
+            emu.buses[2].control("fail 3 overload")
+            code, out = term.finish(timeout=60)
+        assert all(servo(emu, i)["torque"] == 0 for i in (1, 2, 3, 4))
+    text = " ".join((term.seen + out).split())
+    assert code == 4
+    assert "teleop loop stopped" in text and "actuator 3 (shoulder pitch)" in text
+    assert "overload error" in text and "batak resume" in text
+    store = open_store(db)
+    (session_row,) = store.sessions("S01")
+    assert session_row.status is None  # left open: resumable once the cause is fixed
+    events = store.events()
+    said = [json.loads(d)["reason"] if isinstance(d, str) else d["reason"]
+            for d in events[events["kind"] == "safety"]["detail"]]
+    assert any("overload error" in r and "torque disabled on all actuators" in r for r in said)

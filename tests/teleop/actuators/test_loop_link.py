@@ -11,7 +11,6 @@ import time
 
 import pytest
 
-from batak.errors import TeleopError
 from batak.teleop.actuators.emulate import EmulatedRig
 from batak.teleop.ipc import LoopSpec, TeleopProcess
 from tests.teleop.actuators.rigs import write_rig
@@ -67,5 +66,4 @@ def test_an_overload_stops_the_loop_with_torque_off_and_names_the_joint(loop):
     assert all(servo(emu, i)["torque"] == 0 for i in (1, 2, 3, 4))
     assert until(lambda: any("overload error" in r and "torque disabled" in r
                              for r in reasons(proc, events)))
-    with pytest.raises(TeleopError):
-        proc.health(timeout=2.0)  # the loop has stopped
+    assert proc.health(timeout=2.0)["failed"] == proc.failed  # the loop has stopped
