@@ -1,18 +1,20 @@
-"""An emulated rig: each serial bus of a rig file served by its emulator in a process of its own.
+"""An emulated rig: each bus of a rig file served by its kind's emulator in a process of its own.
 
-``EmulatedBus`` starts ``python -m <emulator> --rig R --bus N`` (the servos then live apart from
-the host, as real ones do: a host killed with -9 leaves them running on their own watchdog),
-reads the pty path it prints and talks to its control channel. ``EmulatedRig`` does that for
-every bus whose kind has a serial emulator (``EMULATORS``) and writes a copy of the rig file
-whose ``port`` keys name the ptys, for ``--teleop robot=<that file>``. Buses of other kinds are
-left as they are (a CAN kind's emulator lives on python-can's virtual bus, in the host's
-process).
+``EmulatedBus`` starts ``python -m <emulator> --rig R --bus N`` (the actuators then live apart
+from the host, as real ones do: a host killed with -9 leaves them on their own watchdog or
+command timeout), reads where it serves from its first line (``pty <path>``, ``can
+<interface>:<channel>``) and talks to its control channel. ``EmulatedRig`` does that for every
+bus whose kind has an emulator (``EMULATORS``) and writes a copy of the rig file that points at
+them, for ``--teleop robot=<that file>``: a serial bus's ``port`` names its pty (and its reply
+timeout is 20 ms); a CAN bus is moved onto python-can's udp_multicast on loopback (one UDP port
+each), a line between processes on any machine.
 """
 
 from __future__ import annotations
 
 import queue
 import re
+import socket
 import subprocess
 import sys
 import threading
@@ -21,8 +23,27 @@ from pathlib import Path
 
 from batak.errors import TeleopError
 
-EMULATORS = {"dynamixel": "batak.teleop.actuators.xm540_emulator"}
-"""Bus kind -> module whose ``main`` serves that bus of a rig file on a pty."""
+UDP_GROUP = "239.74.163.2"  # python-can's udp_multicast default IPv4 group
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _can_keys(n: int) -> dict:
+    return {"interface": "udp_multicast", "channel": UDP_GROUP, "udp_port": _free_udp_port()}
+
+
+EMULATORS = {
+    # an emulator is a process on a shared machine, not a servo's MCU: replies can be ms late
+    "dynamixel": ("batak.teleop.actuators.xm540_emulator", "pty",
+                  lambda n: {"reply_timeout_ms": 20}),
+    "cheetah": ("batak.teleop.actuators.cheetah_emulator", "can", _can_keys),
+}
+"""Bus kind -> (module whose ``main`` serves that bus of a rig file, the first word of the line
+that says where, the rig keys the emulated copy needs before the emulator starts)."""
 
 
 class EmulatedBus:
@@ -30,19 +51,20 @@ class EmulatedBus:
 
     def __init__(self, rig_path: str | Path, bus: int, kind: str = "dynamixel",
                  timeout: float = 20.0) -> None:
+        module, self.word, _ = EMULATORS[kind]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", EMULATORS[kind], "--rig", str(rig_path), "--bus", str(bus)],
+            [sys.executable, "-m", module, "--rig", str(rig_path), "--bus", str(bus)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             bufsize=1, start_new_session=True)  # Ctrl-C is for the parent, which quits it
         self.lines: queue.Queue[str] = queue.Queue()
         self.events: list[str] = []  # "watchdog <id> <t>" lines, as they came
         threading.Thread(target=self._pump, daemon=True).start()
-        first = self._next(timeout, lambda ln: ln.startswith("pty "))
+        first = self._next(timeout, lambda ln: ln.startswith(self.word + " "))
         if first is None:
             err = self.proc.stderr.read() if self.proc.poll() is not None else ""
             self.close()
             raise TeleopError(f"emulator of bus {bus} did not start: {err.strip()[-300:]}")
-        self.path = first.split()[1]
+        self.path = first.split()[1]  # a pty, or interface:channel
 
     def _pump(self) -> None:
         for line in self.proc.stdout:
@@ -113,15 +135,18 @@ class EmulatedRig:
             out_path = Path(tempfile.mkdtemp(prefix="batak-rig-")) / Path(rig_path).name
 
         rig = load_rig(rig_path)
+        kinds = {n: cfg.kind for n, cfg in enumerate(rig.buses, 1) if cfg.kind in EMULATORS}
         self.buses: dict[int, EmulatedBus] = {}
+        self.path = Path(out_path)
+        text = with_keys(Path(rig_path).read_text(),
+                         {n: EMULATORS[k][2](n) for n, k in kinds.items()})
+        self.path.write_text(text)  # what the emulators serve: CAN lines moved already
         try:
-            for n, cfg in enumerate(rig.buses, 1):
-                if cfg.kind in EMULATORS:
-                    self.buses[n] = EmulatedBus(rig_path, n, cfg.kind)
-            text = Path(rig_path).read_text()
-            self.path = Path(out_path)
-            self.path.write_text(with_ports(text, {n: b.path for n, b in self.buses.items()}))
-            load_rig(self.path)  # the copy must say what the original says, ports aside
+            for n, kind in kinds.items():
+                self.buses[n] = EmulatedBus(self.path, n, kind)
+            self.path.write_text(with_keys(text, {n: {"port": b.path} for n, b in
+                                                  self.buses.items() if b.word == "pty"}))
+            load_rig(self.path)  # the copy must say what the original says, lines aside
         except Exception:
             self.close()
             raise
@@ -138,19 +163,23 @@ class EmulatedRig:
 
 
 _BUS = re.compile(r"^\s*\[\[\s*robot\.bus\s*\]\]", re.M)
-_PORT = re.compile(r'^(\s*port\s*=\s*)"[^"\n]*"', re.M)
+_ACTUATOR = re.compile(r"^\s*\[\[\s*robot\.bus\.actuator\s*\]\]", re.M)
 
 
-def with_ports(text: str, ports: dict[int, str]) -> str:
-    """The rig file ``text`` with the ``port`` of the n-th ``[[robot.bus]]`` set to ports[n]."""
+def with_keys(text: str, changes: dict[int, dict]) -> str:
+    """The rig file ``text`` with keys of the n-th ``[[robot.bus]]`` table set (a key line
+    replaced, or added before the bus's first actuator table): changes[n] = {key: value}."""
     starts = [m.start() for m in _BUS.finditer(text)] + [len(text)]
     out = [text[:starts[0]]]
     for n in range(1, len(starts)):
         seg = text[starts[n - 1]:starts[n]]
-        if n in ports:
-            seg, k = _PORT.subn(lambda m, p=ports[n]: f'{m.group(1)}"{p}"', seg, count=1)
+        cut = m.start() if (m := _ACTUATOR.search(seg)) else len(seg)
+        head, tail = seg[:cut], seg[cut:]
+        for key, value in changes.get(n, {}).items():
+            lit = f'"{value}"' if isinstance(value, str) else str(value)
+            pat = re.compile(rf'^(\s*{key}\s*=\s*)("[^"\n]*"|[^\s#]+)', re.M)
+            head, k = pat.subn(lambda mm, v=lit: f"{mm.group(1)}{v}", head, count=1)
             if not k:
-                raise TeleopError(f"[[robot.bus]] number {n} has no port line to point at "
-                                  "its emulator")
-        out.append(seg)
+                head = head.rstrip("\n") + f"\n{key} = {lit}\n"
+        out.append(head + tail)
     return "".join(out)

@@ -9,6 +9,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from batak.store import open_store
 from tests.cli.terminal import calibrate, session, study
 from tests.teleop.actuators.rigs import write_rig
@@ -80,3 +82,27 @@ def test_an_actuator_overload_stops_the_section_open_and_names_the_joint(tmp_pat
     said = [json.loads(d)["reason"] if isinstance(d, str) else d["reason"]
             for d in events[events["kind"] == "safety"]["detail"]]
     assert any("overload error" in r and "torque disabled on all actuators" in r for r in said)
+
+
+def test_the_paper_arm_runs_through_both_emulated_kinds(tmp_path):
+    # the Cheetah side is can19's (cheetah.py, cheetah_emulator.py), merged separately
+    pytest.importorskip("batak.teleop.actuators.cheetah_emulator")
+    pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
+    from batak.builtin import PROTOCOLS_DIR
+
+    rig = PROTOCOLS_DIR / "rig_wang2021_arm.toml"
+    db = study(tmp_path)
+    with session(db, section="robot", teleop=f"source=sim,robot=emulated:{rig}") as term:
+        term.wait_for("Read to the subject", timeout=120)  # two emulators, then the loop
+        calibrate(term)
+        term.wait_for("then confirm", timeout=60)
+        term.type("c")
+        term.frame("Seq  trial 1 of")
+        term.frame("teleop ")
+        term.type("ay")
+        code, out = term.finish(timeout=60)
+    events = open_store(db).events()
+    said = [json.loads(d)["reason"] if isinstance(d, str) else d["reason"]
+            for d in events[events["kind"] == "safety"]["detail"]]
+    assert any(r.startswith("torque enabled on all actuators") for r in said)
+    assert said[-1] == "link closed: torque disabled on all actuators"
