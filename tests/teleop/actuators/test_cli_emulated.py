@@ -28,6 +28,7 @@ def test_a_robot_section_runs_through_emulated_dynamixel_buses(tmp_path):
         term.frame("Seq  trial 1 of")
         term.type("ay")
         code, out = term.finish(timeout=60)
+    assert code == 1, out[-800:]  # aborted by the operator, nothing else
     assert "link closed: torque disabled on all actuators" in term.seen + out
     events = open_store(db).events()
     safety = [d if isinstance(d, dict) else json.loads(d)
