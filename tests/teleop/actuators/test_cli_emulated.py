@@ -21,6 +21,7 @@ def test_a_robot_section_runs_through_emulated_dynamixel_buses(tmp_path):
     rig = write_rig(tmp_path / "rig.toml", *two_buses())
     db = study(tmp_path)
     with session(db, section="robot", teleop=f"source=sim,robot=emulated:{rig}") as term:
+        term.wait_for("Read to the subject", timeout=120)  # the emulators, then the loop
         calibrate(term)
         term.wait_for("then confirm", timeout=60)
         assert "E-STOP held" in term.frame("teleop ")
@@ -65,6 +66,7 @@ def test_an_actuator_overload_stops_the_section_open_and_names_the_joint(tmp_pat
     db = study(tmp_path)
     with EmulatedRig(rig, tmp_path / "emulated.toml") as emu:
         with session(db, section="robot", teleop=f"source=sim,robot={emu.path}") as term:
+            term.wait_for("Read to the subject", timeout=120)  # the loop configures 4 servos
             calibrate(term)
             term.wait_for("then confirm", timeout=60)
             term.type("c")
