@@ -51,6 +51,15 @@ class Sample:
     mapping: str
 
 
+def next_tick(t0: float, k: int, T: float, now: float) -> int:
+    """The tick to run when tick ``k`` (due t0 + k T) is next and the clock reads ``now``:
+    ``k`` itself, or, when it is more than a period late, the latest tick already due (the
+    ones between are skipped: overruns)."""
+    if now > t0 + (k + 1) * T:
+        return int((now - t0) / T)
+    return k
+
+
 def samples_to_array(samples) -> np.ndarray:
     return np.array(
         [
@@ -85,7 +94,7 @@ class TeleopLoop:
         self.theta_h = None
         self.ticks = 0
         self.overruns = 0
-        self.tick_times: list[float] | None = None
+        self.tick_times: np.ndarray | None = None
         self._flags = 0
         self._since_publish = 0
         self.last = None
@@ -198,28 +207,29 @@ class TeleopLoop:
         """Run ``steps`` ticks on the deadline schedule t0 + k T.
 
         ``between`` (optional callable) runs after each tick within the same period, e.g. to poll
-        an IPC pipe; it must be quick.
+        an IPC pipe; it must be quick. ``record_ticks``: ``tick_times`` holds the clock at each
+        tick's start, in a buffer allocated before the first tick (nothing grows per tick).
         """
         clock, T = self.clock, self.T
         if not self._started:
             self.start()
         t0 = clock.now()
-        if record_ticks:
-            self.tick_times = []
+        times = np.empty(steps if record_ticks else 0)
+        n = 0
         k = 0
         self._stop = False
         while k < steps and not self._stop:
             k += 1
+            skip_to = next_tick(t0, k, T, clock.now())
+            self.overruns += skip_to - k
+            k = skip_to
             due = t0 + k * T
-            now = clock.now()
-            if now > due + T:
-                missed = int((now - t0) / T) - k
-                self.overruns += missed
-                k += missed
-                due = t0 + k * T
             clock.sleep_until(due)
             if record_ticks:
-                self.tick_times.append(clock.now())
+                times[n] = clock.now()
+                n += 1
             self.tick(due)
             if between is not None:
                 between()
+        if record_ticks:
+            self.tick_times = times[:n]

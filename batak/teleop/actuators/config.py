@@ -32,12 +32,29 @@ from dataclasses import dataclass
 
 from batak.errors import ConfigError
 from batak.teleop.actuators.bus import ACTUATOR_NAMES
+from batak.tomlread import Field
 
 KINDS = {
     "dynamixel": "batak.teleop.actuators.dynamixel",
     "cheetah": "batak.teleop.actuators.cheetah",
 }
 """Bus kind -> module implementing it."""
+
+@dataclass(frozen=True)
+class _BusTables(Field):
+    """The rig schema's ``robot.bus``: the raw tables, handed to ``parse_buses`` (which checks
+    them with each kind's own dataclasses; moving that onto tomlread's kinds is to come)."""
+
+    default: object = None
+
+    def kind(self) -> str:
+        return "[[robot.bus]] tables"
+
+    def check(self, value):
+        return value
+
+
+BUS_TABLES = _BusTables()
 
 BUS_KEYS = ("kind", "port", "baud", "interface", "channel", "bitrate", "actuator")
 ACTUATOR_KEYS = ("joint", "id", "direction", "offset_deg")
@@ -151,7 +168,11 @@ def parse_buses(tables, path: str) -> tuple[BusConfig, ...]:
         kind = t.get("kind")
         if kind not in KINDS:
             raise _fail(path, pre + "kind", f"one of {sorted(KINDS)}", kind)
-        mod = kind_module(kind)
+        try:
+            mod = kind_module(kind)
+        except ImportError as exc:
+            raise ConfigError(f"{path}: key {pre}kind: {kind!r} buses are not available in "
+                              f"this installation ({exc})") from exc
         settings = parse_settings(mod.BusSettings, t, path, pre, skip=BUS_KEYS)
         port = _string(path, pre + "port", t["port"]) if "port" in t else None
         baud = _number(path, pre + "baud", t["baud"], 9600, 10_000_000, True) \
