@@ -26,6 +26,10 @@ from batak.errors import TeleopError
 from batak.teleop.actuators import xm540_table as X
 from batak.teleop.actuators.bus import ActuatorFault, BusCounters
 
+CONFIG_TIMEOUT_MS = 50.0
+"""Reply timeout of the transactions outside the tick (configuration, torque on and off): they
+are not time-critical, and a slow reply there must not fail a start."""
+
 MAX_MISSED = 50
 """Consecutive ticks without a good reply from one servo before the link gives up on it."""
 
@@ -132,15 +136,21 @@ class DynamixelBus:
         return X.signed(value, size) if sign else value
 
     def _retry(self, k: int, what: str, call, tries: int = 3):
-        """A configuration transaction: a lost or garbled reply is retried (counted), twice."""
+        """A configuration transaction: a lost or garbled reply is retried (counted), twice, each
+        waiting up to CONFIG_TIMEOUT_MS."""
         from dynamixel_sdk import COMM_SUCCESS
 
-        for n in range(tries):
-            value, res, err = call()
-            if res == COMM_SUCCESS or n == tries - 1:
-                break
-            self.counters.count("missing" if res == -3001 else "corrupt", self.joints[k],
-                                f"{self._where(k)}: {what}: {self.ph.getTxRxResult(res)}")
+        tick = self.port.reply_timeout_ms
+        self.port.reply_timeout_ms = max(tick, CONFIG_TIMEOUT_MS)
+        try:
+            for n in range(tries):
+                value, res, err = call()
+                if res == COMM_SUCCESS or n == tries - 1:
+                    break
+                self.counters.count("missing" if res == -3001 else "corrupt", self.joints[k],
+                                    f"{self._where(k)}: {what}: {self.ph.getTxRxResult(res)}")
+        finally:
+            self.port.reply_timeout_ms = tick
         self._check(k, res, err, what)
         return value
 
