@@ -184,7 +184,9 @@ while True:
 
 
 def test_kill_9_of_the_host_leaves_the_servos_stopped_within_their_watchdog(tmp_path):
-    src = write_rig(tmp_path / "rig.toml", *two_buses(watchdog_ms=100))
+    # 300 ms: arming one bus's watchdog while the other is still being enabled must not trip
+    # it on this loaded VM (at 100 ms it once did, before the host's first tick)
+    src = write_rig(tmp_path / "rig.toml", *two_buses(watchdog_ms=300))
     with EmulatedRig(src, tmp_path / "emulated.toml") as emu:
         host = subprocess.Popen([sys.executable, "-c", HOST, str(emu.path)],
                                 stdout=subprocess.PIPE, text=True)
@@ -204,7 +206,7 @@ def test_kill_9_of_the_host_leaves_the_servos_stopped_within_their_watchdog(tmp_
             _, _, tripped, _, heard = ev.split()
             # the servo stopped one watchdog time after it last heard the host, which was
             # before the kill (plus however late this loaded VM let the emulator read)
-            assert float(tripped) - float(heard) == pytest.approx(0.100, abs=0.0011)
+            assert float(tripped) - float(heard) == pytest.approx(0.300, abs=0.0011)
             assert float(heard) <= killed + 0.5
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline:  # a condition: every servo at rest, holding
