@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from batak.cli.common import DB_HELP, console, err_console, open_db
-from batak.errors import ConfigError, EngineError, SessionStopped, StoreError
+from batak.errors import ConfigError, EngineError, SessionStopped, StoreError, TeleopError
 
 SECTION_HELP = "Section: human or robot."
 BOARD_HELP = "Board serial port or pyserial URL, or 'virtual' for the virtual board."
@@ -29,7 +29,9 @@ def _arm_length(store, subject: str, section: str) -> float:
 
 
 TELEOP_HELP = ("Teleop loop: 'none' (no end-effector tracking), 'sim' (a simulated pilot and "
-               "robot), or 'source=serial:URL,robot=serial:URL' for the rig's linkage and robot.")
+               "robot), or 'source=serial:URL,robot=serial:URL' for the rig's linkage and robot; "
+               "robot=RIG.toml drives the actuator buses of that rig file, "
+               "robot=emulated:RIG.toml the same through emulated actuators.")
 
 
 def _teleop(spec: str, store, subject: str, section: str):
@@ -46,13 +48,27 @@ def _teleop(spec: str, store, subject: str, section: str):
             if not sep or key not in opts:
                 raise ConfigError(f"--teleop {spec!r}: expected none, sim, or "
                                   "source=...,robot=... (source: sim|replay:F|serial:URL; "
-                                  "robot: sim|serial:URL)")
+                                  "robot: sim|serial:URL|RIG.toml|emulated:RIG.toml)")
             opts[key] = value
+    robot, rig_path, emulated = opts["robot"], None, None
+    if robot.endswith(".toml"):  # the rig file's [[robot.bus]] actuators, maybe emulated
+        rig_path, robot = robot, "rig"
+        if rig_path.startswith("emulated:"):
+            from batak.teleop.actuators.emulate import EmulatedRig
+
+            emulated = EmulatedRig(rig_path.partition(":")[2])
+            rig_path = str(emulated.path)
     subj = {x.code: x for x in store.subjects()}[subject]
-    proc = TeleopProcess(LoopSpec(source=opts["source"], robot=opts["robot"],
+    proc = TeleopProcess(LoopSpec(source=opts["source"], robot=robot, rig_path=rig_path,
                                   human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m),
                                   held=section == "robot"))
-    proc.start()
+    proc.emulated = emulated  # closed after the loop stops
+    try:
+        proc.start()
+    except Exception:
+        if emulated is not None:
+            emulated.close()
+        raise
     console.print(proc.realtime)  # what the loop got of SCHED_FIFO, mlockall, ..., and why not
     return proc
 
@@ -167,7 +183,7 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
 
     hello = client.connect()
     proc = _teleop(teleop, store, subject, section)
-    effector = writer = None
+    effector = writer = sid = None
     signum = None
     try:
         sid, engine = open_or_resume(
@@ -205,7 +221,8 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
         signals = _Signals(live.ctrl_c)
 
         def stop(e) -> bool:
-            return signals.stop is not None or (calibrate_only and e._calibrated)
+            return (signals.stop is not None or (calibrate_only and e._calibrated)
+                    or (proc is not None and proc.failed is not None))
 
         try:
             with live, signals:
@@ -213,6 +230,8 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                 if signals.stop is not None:
                     signum = signals.stop
                     runner.leave_open("interrupted")
+                elif proc is not None and proc.failed is not None:  # an actuator fault ...
+                    runner.leave_open(f"teleop loop stopped: {proc.failed}")
         except KeyboardInterrupt:  # before the console took Ctrl-C over
             runner.interrupt()
             status = "aborted"
@@ -223,7 +242,18 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                 err_console.print(f"{report.dropped} samples could not be written", style="red")
         if proc is not None:
             proc.stop()
+            for e in proc.events():  # what the actuators did last: torque off, and why
+                if e["kind"] == "actuators":
+                    console.print(e["reason"])
+                    if sid is not None:
+                        store.add_event(sid, "safety", e)
+            if proc.emulated is not None:
+                proc.emulated.close()
         client.close()
+    if proc is not None and proc.failed is not None:
+        raise TeleopError(f"teleop loop stopped: {proc.failed}; session {sid} left open, the "
+                          f"trial in progress ended incomplete: once the cause is fixed, 'batak "
+                          f"resume --subject {subject} --section {section}' goes on from there")
     return sid, status, signum
 
 

@@ -49,7 +49,9 @@ FLUSH_TICKS = 50
 @dataclass(frozen=True)
 class LoopSpec:
     """Everything the child needs, picklable. ``source``: "sim" | "replay:<file.npy>" |
-    "serial:<url>"; ``robot``: "sim" | "serial:<url>"; ``human``: (L1, upper, forearm) or None.
+    "serial:<url>"; ``robot``: "sim" | "serial:<url>" | "rig" (the actuator buses of the rig
+    file's ``[[robot.bus]]`` tables, ``batak.teleop.actuators``); ``human``: (L1, upper,
+    forearm) or None.
     ``held``: the safety layer is latched in its e-stop hold from the first tick, so the
     robot keeps its pose until ``reset_estop`` (the e-stop's own release) lets it go. An
     e-stop sent after ``start`` would come too late: the loop runs from the moment the child
@@ -151,6 +153,7 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         except queue.Full:
             dropped[0] += 1
 
+    actuators = None  # the ActuatorRobot, when the robot is the rig's buses
     try:
         rig = load_rig(spec.rig_path)
         human = ArmGeometry(*spec.human) if spec.human else rig.human
@@ -159,8 +162,12 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
             robot = SerialRobotLink(open_port(spec.robot.partition(":")[2]))
         elif spec.robot == "sim":
             robot = build_robot(rig)
+        elif spec.robot == "rig":
+            from batak.teleop.actuators import open_robot
+
+            robot = actuators = open_robot(rig)
         else:
-            raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>")
+            raise TeleopError(f"unknown robot {spec.robot!r}; allowed: sim, serial:<url>, rig")
         steps = int(spec.max_s * rig.loop.rate_hz)
         robot = TimedLink(robot, steps if spec.record_ticks else 1024)
         clock = WallClock()
@@ -173,8 +180,19 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         request = realtime.plan(spec.realtime, frozenset(os.sched_getaffinity(0)))
         rt_line = realtime.report(realtime.apply(request))
     except Exception as exc:  # report, do not hang the engine waiting for "ready"
+        if actuators is not None:
+            actuators.close()
         put(("error", f"{type(exc).__name__}: {exc}"))
         return
+
+    def notices() -> list[dict]:
+        """What the actuator link did with torque, and why, as study-log events."""
+        if actuators is None or not actuators.notices:
+            return []
+        out = [{"t": clock.now(), "kind": "actuators", "joints": (), "reason": n}
+               for n in actuators.notices]
+        actuators.notices.clear()
+        return out
 
     def health() -> dict:
         return {
@@ -197,8 +215,12 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
                     loop.set_mapping(make_mapping(msg[1], human, rig.robot))
                 elif kind == "estop":
                     loop.estop(msg[1] if len(msg) > 1 else "engine e-stop")
+                    if actuators is not None:
+                        actuators.estop(msg[1] if len(msg) > 1 else "engine e-stop")
                 elif kind == "reset_estop":
                     loop.reset_estop()
+                    if actuators is not None:
+                        actuators.release()
                 elif kind == "health":
                     put(("health", health()))
                 elif kind == "stop":
@@ -208,8 +230,8 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
                 put(("samples", samples_to_array(samples)))
                 samples.clear()
             events = loop.drain_events()
-            if events:
-                put(("events", [asdict(e) for e in events]))
+            if events or (actuators is not None and actuators.notices):
+                put(("events", [asdict(e) for e in events] + notices()))
 
     put(("ready", health()))
     try:
@@ -217,6 +239,10 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
             loop.run(steps, record_ticks=spec.record_ticks, between=between)
     except Exception as exc:
         put(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        if actuators is not None:  # torque off on every way out, and say so
+            actuators.close()
+            put(("events", notices()))
     if samples:
         put(("samples", samples_to_array(samples)))
     if spec.record_ticks:
@@ -241,6 +267,8 @@ class TeleopProcess:
         self._events: list[dict] = []
         self._health: dict | None = None
         self.stopped_health: dict | None = None
+        self.failed: str | None = None  # the loop's error (an actuator fault ...), once it came
+        self.emulated = None  # an emulated rig the caller started for it: closed after it
         self.ticks: dict | None = None
         self.realtime: str | None = None  # the loop's one line of real-time measures
 
@@ -263,6 +291,8 @@ class TeleopProcess:
             self._health = msg[1]
         elif kind == "stopped":
             self.stopped_health = msg[1]
+        elif kind == "error":
+            self.failed = msg[1]
         elif kind == "ticks":
             self.ticks = msg[1]
 
@@ -307,8 +337,16 @@ class TeleopProcess:
         self._cmd_send.send(("reset_estop",))
 
     def health(self, timeout: float = 5.0) -> dict:
-        self._cmd_send.send(("health",))
-        return self._wait({"health"}, timeout)[1]
+        """The loop's health; once it has failed, its last health with ``failed`` (the
+        reason), so that whoever polls it can stop the session in order."""
+        if self.failed is None:
+            self._cmd_send.send(("health",))
+            try:
+                return self._wait({"health"}, timeout)[1]
+            except TeleopError:
+                if self.failed is None:
+                    raise
+        return dict(self.stopped_health or self._health or {}, failed=self.failed)
 
     def samples(self) -> np.ndarray | None:
         """All samples received so far (SAMPLE_DTYPE), drained."""

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from batak.builtin import PROTOCOLS_DIR
 from batak.errors import InvalidValue
+from batak.teleop.actuators.config import BUS_TABLES, parse_buses
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDGains
 from batak.teleop.linkage import Linkage
@@ -70,6 +71,7 @@ class Rig:
     linkage: Linkage
     robot_targets: TargetBoard
     human_targets: TargetBoard
+    buses: tuple = ()  # actuators.config.BusConfig per [[robot.bus]]: none = the C/S link
 
     def controller(self) -> PDController:
         return PDController(self.gains, self.actuators)
@@ -144,6 +146,7 @@ RIG = Table({
             "kd": _four(0, 1e3, "N m s/rad"),
             "sim_substeps": Number(1, 64, integer=True),
         }),
+        "bus": BUS_TABLES,
     }),
     "targets": Table({"robot": BOARD, "human": BOARD}),
     "safety": Table({
@@ -194,6 +197,7 @@ def load_rig(path: str | Path | None = None) -> Rig:
             counts_per_rev=lk["counts_per_rev"]),
         robot_targets=targets["robot"],
         human_targets=targets["human"],
+        buses=parse_buses(robot["bus"], str(p)),
     )
 
 
