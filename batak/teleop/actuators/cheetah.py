@@ -39,6 +39,8 @@ SPECIAL_FRAMES = {ENTER_MOTOR_MODE: "enter", EXIT_MOTOR_MODE: "exit", ZERO_POSIT
 
 COMMAND_LEN = 8
 REPLY_LEN = 6
+START_REPLY_S = 0.5
+"""How long ``start`` waits for every actuator's first answer (not in the loop: no hurry)."""
 
 
 # ------------------------------------------------------------------------------------ settings
@@ -67,6 +69,9 @@ class BusSettings:
     command_timeout_ms: float = field(metadata={"range": (1.0, 1000.0)})
     reply_timeout_ms: float = field(default=0.8, metadata={"range": (0.05, 1000.0)})
     host_id: int = field(default=0, metadata={"range": (0, 0x7FF)})
+    udp_port: int = field(default=0, metadata={"range": (0, 65535)})
+    """python-can's udp_multicast interface only (an emulated rig's line between processes):
+    its UDP port, 0 for python-can's default; rigs emulated side by side need their own."""
 
 
 @dataclass(frozen=True)
@@ -255,11 +260,12 @@ class CheetahBus:
         self.replies[k] += 1
         self._waiting[k] = max(0, self._waiting[k] - 1)
 
-    def _collect(self) -> None:
+    def _collect(self, wait_s: float | None = None) -> None:
         """Take replies until every sent frame is answered or the reply timeout passes."""
         import can
 
-        deadline = time.perf_counter() + self.config.reply_timeout_s
+        deadline = time.perf_counter() + (self.config.reply_timeout_s if wait_s is None
+                                          else wait_s)
         try:
             while True:
                 left = deadline - time.perf_counter() if any(self._waiting) else 0.0
@@ -287,7 +293,7 @@ class CheetahBus:
         if self.can is None:
             self.can = open_can(self.config)
         self._special(EXIT_MOTOR_MODE)
-        self._collect()
+        self._collect(max(self.config.reply_timeout_s, START_REPLY_S))
         silent = [m for k, m in enumerate(self.config.motors) if not self.replies[k]]
         if silent:
             raise TeleopError(f"cheetah bus {self.config.where}: no reply from "
@@ -376,9 +382,10 @@ def config_from_bus(cfg, rig) -> CheetahConfig:
             raise ConfigError(f"{cfg.path}: key {key}id: id {a.id} is the host's "
                               f"({cfg.key}.host_id)")
         motors.append(CheetahMotor(a.joint, a.id, r, kp, kd))
+    options = (("port", s.udp_port),) if s.udp_port else ()
     return CheetahConfig(cfg.interface or "socketcan", cfg.channel or "can0", tuple(motors),
                          s.command_timeout_ms / 1000.0, cfg.bitrate or 1_000_000,
-                         s.reply_timeout_ms / 1000.0, s.host_id)
+                         s.reply_timeout_ms / 1000.0, s.host_id, options)
 
 
 def _angle_span(rig, a) -> float:

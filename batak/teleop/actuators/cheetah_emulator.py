@@ -7,8 +7,9 @@ it is answered with a 6-byte reply of its encoder position, velocity and torque.
 it drives nothing (commands are answered, not obeyed); entering motor mode starts with zero gains
 until the next command, so entering never moves the arm.
 
-Command timeout: in motor mode, no command for ``command_timeout_s`` and the actuator leaves
-motor mode (zero torque; the host must enter it again). The timeout is modelled exactly in the
+Command timeout: no command for ``command_timeout_s`` and the actuator stops driving (zero kp,
+kd and torque, as the Mini Cheetah firmware does when its CAN timeout is set); it stays in motor
+mode and the next command drives again. The timeout is modelled exactly in the
 emulator's time: the dynamics run to the instant it expires, whenever the emulator notices.
 
 The physics are ``SimulatedRobot``'s (one inertia per actuator, the torque-speed line, viscous and
@@ -28,7 +29,9 @@ thread or a process's main loop) reads ``clock.now()``, so the same emulator run
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 import threading
 
 from batak.teleop.actuators.cheetah import (
@@ -37,6 +40,7 @@ from batak.teleop.actuators.cheetah import (
     EXIT_MOTOR_MODE,
     ZERO_POSITION,
     CheetahConfig,
+    config_from_bus,
     open_can,
     pack_reply,
     unpack_command,
@@ -100,6 +104,7 @@ class CheetahEmulator:
         self.corrupt_next: str | None = None   # "length" or "id": the next reply is bad
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._woke = 0.0            # when serve last came back from waiting on the line
 
     # ------------------------------------------------------------------ ground truth
     def phi(self) -> tuple[float, ...]:
@@ -118,6 +123,12 @@ class CheetahEmulator:
     def motor_mode(self, joint: int) -> bool:
         with self.lock:
             return next(a for a in self.acts if a.slot == joint).motor_mode
+
+    def driving(self, joint: int) -> bool:
+        """In motor mode with a command in force (no timeout since): torque can flow."""
+        with self.lock:
+            a = next(a for a in self.acts if a.slot == joint)
+            return a.motor_mode and a.cmd is not None
 
     # ------------------------------------------------------------------ the actuators
     def _drive(self) -> None:
@@ -144,27 +155,32 @@ class CheetahEmulator:
             r.controller = PDController(PDGains(*gains), self.specs)
         r.phi_cmd, r.phi_dot_cmd = target, vel
 
-    def _advance_locked(self, t: float) -> None:
+    def _advance_locked(self, t: float, heard: float | None = None) -> None:
         limit = self.config.command_timeout_s
+        until = t if heard is None else min(t, heard)
         while True:
-            due = [(a.last_cmd_t + limit, a) for a in self.acts if a.motor_mode]
-            due = [d for d in due if d[0] < t]
+            due = [(a.last_cmd_t + limit, a) for a in self.acts if a.cmd is not None]
+            due = [d for d in due if d[0] < until]
             if not due:
                 break
             t_out, a = min(due, key=lambda d: d[0])
             self.robot.read(t_out)
-            a.motor_mode, a.cmd = False, None
+            a.cmd = None
             self.timeouts.append((a.slot, t_out))
             self._drive()
         self.robot.read(t)
 
-    def advance(self, t: float) -> None:
-        """Run the dynamics (and any command timeout) up to time t."""
+    def advance(self, t: float, heard: float | None = None) -> None:
+        """Run the dynamics up to time t, and any command timeout up to ``heard`` (default t:
+        until when the line is known to have been silent)."""
         with self.lock:
-            self._advance_locked(t)
+            self._advance_locked(t, heard)
 
-    def handle(self, msg, t: float):
-        """Take one CAN frame at time t; the reply frame's data (or None: not for us / dropped)."""
+    def handle(self, msg, t: float, heard: float | None = None):
+        """Take one CAN frame at time t; the reply frame's data (or None: not for us / dropped).
+
+        ``heard`` (<= t): the frame may have waited in the line's queue since then (the
+        emulator was not running), so no command timeout expires after it."""
         if msg.is_extended_id:
             return None
         a = self._by_id.get(msg.arbitration_id)
@@ -172,7 +188,7 @@ class CheetahEmulator:
             return None
         d = bytes(msg.data)
         with self.lock:
-            self._advance_locked(t)
+            self._advance_locked(t, heard)
             a.frames += 1
             if d == ENTER_MOTOR_MODE:
                 a.motor_mode, a.cmd, a.last_cmd_t = True, None, t
@@ -207,15 +223,20 @@ class CheetahEmulator:
 
     # ------------------------------------------------------------------ on the line
     def serve_once(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` for one frame, answer it; run the dynamics to now either way."""
+        """Wait up to ``timeout`` for one frame, answer it; run the dynamics to now either way.
+
+        A frame read now came at some time since the last wake-up: the emulator's own
+        descheduling (a loaded machine) is not host silence, so no timeout expires after it."""
         import can
 
+        waiting = self.clock.now()
         msg = self.can.recv(timeout=timeout)
         t = self.clock.now()
-        if msg is None:
-            self.advance(t)
+        heard, self._woke = self._woke, t
+        if msg is None:  # silent from when it began waiting, for as long as it waited
+            self.advance(t, waiting + timeout)
             return False
-        data = self.handle(msg, t)
+        data = self.handle(msg, t, heard)
         if data is not None:
             self.can.send(can.Message(arbitration_id=self.config.host_id, data=data,
                                       is_extended_id=False))
@@ -231,6 +252,7 @@ class CheetahEmulator:
         if self.can is None:
             self.can = open_can(self.config)
         self._stop.clear()
+        self._woke = self.clock.now()
         self._thread = threading.Thread(target=self.serve, name="cheetah-emulator",
                                         daemon=True)
         self._thread.start()
@@ -250,3 +272,58 @@ class CheetahEmulator:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def from_rig(cfg, rig, clock, theta0=(0.0, 0.0, 0.0, 0.0), can_bus=None) -> CheetahEmulator:
+    """The emulator of one ``[[robot.bus]]`` of kind cheetah (``BusConfig``) of ``rig``: the
+    rig's actuator models and gains, each actuator mounted as the rig file says, at theta0."""
+    return CheetahEmulator(config_from_bus(cfg, rig), rig.actuators, clock,
+                           [(a.direction, a.offset) for a in cfg.actuators],
+                           rig.transmission.phi_from_theta(theta0), can_bus,
+                           rig.loop.rate_hz, rig.sim_substeps)
+
+
+def main(argv=None, stdin=None, out=None) -> None:
+    """Serve a rig file's ``n``-th ``[[robot.bus]]`` (kind cheetah) on its own interface (one
+    that reaches other processes: udp_multicast here, socketcan vcan where the kernel has it).
+    Says ``can <interface>:<channel>`` when up; reads ``state <id>`` (answers ``state <id>
+    angle=.. velocity=.. motor_mode=0|1 driving=0|1``) and ``quit`` from stdin; before each
+    answer says ``timeout <id> <t>`` for each command timeout since the last."""
+    from batak.clock import WallClock
+    from batak.teleop.rig import load_rig
+
+    stdin, out = stdin or sys.stdin, out or sys.stdout
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rig", required=True)
+    ap.add_argument("--bus", type=int, default=1, help="which [[robot.bus]] (1-based)")
+    args = ap.parse_args(argv)
+    rig = load_rig(args.rig)
+    cfg = rig.buses[args.bus - 1]
+    emu = from_rig(cfg, rig, WallClock()).start()
+    said = 0
+    try:
+        print(f"can {emu.config.where}", file=out, flush=True)
+        for line in stdin:
+            words = line.split()
+            ids = {a.slot: a.motor.can_id for a in emu.acts}
+            for joint, t in emu.timeouts[said:]:
+                print(f"timeout {ids[joint]} {t:.6f}", file=out, flush=True)
+            said = len(emu.timeouts)
+            if words[:1] == ["quit"]:
+                break
+            if words[:1] == ["state"] and len(words) == 2 and words[1].isdigit():
+                a = emu._by_id.get(int(words[1]))
+                if a is not None:
+                    with emu.lock:
+                        q, v = emu.robot.phi[a.slot] - a.zero, emu.robot.phi_dot[a.slot]
+                    print(f"state {words[1]} angle={q:.6f} velocity={v:.6f} "
+                          f"motor_mode={int(a.motor_mode)} driving={int(emu.driving(a.slot))}",
+                          file=out, flush=True)
+                    continue
+            print(f"error {line.strip()!r}", file=out, flush=True)
+    finally:
+        emu.stop()
+
+
+if __name__ == "__main__":
+    main()

@@ -137,21 +137,20 @@ def test_the_host_going_silent_stops_the_actuators_at_their_command_timeout(line
     limit = emu.config.command_timeout_s
     clock.advance(limit - 0.0005)
     emu.advance(clock.now())
-    assert emu.motor_mode(2) and emu.motor_mode(3) and not emu.timeouts
+    assert emu.driving(2) and emu.driving(3) and not emu.timeouts
     clock.advance(0.001)
     emu.advance(clock.now())
-    assert not emu.motor_mode(2) and not emu.motor_mode(3)
+    assert not emu.driving(2) and not emu.driving(3)
     assert [j for j, _ in emu.timeouts] == [2, 3]
     assert [t for _, t in emu.timeouts] == pytest.approx([last + limit] * 2, abs=1e-9)
     clock.advance(1.0)      # no torque: friction brings both to rest
     emu.advance(clock.now())
     assert emu.velocity(2) == 0.0 and emu.velocity(3) == 0.0
-    # a command after the timeout is answered but not obeyed: motor mode must be entered again
-    here = emu.phi()
-    tick(clock, bus, (0.0, 0.0))
-    clock.advance(0.5)
-    emu.advance(clock.now())
-    assert emu.phi() == here
+    # as the firmware, it stays in motor mode: the next command drives again
+    assert emu.motor_mode(2) and emu.motor_mode(3)
+    for _ in range(1000):
+        ang, _ = tick(clock, bus, (0.5, -0.3))
+    assert ang == pytest.approx((0.5, -0.3), abs=0.1 / 31 + 4e-4)
 
 
 def test_disable_and_close_exit_motor_mode(line):

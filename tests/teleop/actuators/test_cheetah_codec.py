@@ -3,7 +3,7 @@
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from batak.errors import TeleopError
@@ -73,6 +73,7 @@ def test_range_ends_round_trip_exactly(r):
        st.floats(0, 1), st.floats(-1, 1))
 def test_inside_the_ranges_a_round_trip_is_within_half_a_step(r, p, v, kp, kd, t):
     x = (p * r.p_max, v * r.v_max, kp * r.kp_max, kd * r.kd_max, t * r.t_max)
+    assume(pack_command(r, *x)[:7] != b"\xff" * 7)   # the corner moved off FC-FE, tested below
     got = unpack_command(r, pack_command(r, *x))
     for g, want, half in zip(got, x, steps(r), strict=True):
         assert abs(g - want) <= half * (1 + 1e-9) + 1e-12
