@@ -304,7 +304,7 @@ class CheetahBus:
     def measure(self):
         self._collect()
         for k, m in enumerate(self.config.motors):
-            if self.replies[k] and abs(self.angle[k]) >= m.ranges.p_max:
+            if self.replies[k] and abs(self.angle[k]) >= m.ranges.p_max * (1 - 1e-9):
                 raise ActuatorFault(m.joint, f"position at the end of the frame's range "
                                     f"(+-{m.ranges.p_max} rad, id {m.can_id}): the actuator is "
                                     "beyond what it can report (zero it, or raise p_max)")
@@ -329,7 +329,7 @@ class CheetahBus:
 
     def disable(self) -> None:
         """Exit motor mode on every actuator and wait for their answers (a missing one is
-        counted); tries even on a line that never started."""
+        counted); in any state, a no-op only on a line never opened."""
         if self.can is None:
             return
         self._special(EXIT_MOTOR_MODE)

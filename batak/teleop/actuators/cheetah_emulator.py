@@ -242,8 +242,10 @@ class CheetahEmulator:
                                       is_extended_id=False))
         return True
 
-    def serve(self, poll_s: float = 0.0005) -> None:
-        """Answer frames until ``stop``; between frames the dynamics follow the clock."""
+    def serve(self, poll_s: float = 0.005) -> None:
+        """Answer frames until ``stop``; between frames the dynamics follow the clock. A frame
+        is answered as it comes; ``poll_s`` is only how often a silent line is looked at (a
+        timeout expires at its exact time whenever it is noticed)."""
         while not self._stop.is_set():
             self.serve_once(poll_s)
 

@@ -178,6 +178,19 @@ def test_a_position_at_the_end_of_the_frame_s_range_is_a_fault_naming_the_joint(
                         r"actuator 4 \(elbow\): position at the end")
 
 
+def test_the_emulator_ignores_frames_no_actuator_takes(line):
+    import can
+
+    clock, bus, emu = line
+    for data, ident in ((b"\x01\x02\x03", 1), (bytes(8), 9), (bytes(8), 0)):
+        assert emu.handle(can.Message(arbitration_id=ident, data=data, is_extended_id=False),
+                          clock.now()) is None
+    assert emu.handle(can.Message(arbitration_id=1, data=bytes(8), is_extended_id=True),
+                      clock.now()) is None
+    assert emu.ignored == 1      # the short frame to actuator 1; the others were not for it
+    assert [a.frames for a in emu.acts] == [1, 0]
+
+
 def test_zeroing_makes_the_present_position_zero(line):
     clock, bus, emu = line
     bus.start()

@@ -5,6 +5,7 @@ import pytest
 
 from batak.errors import ConfigError
 from batak.teleop.actuators import open_robot
+from batak.teleop.actuators.bus import ActuatorBus
 from batak.teleop.actuators.cheetah import CheetahBus, Ranges
 from batak.teleop.rig import DEFAULT_RIG, load_rig
 
@@ -38,7 +39,8 @@ def test_the_rig_file_reaches_the_bus(tmp_path):
     rig = load_rig(rig_file(tmp_path, "reply_timeout_ms = 2.5\nhost_id = 9"))
     robot = open_robot(rig)
     (bus,) = robot.buses
-    assert isinstance(bus, CheetahBus)
+    assert isinstance(bus, CheetahBus) and isinstance(bus, ActuatorBus)
+    assert bus.joints == (0, 1, 2, 3)
     c = bus.config
     assert (c.interface, c.channel, c.bitrate, c.host_id) == ("virtual", "rig-test", 1_000_000, 9)
     assert c.command_timeout_s == pytest.approx(0.040)
