@@ -3,7 +3,7 @@
 import math
 
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from batak.errors import TeleopError
@@ -107,3 +107,36 @@ def test_a_non_finite_value_is_refused_not_packed():
     for bad in (math.nan, math.inf):
         with pytest.raises(TeleopError, match="non-finite"):
             pack_command(ORIGINAL, bad, 0.0, 1.0, 0.1, 0.0)
+
+
+frames = st.lists(st.tuples(st.integers(0, 0x7FF), st.booleans(), st.binary(max_size=8)),
+                  max_size=12)
+
+
+@settings(max_examples=60)
+@given(frames)
+def test_any_frame_on_the_line_is_a_reply_a_counted_reject_or_not_ours(sent):
+    """The host's invariant: whatever arrives, measure() neither raises nor loses a good reply,
+    and every frame for the host that is not a good reply is counted corrupt."""
+    import uuid
+
+    import can
+
+    from batak.teleop.actuators.cheetah import CheetahBus, CheetahConfig, CheetahMotor
+
+    chan = uuid.uuid4().hex
+    cfg = CheetahConfig("virtual", chan, (CheetahMotor(2, 1), CheetahMotor(3, 2)), 0.05)
+    with can.Bus(interface="virtual", channel=chan) as host, \
+            can.Bus(interface="virtual", channel=chan) as line:
+        bus = CheetahBus(cfg, host)
+        good = [(0, False, pack_reply(ORIGINAL, k, 1.25 * k, -3.0, 0.5)) for k in (1, 2)]
+        for ident, ext, data in [*sent, *good]:
+            line.send(can.Message(arbitration_id=ident, data=data, is_extended_id=ext))
+        angle, velocity = bus.measure()
+        ours = [d for i, e, d in sent if i == 0 and not e]
+        bad = [d for d in ours if len(d) != 6 or d[0] not in (1, 2)]
+        assert bus.counters.corrupt == len(bad)
+        for k in (1, 2):
+            assert bus.replies[k - 1] == 1 + sum(len(d) == 6 and d[0] == k for d in ours)
+        assert angle == pytest.approx((1.25, 2.5), abs=2e-4)   # the last frames: never lost
+        assert velocity == pytest.approx((-3.0, -3.0), abs=0.016)
