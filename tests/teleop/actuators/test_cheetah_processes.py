@@ -103,6 +103,7 @@ def state_line(emu):
     return words
 
 
+@pytest.mark.slow   # 10-40 s of wall clock on a loaded two-core machine
 def test_a_rig_file_s_bus_served_by_the_emulator_process_drives_through_open_robot(tmp_path):
     port = free_udp_port()
     path = rig_file(tmp_path, f"udp_port = {port}\nreply_timeout_ms = 20")
