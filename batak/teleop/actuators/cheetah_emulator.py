@@ -9,13 +9,14 @@ until the next command, so entering never moves the arm.
 
 Command timeout: no command for ``command_timeout_s`` and the actuator stops driving (zero kp,
 kd and torque, as the Mini Cheetah firmware does when its CAN timeout is set); it stays in motor
-mode and the next command drives again. The timeout is modelled exactly in the
-emulator's time: the dynamics run to the instant it expires, whenever the emulator notices.
+mode and the next command drives again. The timeout is modelled exactly in the emulator's time:
+the dynamics run to the instant it expires, whenever the emulator notices; time the emulator
+itself was not running (a loaded machine) never counts as host silence.
 
 The physics are ``SimulatedRobot``'s (one inertia per actuator, the torque-speed line, viscous and
-Coulomb friction), run on the actuators' shaft angles, with the PD law of each
-actuator's latest command as its controller gains (t_ff folded into the position target: kp (p +
-t_ff / kp - q) is the same torque). A pure torque command (kp = kd = 0, t_ff != 0) is not
+Coulomb friction), run on the actuators' shaft angles, with the PD law of each actuator's latest
+command as its controller gains (t_ff folded into the position target: kp (p + t_ff / kp - q) is
+the same torque). A pure torque command (kp = kd = 0, t_ff != 0) is not
 modelled: it drives nothing and is counted in ``unmodelled``; batak never sends one.
 
 The actuator's mounting (``mounting``: direction d and offset o per actuator, phi = d q + o) is
