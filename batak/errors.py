@@ -16,6 +16,7 @@ it equal to the classes)::
                 BoardVersionError   incompatible protocol or firmware too old
             BoardNack           the board refused a command (with its error code)
         TeleopError         exit 4: the teleoperation loop cannot run as configured
+            ActuatorFault       an actuator reported a hardware error or left its limits
         StoreError          exit 5: the study database is unreachable or inconsistent
             LeaseHeld           another live host holds the subject's lease
             LeaseLost           this host's lease was taken over
@@ -88,6 +89,19 @@ class TeleopError(BatakError):
     """The teleoperation loop cannot run as configured."""
 
     exit_code = 4
+
+
+class ActuatorFault(TeleopError):
+    """An actuator reported a hardware error (or left its limits): the section must stop.
+    ``joint`` is the actuator's index (0..3), ``name`` its name in the arm (the bus module's
+    ``ACTUATOR_NAMES``)."""
+
+    def __init__(self, joint: int, what: str, name: str) -> None:
+        self.joint, self.what, self.name = joint, what, name
+        super().__init__(f"actuator {joint + 1} ({name}): {what}")
+
+    def __reduce__(self):  # picklable: the loop process's fault reaches the session
+        return (type(self), (self.joint, self.what, self.name))
 
 
 class StoreError(BatakError):

@@ -27,19 +27,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-from batak.errors import TeleopError
+from batak.errors import ActuatorFault, TeleopError
 
 ACTUATOR_NAMES = ("differential A", "differential B", "shoulder pitch", "elbow")
+
+
+def actuator_fault(joint: int, what: str) -> ActuatorFault:
+    """The fault of actuator ``joint`` (0..3), named as the arm names it."""
+    return ActuatorFault(joint, what, ACTUATOR_NAMES[joint])
 """The four actuators in the order of phi (``transmission.py``)."""
-
-
-class ActuatorFault(TeleopError):
-    """An actuator reported a hardware error (or left its limits): the section must stop."""
-
-    def __init__(self, joint: int, what: str) -> None:
-        self.joint = joint
-        self.what = what
-        super().__init__(f"actuator {joint + 1} ({ACTUATOR_NAMES[joint]}): {what}")
 
 
 @dataclass
@@ -231,14 +227,14 @@ class ActuatorRobot:
         m = self.limit_margin
         for i in range(4):  # joint i is named by actuator i: it moves it (G^-1[i][i] != 0)
             if not self.joint_min[i] - m <= th[i] <= self.joint_max[i] + m:
-                self._fail(ActuatorFault(
+                self._fail(actuator_fault(
                     i, f"joint {i + 1} measured at {math.degrees(th[i]):.1f} deg, "
                     f"outside its limits [{math.degrees(self.joint_min[i]):.1f}, "
                     f"{math.degrees(self.joint_max[i]):.1f}] deg"))
         thd = tr.theta_dot_from_phi_dot(self.phi_dot)
         for i in range(4):
             if abs(thd[i]) > 1.5 * self.velocity_limit[i]:
-                self._fail(ActuatorFault(
+                self._fail(actuator_fault(
                     i, f"joint {i + 1} measured moving at {thd[i]:.2f} rad/s, over "
                     f"1.5 x its limit {self.velocity_limit[i]:.2f} rad/s"))
 

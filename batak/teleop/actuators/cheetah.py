@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass, field
 
 from batak.errors import ConfigError, TeleopError
-from batak.teleop.actuators.bus import ActuatorFault, BusCounters
+from batak.teleop.actuators.bus import BusCounters, actuator_fault
 
 ENTER_MOTOR_MODE = bytes([0xFF] * 7 + [0xFC])
 EXIT_MOTOR_MODE = bytes([0xFF] * 7 + [0xFD])
@@ -305,7 +305,7 @@ class CheetahBus:
         self._collect()
         for k, m in enumerate(self.config.motors):
             if self.replies[k] and abs(self.angle[k]) >= m.ranges.p_max * (1 - 1e-9):
-                raise ActuatorFault(m.joint, f"position at the end of the frame's range "
+                raise actuator_fault(m.joint, f"position at the end of the frame's range "
                                     f"(+-{m.ranges.p_max} rad, id {m.can_id}): the actuator is "
                                     "beyond what it can report (zero it, or raise p_max)")
         return tuple(self.angle), tuple(self.velocity)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from batak.errors import TeleopError
 from batak.teleop.actuators import xm540_table as X
-from batak.teleop.actuators.bus import ActuatorFault, BusCounters
+from batak.teleop.actuators.bus import BusCounters, actuator_fault
 
 CONFIG_TIMEOUT_MS = 50.0
 """Reply timeout of the transactions outside the tick (configuration, torque on and off): they
@@ -188,7 +188,7 @@ class DynamixelBus:
             self._write(k, X.TORQUE_ENABLE, 0)
             hw = self._read(k, X.HARDWARE_ERROR_STATUS)
             if hw:
-                raise ActuatorFault(self.joints[k], f"{self._where(k)}: "
+                raise actuator_fault(self.joints[k], f"{self._where(k)}: "
                                     f"{X.hardware_error_text(hw)} latched at start; find the "
                                     "cause, then power-cycle or reboot the servo")
             for entry, value in self._configuration(k):
@@ -266,7 +266,7 @@ class DynamixelBus:
             if k not in bad:
                 c.count("missing", self.joints[k], f"{self._where(k)}: no status packet")
             if self.missed[k] >= MAX_MISSED:
-                raise ActuatorFault(self.joints[k], f"{self._where(k)}: no good reply for "
+                raise actuator_fault(self.joints[k], f"{self._where(k)}: no good reply for "
                                     f"{MAX_MISSED} ticks")
         return tuple(self.angle), tuple(self.velocity)
 
@@ -276,10 +276,10 @@ class DynamixelBus:
             self.counters.count("hardware_errors", self.joints[k],
                                 f"{self._where(k)}: {X.hardware_error_text(hw)}")
             self.torque = False
-            raise ActuatorFault(self.joints[k], f"{self._where(k)}: "
+            raise actuator_fault(self.joints[k], f"{self._where(k)}: "
                                 f"{X.hardware_error_text(hw)} (the servo shut its torque off)")
         if wd < 0:
-            raise ActuatorFault(self.joints[k], f"{self._where(k)}: bus watchdog tripped: the "
+            raise actuator_fault(self.joints[k], f"{self._where(k)}: bus watchdog tripped: the "
                                 "servo heard nothing for over "
                                 f"{self.settings.bus_watchdog_ms} ms and holds its pose")
         cur = X.signed(int.from_bytes(data[2:4], "little"), 2)

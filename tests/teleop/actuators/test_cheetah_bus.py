@@ -11,8 +11,8 @@ import uuid
 import pytest
 
 from batak.clock import VirtualClock
-from batak.errors import TeleopError
-from batak.teleop.actuators.bus import ActuatorFault, ActuatorRobot
+from batak.errors import ActuatorFault, TeleopError
+from batak.teleop.actuators.bus import ActuatorRobot
 from batak.teleop.actuators.cheetah import CheetahBus, CheetahConfig, CheetahMotor, Ranges
 from batak.teleop.actuators.cheetah_emulator import CheetahEmulator
 from batak.teleop.control import mini_cheetah, xm540_w270

@@ -16,8 +16,8 @@ import time
 
 import pytest
 
+from batak.errors import ActuatorFault
 from batak.teleop.actuators import open_robot
-from batak.teleop.actuators.bus import ActuatorFault
 from batak.teleop.actuators.emulate import EmulatedRig
 from batak.teleop.rig import load_rig
 from tests.teleop.actuators.rigs import dynamixel_bus, write_rig
