@@ -222,8 +222,9 @@ class SessionEngine:
 
     def _halt(self, reason: str) -> list[ev.Action]:
         out = self._interrupt(reason)
-        self._resume_to = self.phase if self.phase in (
-            Phase.INSTRUCT, Phase.CALIBRATE, Phase.SWITCH) else Phase.REST
+        if self.phase is not Phase.PAUSED:  # an e-stop while paused keeps where to go back to
+            self._resume_to = self.phase if self.phase in (
+                Phase.INSTRUCT, Phase.CALIBRATE, Phase.SWITCH) else Phase.REST
         self.phase = Phase.PAUSED
         return out
 
@@ -234,6 +235,7 @@ class SessionEngine:
             out.insert(0, ev.RobotStop(False))
         back = self._resume_to
         if back is Phase.INSTRUCT:
+            self.phase = Phase.INSTRUCT
             return out + self.start()
         if back is Phase.CALIBRATE:
             self.phase = Phase.CALIBRATE

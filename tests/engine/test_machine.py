@@ -193,3 +193,42 @@ def test_stop_rules():
     assert should_stop(stable, [500, 400] + [300 + (i % 3) for i in range(10)])
     assert not should_stop(stable, [300] * 11)  # below min_trials
     assert should_stop(stable, learning + [100] * 10)  # max_trials reached
+
+
+def test_resume_after_an_estop_during_the_instructions_asks_for_them_again():
+    """Before, the resume re-showed the instructions but stayed paused, where Enter is not
+    taken: the session could only be aborted."""
+    e = engine()
+    e.start()
+    e.handle(ev.Operator("estop"))
+    out = e.handle(ev.Operator("resume"))
+    assert out[0] == ev.RobotStop(False) and e.phase is Phase.INSTRUCT
+    assert [a.wait for a in out if isinstance(a, ev.Prompt)] == ["ack"]
+    e.handle(ev.Operator("ack"))
+    assert e.phase is Phase.CALIBRATE
+
+
+@pytest.mark.parametrize("where", ["instruct", "calibrate", "switch", "trial"])
+def test_a_second_estop_while_paused_keeps_where_the_resume_goes_back_to(where):
+    """The e-stop is a panic button, pressed twice as easily as once. Before, the second
+    press set the resume point to 'rest': a resume in calibration began a trial of no test
+    (AttributeError), in a mapping switch a trial without the switch."""
+    e = engine("robot", ("B", "A", "C")) if where == "switch" else engine()
+    if where == "trial":
+        e, _ = rxn_engine()
+    else:
+        e.start()
+    if where in ("calibrate", "switch"):
+        e.handle(ev.Operator("ack"))
+    if where == "switch":
+        for i, name in enumerate(m.TARGETS):
+            e.handle(ev.Hit(name, "button", 1000 * (i + 1)))
+    before = e.phase
+    e.handle(ev.Operator("estop"))
+    e.handle(ev.Operator("estop"))
+    assert e.phase is Phase.PAUSED
+    out = e.handle(ev.Operator("resume"))
+    if where == "trial":
+        assert ev.StartTrial(2) in out and e.phase is Phase.SCHEDULED
+    else:
+        assert e.phase is before and [a for a in out if isinstance(a, ev.Prompt)]
