@@ -4,99 +4,30 @@ positions, operator decisions and the clock. It never sleeps and does no I/O.
 Feed it inputs with ``handle``; it returns the actions the edges must carry out,
 in order (a hit's record always comes before the next stimulus is scheduled, so
 the runner commits every hit before it arms the next one). Which inputs each phase
-accepts is one table, ``ACCEPTS``; anything else raises ``EngineError`` and leaves
-the state unchanged.
+takes, which method handles each and where it may lead is one table,
+``batak.engine.transitions.TABLE`` (shown in ENGINE.md); anything else raises
+``EngineError`` and leaves the state unchanged.
 """
 
 from __future__ import annotations
 
-import zlib
-from dataclasses import dataclass, field
-from enum import Enum
+from types import MappingProxyType
 
 import numpy as np
 
 from batak.board import messages as m
 from batak.engine import events as ev
-from batak.engine.protocol import Protocol, SectionSpec, TestSpec
+from batak.engine import transitions as tr
+from batak.engine.plan import ResumePoint, SessionPlan
+from batak.engine.protocol import TestSpec
+from batak.engine.state import EngineState, RunningTrial
 from batak.engine.stopping import should_stop
+from batak.engine.transitions import ACCEPTS, TABLE, Phase
 from batak.errors import EngineError
 
 ALL_TARGETS = (1 << m.N_TARGETS) - 1
 TIMEBASE_LOST = frozenset({"board_reset", "frames_lost", "watchdog"})
 """Faults after which a trial in progress cannot be trusted to completion."""
-
-
-class Phase(Enum):
-    INSTRUCT = "instruct"  # waiting for the operator to confirm the instructions were read
-    CALIBRATE = "calibrate"  # waiting for the touch of one target centre
-    SWITCH = "switch"  # waiting for the operator to confirm the (blinded) mapping switch
-    REST = "rest"  # between trials
-    HOME = "home"  # waiting for the end-effector to be back home
-    SCHEDULED = "scheduled"  # an onset is scheduled on the board
-    LIT = "lit"  # a reaction stimulus is on
-    SEQ = "seq"  # a Seq trial is running
-    PAUSED = "paused"
-    DONE = "done"
-
-
-_ACTIVE = {Phase.REST, Phase.HOME, Phase.SCHEDULED, Phase.LIT, Phase.SEQ}
-_ANY = {"estop", "abort"}
-ACCEPTS: dict[Phase, frozenset[str]] = {
-    Phase.INSTRUCT: frozenset({"ack", *_ANY}),
-    Phase.CALIBRATE: frozenset(_ANY),
-    Phase.SWITCH: frozenset({"confirm", *_ANY}),
-    **{p: frozenset({"pause", *_ANY}) for p in _ACTIVE},
-    Phase.PAUSED: frozenset({"resume", *_ANY}),
-    Phase.DONE: frozenset(),
-}
-"""Operator decisions each phase accepts. Board events, positions and ticks are
-accepted in every phase but DONE (a hit outside a stimulus is kept as a stray)."""
-
-
-@dataclass(frozen=True, slots=True)
-class SessionPlan:
-    """What one session runs: a section, its parts (mapping codes), the geometry."""
-
-    protocol: Protocol
-    section: SectionSpec
-    mapping_codes: tuple[str | None, ...]  # one per part; (None,) for the human section
-    arm_length_m: float  # of whoever strikes: the subject (human) or the robot
-    seed: int
-    subject: str
-
-    @property
-    def targets_m(self) -> dict[str, np.ndarray]:
-        return {k: np.array(v) * self.arm_length_m for k, v in self.protocol.targets_ndl.items()}
-
-    @property
-    def home_m(self) -> np.ndarray:
-        return np.array(self.protocol.home_ndl) * self.arm_length_m
-
-
-@dataclass(frozen=True, slots=True)
-class ResumePoint:
-    """What a test already has in the database when a session resumes."""
-
-    next_number: int
-    means_ms: tuple[float, ...]  # per-trial means of its complete trials, in order
-
-
-@dataclass(slots=True)
-class _Trial:
-    number: int
-    stimulus: int = 0  # stimuli presented (or attempted) so far
-    hit: int = 0  # hit rows so far
-    valid: int = 0
-    times_ms: list[float] = field(default_factory=list)
-    target: str | None = None  # the current stimulus (reaction) or the next target (Seq)
-    plan: tuple[str, ...] = ()  # reaction tests: the target of each valid hit, planned up front
-    delay_us: int | None = None
-    onset_us: int | None = None
-    lit_at: float = 0.0
-    last_hit_us: int | None = None
-    seq_pos: int = 0
-    rng: np.random.Generator | None = None
 
 
 class SessionEngine:
@@ -114,7 +45,7 @@ class SessionEngine:
         self.position: tuple[float, float, float] | None = None
         self.part_index = 0  # 0-based into plan.mapping_codes
         self.test_index = 0
-        self.trial: _Trial | None = None
+        self.trial: RunningTrial | None = None
         self.means: list[float] = []
         self.rest_until = 0.0
         self.cal_index = 0
@@ -125,6 +56,8 @@ class SessionEngine:
         self._lines: tuple[str, ...] = ()
         self._instructed = instructed
         self._calibrated = calibrated
+        self._complete = {key: len(point.means_ms) for key, point in self.resume.items()}
+        self._view: EngineState | None = None
         self._home = plan.home_m
         self._home_r = self.timing.home_radius_ndl * plan.arm_length_m
 
@@ -132,6 +65,25 @@ class SessionEngine:
     @property
     def done(self) -> bool:
         return self.phase is Phase.DONE
+
+    @property
+    def state(self) -> EngineState:
+        """Where the engine stands, as a frozen copy (made again after each input)."""
+        if self._view is None:
+            t, codes, tests = self.trial, self.plan.mapping_codes, self.plan.section.tests
+            part, test = min(self.part_index, len(codes) - 1), min(self.test_index, len(tests) - 1)
+            spec, seq = tests[test], t is not None and tests[test].name == "Seq"
+            self._view = EngineState(
+                phase=self.phase, status=self.status, accepts=ACCEPTS[self.phase],
+                subject=self.plan.subject, section=self.plan.section.name, part=part + 1,
+                parts=len(codes), mapping_code=codes[part], test=spec.name,
+                test_number=test + 1, targets=spec.targets, trial=t and t.number,
+                target=t and t.target, seq_pos=t.seq_pos if seq else None,
+                stimuli=t.stimulus if t else 0, hits=t.hit if t else 0,
+                valid=t.valid if t else 0, complete=MappingProxyType(dict(self._complete)),
+                calibrated=self._calibrated, calibrated_targets=m.TARGETS if self._calibrated
+                else m.TARGETS[:self.cal_index])
+        return self._view
 
     @property
     def test(self) -> TestSpec:
@@ -143,22 +95,13 @@ class SessionEngine:
 
     def start(self) -> list[ev.Action]:
         """The first actions of the session: instructions, or straight on when resumed."""
-        out: list[ev.Action] = [ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0))]
-        if self._instructed:
-            return out + self._after_instructions()
-        items = self.plan.protocol.instructions
-        lines = (*items.get("all", ()), *items.get(self.plan.section.name, ()))
-        text = "Read to the subject:\n" + "\n".join(f"  {i + 1}. {s}" for i, s in enumerate(lines))
-        self._lines = lines
-        return [*out, ev.Prompt(text, wait="ack")]
+        return self._step(tr.START, None)
 
     def next_deadline(self) -> float | None:
         """Host time at which a Tick is needed even if nothing else happens."""
         if self.phase is Phase.REST:
             return self.rest_until
-        if self.phase is Phase.LIT and self.trial:
-            return self.trial.lit_at + self.timing.miss_timeout_s
-        if self.phase is Phase.SEQ and self.trial:
+        if self.phase in (Phase.LIT, Phase.SEQ) and self.trial:
             return self.trial.lit_at + self.timing.miss_timeout_s
         if self.phase is Phase.CALIBRATE:
             return self._cal_deadline
@@ -170,32 +113,43 @@ class SessionEngine:
         return self.phase in (Phase.HOME, Phase.CALIBRATE)
 
     def handle(self, inp: ev.Input) -> list[ev.Action]:
+        """One input through its row of the table; no row: EngineError, nothing changed."""
+        return self._step(tr.input_name(inp), inp)
+
+    def _step(self, name: str, inp: ev.Input | None) -> list[ev.Action]:
+        before = self.phase
+        step = TABLE[before].get(name)
+        if step is None:
+            raise EngineError(self._refusal(name, inp))
+        if isinstance(inp, (ev.Tick, ev.Effector)):
+            self.now = max(self.now, inp.host_t)
+            if isinstance(inp, ev.Effector):
+                self.position = inp.position
+        out = _HANDLERS[step.handler](self, inp)
+        self._view = None
+        if self.phase not in step.to:
+            raise EngineError(f"engine bug: '{name}' while {before.value} led to "
+                              f"{self.phase.value}, which the transition table does not allow")
+        return out
+
+    def _refusal(self, name: str, inp: ev.Input | None) -> str:
+        if name not in (*tr.WORLD, *tr.OPERATOR, tr.START):
+            return f"unknown engine input {inp!r}"
         if self.phase is Phase.DONE:
-            raise EngineError(f"the session is finished; {type(inp).__name__} not accepted")
-        if isinstance(inp, ev.Operator):
-            if inp.kind not in ACCEPTS[self.phase]:
-                allowed = ", ".join(sorted(ACCEPTS[self.phase])) or "nothing"
-                raise EngineError(f"'{inp.kind}' is not possible while {self.phase.value}; "
-                                  f"possible: {allowed}")
-            return getattr(self, f"_op_{inp.kind}")(inp)
-        if isinstance(inp, ev.Tick):
-            self.now = max(self.now, inp.host_t)
-            return self._on_tick()
-        if isinstance(inp, ev.Effector):
-            self.now = max(self.now, inp.host_t)
-            self.position = inp.position
-            return self._on_position()
-        if isinstance(inp, ev.Onset):
-            return self._on_onset(inp)
-        if isinstance(inp, ev.Hit):
-            return self._on_hit(inp)
-        if isinstance(inp, ev.Fault):
-            return self._on_fault(inp)
-        if isinstance(inp, ev.BoardReset):
-            return self._on_reset(inp)
-        raise EngineError(f"unknown engine input {inp!r}")
+            return f"the session is finished; '{name}' is not possible while done"
+        allowed = ", ".join(sorted(ACCEPTS[self.phase])) or "nothing"
+        return f"'{name}' is not possible while {self.phase.value}; possible: {allowed}"
 
     # ------------------------------------------------------- operator inputs
+    def _start(self, _) -> list[ev.Action]:
+        out: list[ev.Action] = [ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0))]
+        if self._instructed:
+            return out + self._after_instructions()
+        lines = self.plan.instructions
+        text = "Read to the subject:\n" + "\n".join(f"  {i + 1}. {s}" for i, s in enumerate(lines))
+        self._lines = lines
+        return [*out, ev.Prompt(text, wait="ack")]
+
     def _op_ack(self, _: ev.Operator) -> list[ev.Action]:
         out: list[ev.Action] = [ev.RecordInstruction(f"{i + 1}", s)
                                 for i, s in enumerate(self._lines)]
@@ -236,7 +190,7 @@ class SessionEngine:
         back = self._resume_to
         if back is Phase.INSTRUCT:
             self.phase = Phase.INSTRUCT
-            return out + self.start()
+            return out + self._start(None)
         if back is Phase.CALIBRATE:
             self.phase = Phase.CALIBRATE
             return out + self._calibration_step()
@@ -244,7 +198,7 @@ class SessionEngine:
             return out + self._start_part()
         self.phase = Phase.REST
         self.rest_until = self.now
-        return out + self._on_tick()
+        return out + self._rest_tick(None)
 
     def _op_abort(self, _: ev.Operator) -> list[ev.Action]:
         out = self._interrupt("aborted")
@@ -252,7 +206,7 @@ class SessionEngine:
 
     def _interrupt(self, reason: str) -> list[ev.Action]:
         out: list[ev.Action] = [ev.Board(m.CancelOnset()), ev.Board(m.SetLeds(0))]
-        if self.trial is not None and self.phase in _ACTIVE - {Phase.REST}:
+        if self.trial is not None and self.phase in tr.IN_TRIAL:
             out.append(ev.EndTrial(False, reason, None))
             self.trial = None
         return out
@@ -287,13 +241,14 @@ class SessionEngine:
         spec = self.test
         done = self.resume.get((self.part_index + 1, spec.name))
         self.means = list(done.means_ms) if done else []
+        self._complete[(self.part_index + 1, spec.name)] = len(self.means)
         self._number = done.next_number if done else 1
         if done and should_stop(spec.stop, self.means):
             return self._next_test()
         self.phase = Phase.REST
         self.rest_until = self.now
         return [ev.StartTest(spec.name, self.test_index + 1), ev.Board(m.Arm(ALL_TARGETS)),
-                *self._on_tick()]
+                *self._rest_tick(None)]
 
     def _next_test(self) -> list[ev.Action]:
         self.test_index += 1
@@ -310,30 +265,13 @@ class SessionEngine:
         self.trial = None
         return [ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)), ev.Finished(status)]
 
-    def _rng(self, key: str) -> np.random.Generator:
-        key = f"{self.plan.subject}/{self.plan.section.name}/{self.part_index + 1}/{key}"
-        return np.random.default_rng([self.plan.seed, zlib.crc32(key.encode())])
-
-    def _trial_rng(self, number: int) -> np.random.Generator:
-        return self._rng(f"{self.test.name}/{number}")
-
-    def _target_plan(self, number: int) -> tuple[str, ...]:
-        """The targets of trial ``number``'s valid hits: its stretch of one sequence per test
-        made of shuffled blocks holding each target once (permuted blocks), so every target
-        is tested equally often in a test whatever the errors, and a block runs across
-        trials. From the seed and the test alone: a resumed session gets the same plan."""
-        spec = self.test
-        n = len(spec.targets)
-        end = number * spec.hits
-        rng = self._rng(f"{spec.name}/targets")
-        order = np.concatenate([rng.permutation(n) for _ in range(-(-end // n))])
-        return tuple(spec.targets[int(i)] for i in order[end - spec.hits:end])
-
     def _begin_trial(self) -> list[ev.Action]:
         number = self._number
         self._number += 1
-        plan = () if self.test.name == "Seq" else self._target_plan(number)
-        self.trial = _Trial(number, rng=self._trial_rng(number), plan=plan)
+        spec, part = self.test, self.part_index + 1
+        plan = () if spec.name == "Seq" else self.plan.target_plan(part, spec, number)
+        rng = self.plan.rng(part, f"{spec.name}/{number}")
+        self.trial = RunningTrial(number, rng=rng, plan=plan)
         return [ev.StartTrial(number), *self._next_stimulus()]
 
     def _next_stimulus(self) -> list[ev.Action]:
@@ -342,14 +280,13 @@ class SessionEngine:
         # response (the runner reads it once per wake-up): the home check waits for a
         # newer one, or a striker still on its way out would pass it (see TRIALS.md).
         self.position = None
-        return self._on_position()
+        return self._home_check(None)
 
     def _at_home(self) -> bool:
         if not self.track_home:
             return True
-        if self.position is None:
-            return False
-        return float(np.linalg.norm(np.asarray(self.position) - self._home)) <= self._home_r
+        return self.position is not None and float(
+            np.linalg.norm(np.asarray(self.position) - self._home)) <= self._home_r
 
     def _present(self) -> list[ev.Action]:
         """Home reached: light the first Seq target, or schedule a reaction onset."""
@@ -384,6 +321,7 @@ class SessionEngine:
         self.trial = None
         if mean is not None:
             self.means.append(mean)
+            self._complete[(self.part_index + 1, self.test.name)] = len(self.means)
         if should_stop(self.test.stop, self.means):
             return out + self._next_test()
         self.phase = Phase.REST
@@ -391,59 +329,73 @@ class SessionEngine:
         return out
 
     # ------------------------------------------------------- world inputs
-    def _on_tick(self) -> list[ev.Action]:
+    def _idle(self, _) -> list[ev.Action]:
+        return []  # the time or the position, kept by _step; nothing due
+
+    def _rest_tick(self, _) -> list[ev.Action]:
+        return self._begin_trial() if self.now >= self.rest_until else []
+
+    def _calibration_tick(self, _) -> list[ev.Action]:
+        if self.now < self._cal_deadline:
+            return []
+        # No touch in time: cue the target again (its LED goes off and on).
+        out = [ev.RecordEvent("calibration_retry", {"target": m.TARGETS[self.cal_index]})]
+        return out + self._calibration_step()
+
+    def _lit_tick(self, _) -> list[ev.Action]:
         t = self.trial
-        if self.phase is Phase.REST and self.now >= self.rest_until:
-            return self._begin_trial()
-        if self.phase is Phase.CALIBRATE and self.now >= self._cal_deadline:
-            # No touch in time: cue the target again (its LED goes off and on).
-            out = [ev.RecordEvent("calibration_retry", {"target": m.TARGETS[self.cal_index]})]
-            return out + self._calibration_step()
-        if self.phase is Phase.LIT and self.now >= t.lit_at + self.timing.miss_timeout_s:
-            out = self._record_hit(t.target, None, None, None, "miss", t.stimulus - 1)
-            return [*out, ev.Board(m.SetLeds(0)), *self._next_stimulus()]
-        if self.phase is Phase.SEQ and self.now >= t.lit_at + self.timing.miss_timeout_s:
-            out = self._record_hit(t.target, None, None, None, "miss", None)
-            return out + self._end_trial(False, "timeout")
-        return []
+        if self.now < t.lit_at + self.timing.miss_timeout_s:
+            return []
+        out = self._record_hit(t.target, None, None, None, "miss", t.stimulus - 1)
+        return [*out, ev.Board(m.SetLeds(0)), *self._next_stimulus()]
 
-    def _on_fault(self, fault: ev.Fault) -> list[ev.Action]:
-        out: list[ev.Action] = [ev.RecordEvent("board_fault", {
+    def _seq_tick(self, _) -> list[ev.Action]:
+        t = self.trial
+        if self.now < t.lit_at + self.timing.miss_timeout_s:
+            return []
+        out = self._record_hit(t.target, None, None, None, "miss", None)
+        return out + self._end_trial(False, "timeout")
+
+    def _fault(self, fault: ev.Fault) -> list[ev.Action]:
+        return [ev.RecordEvent("board_fault", {
             "code": fault.code, "target": fault.target, "board_us": fault.board_us})]
-        if fault.code in TIMEBASE_LOST:
-            out += self._timebase_lost(fault.code)
-        return out
 
-    def _on_reset(self, reset: ev.BoardReset) -> list[ev.Action]:
-        """A board reboot: recorded; a trial in progress ends incomplete, the next follows.
-        Elsewhere (instructions, calibration, switch, rest, pause) the session goes on
-        where it was: the client has given the board back its LEDs and arming."""
-        out: list[ev.Action] = [ev.RecordEvent("board_reset", {
+    def _fault_in_trial(self, fault: ev.Fault) -> list[ev.Action]:
+        out = self._fault(fault)
+        return out + self._timebase_lost(fault.code) if fault.code in TIMEBASE_LOST else out
+
+    def _reset(self, reset: ev.BoardReset) -> list[ev.Action]:
+        """A board reboot, recorded. Outside a trial (instructions, calibration, switch,
+        rest, pause) the session goes on where it was: the client has given the board
+        back its LEDs and arming."""
+        return [ev.RecordEvent("board_reset", {
             "boot_count": reset.boot_count, "detected_by": reset.detected_by,
             "offset_us": reset.offset_us, "phase": self.phase.value})]
-        return out + self._timebase_lost("board_reset")
+
+    def _reset_in_trial(self, reset: ev.BoardReset) -> list[ev.Action]:
+        """A reboot in a trial: it ends incomplete, the next follows."""
+        return self._reset(reset) + self._timebase_lost("board_reset")
 
     def _timebase_lost(self, reason: str) -> list[ev.Action]:
-        if self.phase not in _ACTIVE - {Phase.REST}:
-            return []
         # Times before and after cannot be compared: the trial cannot be completed.
         out = [*self._interrupt(reason), ev.Board(m.Arm(ALL_TARGETS))]
         self.phase = Phase.REST
         self.rest_until = self.now + self.timing.inter_trial_s
         return out
 
-    def _on_position(self) -> list[ev.Action]:
-        if self.phase is Phase.HOME and self._at_home():
-            return self._present()
-        return []
+    def _home_check(self, _) -> list[ev.Action]:
+        return self._present() if self._at_home() else []
 
-    def _on_onset(self, onset: ev.Onset) -> list[ev.Action]:
+    def _late_onset(self, onset: ev.Onset) -> list[ev.Action]:
+        # An onset that fired while its cancel was on the way: put the light out.
+        return [ev.Board(m.SetLeds(0)),
+                ev.RecordEvent("late_onset", {"target": onset.target,
+                                              "board_us": onset.board_us})]
+
+    def _onset(self, onset: ev.Onset) -> list[ev.Action]:
         t = self.trial
-        if self.phase is not Phase.SCHEDULED or onset.target != t.target:
-            # An onset that fired while its cancel was on the way: put the light out.
-            return [ev.Board(m.SetLeds(0)),
-                    ev.RecordEvent("late_onset", {"target": onset.target,
-                                                  "board_us": onset.board_us})]
+        if onset.target != t.target:
+            return self._late_onset(onset)
         t.onset_us = onset.board_us
         t.lit_at = self.now
         self.phase = Phase.LIT
@@ -457,28 +409,27 @@ class SessionEngine:
         t.hit += 1
         return [ev.RecordHit(index, target, source, board_us, rt_us, flag, stim)]
 
-    def _on_hit(self, hit: ev.Hit) -> list[ev.Action]:
-        if self.phase is Phase.CALIBRATE:
-            return self._calibration_hit(hit)
+    def _stray_hit(self, hit: ev.Hit) -> list[ev.Action]:
+        return [ev.RecordEvent("stray_hit", {"target": hit.target, "source": hit.source,
+                                             "board_us": hit.board_us})]
+
+    def _stray_in_trial(self, hit: ev.Hit) -> list[ev.Action]:
+        return self._record_hit(hit.target, hit.source, hit.board_us, None, "stray", None)
+
+    def _early_hit(self, hit: ev.Hit) -> list[ev.Action]:
+        """Before the onset: an anticipation. Keep the planned stimulus, then repeat it."""
         t = self.trial
-        if t is None or self.phase in (Phase.REST, Phase.PAUSED, Phase.SWITCH, Phase.INSTRUCT):
-            return [ev.RecordEvent("stray_hit", {"target": hit.target, "source": hit.source,
-                                                 "board_us": hit.board_us})]
-        if self.phase is Phase.SEQ:
-            return self._seq_hit(hit)
-        if self.phase is Phase.HOME:
-            return self._record_hit(hit.target, hit.source, hit.board_us, None, "stray", None)
-        if self.phase is Phase.SCHEDULED:
-            # Before the onset: an anticipation. Keep the planned stimulus, then repeat it.
-            index = t.stimulus
-            t.stimulus += 1
-            t.last_hit_us = hit.board_us
-            return [ev.Board(m.CancelOnset()),
-                    ev.RecordStimulus(index, t.target, t.delay_us, None),
-                    *self._record_hit(hit.target, hit.source, hit.board_us, None,
-                                      "anticipation", index),
-                    *self._next_stimulus()]
-        # LIT
+        index = t.stimulus
+        t.stimulus += 1
+        t.last_hit_us = hit.board_us
+        return [ev.Board(m.CancelOnset()),
+                ev.RecordStimulus(index, t.target, t.delay_us, None),
+                *self._record_hit(hit.target, hit.source, hit.board_us, None,
+                                  "anticipation", index),
+                *self._next_stimulus()]
+
+    def _reaction_hit(self, hit: ev.Hit) -> list[ev.Action]:
+        t = self.trial
         rt = hit.board_us - t.onset_us
         stim = t.stimulus - 1
         t.last_hit_us = hit.board_us
@@ -532,3 +483,8 @@ class SessionEngine:
             return out + self._calibration_step()
         self._calibrated = True
         return [*out, ev.Board(m.SetLeds(0)), ev.Board(m.Arm(0)), *self._start_part()]
+
+
+_HANDLERS = {step.handler: getattr(SessionEngine, step.handler)
+             for rows in TABLE.values() for step in rows.values()}
+"""The table's handlers, looked up once (a name the engine lacks fails at import)."""

@@ -94,7 +94,7 @@ def test_the_home_check_waits_for_a_position_read_after_the_response():
 def test_targets_come_in_permuted_blocks_across_trials():
     """Every run of six planned targets (across trial boundaries) holds each target once."""
     e, _ = rxnm_engine(5)
-    seq = [t for n in range(1, 13) for t in e._target_plan(n)]
+    seq = [t for n in range(1, 13) for t in e.plan.target_plan(1, e.test, n)]
     assert seq[:4] == list(e.trial.plan)
     assert len(seq) == 48
     for i in range(0, 48, 6):
