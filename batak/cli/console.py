@@ -31,7 +31,7 @@ from rich.text import Text
 
 from batak.board import messages as m
 from batak.engine import events as ev
-from batak.engine.machine import ACCEPTS, SessionPlan
+from batak.engine.machine import SessionPlan
 
 KEYS = {"\r": "ack", "\n": "ack", "c": "confirm", "p": "pause", "r": "resume", "e": "estop",
         "a": "abort"}
@@ -52,7 +52,7 @@ class LiveConsole:
                  health: Callable[[], dict] | None = None, keyboard: bool = True,
                  engine=None) -> None:
         self.plan = plan
-        self.engine = engine  # its phase says which keys mean something now
+        self.engine = engine  # its state (engine.state) says which keys mean something now
         self.client = client
         self.console = console or Console()
         self.press = press
@@ -66,8 +66,7 @@ class LiveConsole:
         self.trial_no = 0
         # Complete trials per (part, test), from the database on a resume: counts go on
         # from what is committed and never pass what the protocol asks for.
-        resume = getattr(engine, "resume", None) or {}
-        self.complete = {key: len(point.means_ms) for key, point in resume.items()}
+        self.complete = dict(engine.state.complete) if engine is not None else {}
         self.limits = {t.name: t.stop.limit for t in plan.section.tests}
         self.total = sum(self.limits.values()) * len(plan.mapping_codes)
         self.approx = any(t.stop.rule != "fixed" for t in plan.section.tests)
@@ -117,7 +116,7 @@ class LiveConsole:
         self._interrupts += 1
 
     def _accepts(self) -> frozenset[str]:
-        return ACCEPTS[self.engine.phase] if self.engine is not None else frozenset(KEYS.values())
+        return self.engine.state.accepts if self.engine is not None else frozenset(KEYS.values())
 
     def _ask(self, out: list[ev.Operator], pause: bool) -> None:
         """Ask whether to abort; Ctrl-C also pauses (the subject is not timed meanwhile),

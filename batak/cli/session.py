@@ -221,7 +221,7 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
         signals = _Signals(live.ctrl_c)
 
         def stop(e) -> bool:
-            return (signals.stop is not None or (calibrate_only and e._calibrated)
+            return (signals.stop is not None or (calibrate_only and e.state.calibrated)
                     or (proc is not None and proc.failed is not None))
 
         try:
@@ -242,11 +242,11 @@ def _held_session(store, lease, subject, section, board, operator, resume, calib
                 err_console.print(f"{report.dropped} samples could not be written", style="red")
         if proc is not None:
             proc.stop()
-            for e in proc.events():  # what the actuators did last: torque off, and why
-                if e["kind"] == "actuators":
-                    console.print(e["reason"])
+            for ev in proc.events():  # what the actuators did last: torque off, and why
+                if ev["kind"] == "actuators":
+                    console.print(ev["reason"])
                     if sid is not None:
-                        store.add_event(sid, "safety", e)
+                        store.add_event(sid, "safety", ev)
             if proc.emulated is not None:
                 proc.emulated.close()
         client.close()

@@ -19,7 +19,7 @@ from batak.board import messages as m
 from batak.board.client import BoardClient, BoardReset, LinkDown
 from batak.board.host import FramesLost, Received
 from batak.engine import events as ev
-from batak.engine.machine import ACCEPTS, ResumePoint, SessionEngine
+from batak.engine.machine import ResumePoint, SessionEngine
 from batak.store.store import Store
 
 POLL_S = 0.02
@@ -152,7 +152,7 @@ class SessionRunner:
                 self._feed(inp)
             for decision in self.operator.decisions():
                 # a key the phase does not take (p while paused) is no error, just nothing
-                if decision.kind in ACCEPTS[self.engine.phase]:
+                if decision.kind in self.engine.state.accepts:
                     self._feed(decision)
             now = self.clock.now()
             if self.lease is not None:

@@ -272,8 +272,8 @@ class SimulatedRig:
 
     # ------------------------------------------------------------------ the person
     def _now_trial(self, test: str, now: float) -> None:
-        e = self.engine
-        key = (e.part_index, e.test_index, e.trial.number if e.trial else None)
+        s = self.engine.state
+        key = (s.part, s.test_number, s.trial)
         if key != self._trial_key:
             self._trial_key = key
             code = None if self.section == "human" else self.mapping.name
@@ -307,20 +307,20 @@ class SimulatedRig:
     def _on_leds(self, host_t: float, board_us: int, leds: int) -> None:
         new = leds & ~self._leds
         self._leds = leds
-        e = self.engine
-        if e is None or e.done:
+        s = None if self.engine is None else self.engine.state
+        if s is None or s.done:
             return
         if not new:
-            if leds == 0 and self.watch is None and e.phase is not Phase.CALIBRATE:
+            if leds == 0 and self.watch is None and s.phase is not Phase.CALIBRATE:
                 self._go_to(self.fist_home, host_t)
             return
         target = m.TARGETS[(new & -new).bit_length() - 1]
-        if e.phase is Phase.CALIBRATE:
+        if s.phase is Phase.CALIBRATE:
             self.watch = None
             self._go_to(self.fist_targets[target], host_t, delay_s=0.4)
             return
-        test = e.test.name
-        if test == "Seq" and e.phase is Phase.SEQ and e.trial is not None and e.trial.seq_pos == 0:
+        test = s.test
+        if test == "Seq" and s.phase is Phase.SEQ and s.seq_pos == 0:
             self._now_trial("Seq", host_t)
             self._seq = {"pos": 0, "corrections": 0}
             r = self.subject.seq_movement(target, self.fist_targets, self.plan.rest,
@@ -334,7 +334,7 @@ class SimulatedRig:
 
     # --- Seq -------------------------------------------------------------------------
     def _seq_commit(self, t_ref: float, r: Response, not_before: float) -> None:
-        order = self.engine.test.targets
+        order = self.engine.state.targets
         pos = self._seq["pos"]
         t_ref, mv = self._commit(t_ref, r.movement, not_before, order[pos],
                                  self._seq_hit, self._seq_miss)
@@ -343,7 +343,7 @@ class SimulatedRig:
     def _seq_hit(self, k: int) -> None:
         t_hit = k / RATE_HZ
         self.watch = None
-        order = self.engine.test.targets
+        order = self.engine.state.targets
         t_ref, r = self._seq["last"]
         prev = dataclasses.replace(r, hit_s=t_hit - t_ref)
         self._seq["pos"] += 1
@@ -366,7 +366,7 @@ class SimulatedRig:
             return
         self._seq["corrections"] += 1
         t = k / RATE_HZ
-        target = self.engine.test.targets[self._seq["pos"]]
+        target = self.engine.state.targets[self._seq["pos"]]
         r = self._correction(target, t)
         self._seq_commit(t, r, t)
 
@@ -385,8 +385,8 @@ class SimulatedRig:
     def _peek_pending(self, now: float) -> None:
         """The subject's expectation of the coming onset (the board's scheduled one): lets a
         response be drawn now, and an anticipation start before the light."""
-        e = self.engine
-        if e is None or e.done or e.phase is not Phase.SCHEDULED or e.test.name == "Seq":
+        s = None if self.engine is None else self.engine.state
+        if s is None or s.phase is not Phase.SCHEDULED or s.test == "Seq":
             return
         pending = self.board.core.pending
         if pending is None or pending == self._pending_seen:
@@ -395,9 +395,9 @@ class SimulatedRig:
         target_i, due_us = pending
         t_on = self.board.host_t(due_us)
         target = m.TARGETS[target_i]
-        test = e.test.name
+        test = s.test
         self._now_trial(test, now)
-        n_alt = 1 if test == "RxnS" else len(e.test.targets)
+        n_alt = 1 if test == "RxnS" else len(s.targets)
         start = self.plan.position(t_on) if self.plan.end_time <= t_on else self.plan.rest
         r = self.subject.respond(target, {t: self.fist_targets[t] for t in self._choices()},
                                  start, n_alt, self.fist_radius,
@@ -409,8 +409,8 @@ class SimulatedRig:
             self._prepared = (due_us, target, r, False)
 
     def _choices(self):
-        e = self.engine
-        return e.test.targets if e.test.name == "RxnM" else self.target_names
+        s = self.engine.state
+        return s.targets if s.test == "RxnM" else self.target_names
 
     def _reaction_commit(self, t_ref: float, r: Response, not_before: float) -> None:
         self._rx = {"corrections": 0}

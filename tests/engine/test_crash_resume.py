@@ -47,7 +47,7 @@ def test_a_resumed_first_trial_is_timed_like_any_other(new_db):
     sid, engine = open_or_resume(store, "S01", "human", "tester", "virtual rig", 0.6,
                                  track_home=False)
     runner = SessionRunner(engine, client, store, sid, ScriptedOperator())
-    assert runner.run(stop_when=lambda e: e._calibrated and e.phase.value == "rest"
+    assert runner.run(stop_when=lambda e: e.state.calibrated and e.state.phase.value == "rest"
                       and len(store.trials()) == 1) == "open"
     # resumed by a process whose clock is an hour on (as a wall clock is), on a board
     # that a scripted subject plays again
