@@ -21,7 +21,8 @@ from pathlib import Path
 import numba
 
 _PACKAGE = Path(__file__).resolve().parent
-SOURCES = ("teleop/arm.py", "teleop/safety.py", "sim/kernels.py")
+SOURCES = ("teleop/arm.py", "teleop/control.py", "teleop/filters.py", "teleop/robot_sim.py",
+           "teleop/safety.py", "teleop/transmission.py", "board/proximity.py", "sim/kernels.py")
 """Every module with compiled functions, or whose names they compile in."""
 
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from batak.board import messages as m
+from batak.board import proximity
 from batak.board.core import BoardCore, Firmware
 from batak.clock import Clock
 
@@ -166,11 +167,13 @@ class VirtualBoard:
         """The end-effector is at ``position`` at ``host_t``: proximity edges follow."""
         if self.positions is None:
             return
-        p = np.asarray(position, float)
-        d = np.linalg.norm(self.positions - p, axis=1) * 1000.0
+        p = [float(v) for v in position]
+        targets = self.core.targets
+        now = [False] * len(targets)
+        proximity.inside(self.positions, [t.proximity_mm for t in targets], p[0], p[1], p[2],
+                         now)
         b = self.board_us(host_t)
-        for i, t in enumerate(self.core.targets):
-            inside = bool(d[i] <= t.proximity_mm)
+        for i, inside in enumerate(now):
             if inside != self._inside[i]:
                 self._inside[i] = inside
                 self.at(host_t, lambda i=i, inside=inside, b=b: self._edge(

@@ -16,8 +16,9 @@ from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.sim import batchstages as bs
 from batak.sim.ticks import RATE_HZ
 from batak.teleop import arm
+from batak.teleop.blend import Blend, blend_terms
 from batak.teleop.chain import build_robot
-from batak.teleop.filters import VelocityApproximator
+from batak.teleop.filters import filter_terms
 from batak.teleop.safety import SafetyLayer
 from batak.teleop.sources import NATURAL_SWIVEL
 
@@ -104,12 +105,11 @@ class TraceChain:
             self.layer = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
             theta_r = rig.transmission.theta_from_phi(sim.phi)
             self.layer.reset(theta_r, ctx.k0 / self.rate)
-            va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
-            self.side = bs.RobotSide(rig, self.layer, bs.RobotIntegrator(sim), va.a, va.gain,
-                                     theta_r, sim.phi, np.zeros(4))
-            lp = rig.loop
-            self.blend_step = 1.0 / max(1, round(lp.blend_time_s / lp.period_s))
-            self.blend_max = lp.blend_rate_rad_s * lp.period_s
+            self.side = bs.RobotSide(
+                rig, self.layer, sim.terms,
+                filter_terms(rig.loop.velocity_cutoff_hz, rig.loop.period_s), theta_r, sim.phi,
+                np.zeros(4))
+            self.blend_terms = blend_terms(rig.loop)
             self.blend = None
             self.mapping = ctx.mapping
             self.started = False
@@ -275,7 +275,7 @@ class TraceChain:
             alpha = float(w["alpha"][i])
             if alpha < 1.0 or self.blend is not None:
                 pair = self._pair
-                self.blend = bs.Blend(pair[0], pair[1], self.blend_step, self.blend_max, alpha) \
+                self.blend = Blend(pair[0], pair[1], self.blend_terms, alpha) \
                     if alpha < 1.0 else None
         self.inside = w["inside"][i - 1].copy()
         self.last_striker = w["striker"][i - 1].copy()
@@ -290,7 +290,7 @@ class TraceChain:
         self.ensure(k_from)
         self.invalidate_from(k_from)
         self._pair = (self.mapping, mapping)
-        self.blend = bs.Blend(self.mapping, mapping, self.blend_step, self.blend_max, 0.0)
+        self.blend = Blend(self.mapping, mapping, self.blend_terms, 0.0)
         self.mapping = mapping
 
     # ------------------------------------------------------------------ reading

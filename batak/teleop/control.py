@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
+from numba.extending import register_jitable
 
 from batak.errors import ConfigError
 
@@ -46,13 +46,16 @@ class ActuatorSpec:
     def inertia(self) -> float:
         return self.rotor_inertia + self.link_inertia
 
-    def torque_bounds(self, omega: float) -> tuple[float, float]:
-        """Torque the actuator can deliver at output speed ``omega``."""
-        k = self.stall_torque
-        w = omega / self.no_load_speed
-        lo = max(-self.torque_limit, k * (-1.0 - w))
-        hi = min(self.torque_limit, k * (1.0 - w))
-        return lo, hi
+
+@register_jitable
+def pd_torque(kp, kd, torque_limit, stall_torque, no_load_speed, phi_cmd, phi_dot_cmd, phi,
+              phi_dot):
+    """Eq. 9 for one actuator, limited by its torque-speed line and its current limit."""
+    tau = kp * (phi_cmd - phi) + kd * (phi_dot_cmd - phi_dot)
+    w = phi_dot / no_load_speed
+    lo = max(stall_torque * (-1.0 - w), -torque_limit)
+    hi = min(stall_torque * (1.0 - w), torque_limit)
+    return min(max(tau, lo), hi)
 
 
 def xm540_w270(link_inertia: float = 0.02) -> ActuatorSpec:
@@ -79,29 +82,9 @@ class PDGains:
 
 
 class PDController:
-    """Actuator-space PD with the actuators' torque-speed limits."""
+    """Actuator-space PD (``pd_torque``) with the actuators' torque-speed limits: the gains
+    and actuators the simulated robot (``robot_sim``) is driven by."""
 
     def __init__(self, gains: PDGains, actuators) -> None:
         self.gains = gains
         self.actuators = tuple(actuators)
-        self._kp = np.asarray(gains.kp, dtype=float)
-        self._kd = np.asarray(gains.kd, dtype=float)
-        self._lim = np.array([a.torque_limit for a in self.actuators])
-        self._stall = np.array([a.stall_torque for a in self.actuators])
-        self._w0 = np.array([a.no_load_speed for a in self.actuators])
-
-    def torque(self, phi_cmd, phi_dot_cmd, phi, phi_dot) -> list[float]:
-        kp, kd = self.gains.kp, self.gains.kd
-        out = []
-        for i, act in enumerate(self.actuators):
-            tau = kp[i] * (phi_cmd[i] - phi[i]) + kd[i] * (phi_dot_cmd[i] - phi_dot[i])
-            lo, hi = act.torque_bounds(phi_dot[i])
-            out.append(min(max(tau, lo), hi))
-        return out
-
-    def torque_batch(self, phi_cmd, phi_dot_cmd, phi, phi_dot):
-        tau = self._kp * (phi_cmd - phi) + self._kd * (phi_dot_cmd - phi_dot)
-        w = phi_dot / self._w0
-        lo = np.maximum(-self._lim, self._stall * (-1.0 - w))
-        hi = np.minimum(self._lim, self._stall * (1.0 - w))
-        return np.clip(tau, lo, hi)

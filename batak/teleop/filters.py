@@ -5,30 +5,76 @@ the transfer function from position to velocity is H(s) = s w_c / (s + w_c): the
 differentiator below w_c, -3 dB at w_c. Discretised exactly for a zero-order-held input over the
 period T: z[k+1] = a z[k] + (1 - a) x[k] with a = exp(-w_c T), and the velocity is the exact mean
 of dz/dt over the period, (z[k+1] - z[k]) / T = (1 - a) (x[k] - z[k]) / T.
+
+One implementation, ``approximate`` (one period of every joint, state in place): the 1 kHz
+loop runs it in the interpreter, compiled loops inline it (``approximate_rows`` here, the
+simulation's ``batak.sim.kernels``).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
-_BLOCK = 256
+from batak.jit import jit
+
+
+class FilterTerms(NamedTuple):
+    """The discretised filter: z <- a z + (1 - a) x, velocity = gain (x - z)."""
+
+    a: float
+    gain: float
+
+
+def filter_terms(cutoff_hz: float, period_s: float) -> FilterTerms:
+    if cutoff_hz <= 0 or period_s <= 0:
+        raise ValueError(f"cutoff and period must be > 0, got {cutoff_hz}, {period_s}")
+    a = math.exp(-2.0 * math.pi * cutoff_hz * period_s)
+    return FilterTerms(a, (1.0 - a) / period_s)
+
+
+@register_jitable
+def approximate(q, z, x, out):
+    """One period: the velocity estimate of each joint into ``out``, z updated in place."""
+    for i in range(len(z)):
+        e = x[i] - z[i]
+        out[i] = q.gain * e
+        z[i] = x[i] - q.a * e  # = a z + (1 - a) x
+
+
+@jit
+def approximate_rows(q, z, x):  # pragma: no cover (compiled)
+    """``approximate`` over the rows of x (N, k), z (k) carried in place: the velocities
+    and z before each row, (N, k) each."""
+    v = np.empty_like(x)
+    zb = np.empty_like(x)
+    for m in range(x.shape[0]):
+        zb[m] = z
+        approximate(q, z, x[m], v[m])
+    return v, zb
 
 
 class VelocityApproximator:
-    """Per-joint filtered derivative; ``update`` is scalar math, ``filter_batch`` vectorised."""
+    """Per-joint filtered derivative, with its state."""
 
-    __slots__ = ("a", "gain", "n", "primed", "z")
+    __slots__ = ("n", "primed", "terms", "z")
 
     def __init__(self, cutoff_hz: float, period_s: float, n: int = 4) -> None:
-        if cutoff_hz <= 0 or period_s <= 0:
-            raise ValueError(f"cutoff and period must be > 0, got {cutoff_hz}, {period_s}")
-        self.a = math.exp(-2.0 * math.pi * cutoff_hz * period_s)
-        self.gain = (1.0 - self.a) / period_s
+        self.terms = filter_terms(cutoff_hz, period_s)
         self.n = n
         self.z = [0.0] * n
         self.primed = False
+
+    @property
+    def a(self) -> float:
+        return self.terms.a
+
+    @property
+    def gain(self) -> float:
+        return self.terms.gain
 
     def reset(self, x) -> None:
         """Start at rest at x, so the first command does not produce a velocity spike."""
@@ -38,38 +84,19 @@ class VelocityApproximator:
     def update(self, x) -> list[float]:
         if not self.primed:
             self.reset(x)
-        a, g, z = self.a, self.gain, self.z
         out = [0.0] * self.n
-        for i in range(self.n):
-            e = x[i] - z[i]
-            out[i] = g * e
-            z[i] = x[i] - a * e  # = a z + (1 - a) x
+        approximate(self.terms, self.z, x, out)
         return out
 
     def filter_batch(self, x):
-        """Velocities for a whole (N, k) array, state carried in; blockwise closed-form
-        recursion."""
-        x = np.asarray(x, dtype=float)
+        """Velocities for a whole (N, k) array, state carried in."""
+        x = np.ascontiguousarray(x, dtype=float)
         if not self.primed:
             self.reset(x[0])
-        a = self.a
-        z0 = np.array(self.z, dtype=float)
-        zs = np.empty_like(x)  # zs[k] = z[k] before the update at sample k
-        powers = a ** np.arange(_BLOCK + 1, dtype=float)
-        for start in range(0, len(x), _BLOCK):
-            blk = x[start : start + _BLOCK]
-            m = len(blk)
-            # z[k] = a^k z0 + (1-a) sum_{j<k} a^(k-1-j) x[j]; computed as a scaled cumsum.
-            inv = powers[m - 1 :: -1][:m] if m else powers[:0]  # a^(m-1-j)
-            acc = np.cumsum((1.0 - a) * blk * inv[:, None], axis=0)  # sum_{j<=k} a^(m-1-j) x_j
-            zk = np.empty_like(blk)
-            zk[0] = z0
-            if m > 1:
-                zk[1:] = powers[1:m, None] * z0 + acc[:-1] / powers[m - 1 : 0 : -1][: m - 1, None]
-            zs[start : start + m] = zk
-            z0 = a * zk[-1] + (1.0 - a) * blk[-1]
-        self.z = z0.tolist()
-        return self.gain * (x - zs)
+        z = np.array(self.z, dtype=float)
+        v, _ = approximate_rows(self.terms, z, x)
+        self.z = z.tolist()
+        return v
 
     def gain_at(self, freq_hz: float, period_s: float) -> complex:
         """Discrete frequency response at ``freq_hz`` (velocity per unit position amplitude)."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.teleop import arm
+from batak.teleop.blend import blend_terms, blend_tick
 from batak.teleop.filters import VelocityApproximator
 from batak.teleop.safety import SafetyEvent, SafetyLayer
 
@@ -74,8 +75,7 @@ class TeleopLoop:
         self.mapping = mapping
         self._blend_from = None
         self._alpha = 1.0
-        self._blend_step = 1.0 / max(1, round(rig.loop.blend_time_s / self.T))
-        self._blend_max = rig.loop.blend_rate_rad_s * self.T
+        self._blend = blend_terms(rig.loop)
         self.theta_h = None
         self.ticks = 0
         self.overruns = 0
@@ -119,16 +119,10 @@ class TeleopLoop:
         cmd = self.mapping.command(th)
         if self._blend_from is None:
             return cmd
-        old = self._blend_from.command(th)
-        gap = max(abs(cmd[i] - old[i]) for i in range(4))
-        step = (self._blend_step if gap * self._blend_step <= self._blend_max
-                else self._blend_max / gap)
-        self._alpha = min(1.0, self._alpha + step)
+        self._alpha, cmd = blend_tick(self._blend, self._alpha, self._blend_from.command(th), cmd)
         if self._alpha >= 1.0:
             self._blend_from = None
-            return cmd
-        a = self._alpha
-        return tuple(old[i] + a * (cmd[i] - old[i]) for i in range(4))
+        return cmd
 
     def compute(self, t: float, theta_h, fresh: bool = True):
         """mapping + approximator + safety + transmission for one tick (no I/O).

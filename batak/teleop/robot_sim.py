@@ -10,14 +10,109 @@ impulse that can stop but never reverse the velocity, so the model is stable and
 
 The robot's own watchdog: if no command arrives within ``watchdog_s`` it holds the position where
 it tripped (phi_dot_cmd = 0) until a fresh command comes.
+
+One implementation of the physics, ``actuator_substeps`` (with ``control.pd_torque``): the
+interpreter runs it in ``send``/``read`` (a few substeps per tick), compiled loops inline it
+(``integrate`` here, the simulation's ``batak.sim.kernels``).
 """
 
 from __future__ import annotations
 
-import numpy as np
+from typing import NamedTuple
 
-from batak.teleop.control import PDController
+import numpy as np
+from numba.extending import register_jitable
+
+from batak.jit import jit
+from batak.teleop.control import PDController, pd_torque
 from batak.teleop.transmission import Transmission
+
+
+class RobotTerms(NamedTuple):
+    """The simulated robot's physics as the compiled integrator reads it (per actuator,
+    in actuator order; ``robot_terms`` builds it)."""
+
+    kp: tuple[float, float, float, float]
+    kd: tuple[float, float, float, float]
+    torque_limit: tuple[float, float, float, float]
+    stall_torque: tuple[float, float, float, float]
+    no_load_speed: tuple[float, float, float, float]
+    inertia: tuple[float, float, float, float]
+    damping: tuple[float, float, float, float]
+    friction_dv: tuple[float, float, float, float]
+    """h tau_c / J: the velocity Coulomb friction takes off in one substep."""
+    h: float
+    """Substep, s."""
+    substeps: int
+    """Substeps per control period."""
+
+
+def robot_terms(controller: PDController, h: float, substeps: int) -> RobotTerms:
+    acts = controller.actuators
+    four = lambda xs: tuple(float(x) for x in xs)  # noqa: E731
+    return RobotTerms(four(controller.gains.kp), four(controller.gains.kd),
+                      four(a.torque_limit for a in acts), four(a.stall_torque for a in acts),
+                      four(a.no_load_speed for a in acts), four(a.inertia for a in acts),
+                      four(a.damping for a in acts),
+                      four(h * a.coulomb / a.inertia for a in acts), float(h), int(substeps))
+
+
+@register_jitable
+def actuator_substeps(q, i, phi, v, c, cd, n):
+    """n integration substeps of actuator i under the held command (c, cd): (phi, v) after.
+
+    J phi_dd = tau - b phi_d, semi-implicit Euler, then Coulomb friction as an impulse that
+    can stop the actuator but never reverse it."""
+    kp, kd, lim, st, w0 = q.kp[i], q.kd[i], q.torque_limit[i], q.stall_torque[i], \
+        q.no_load_speed[i]
+    J, b, df, h = q.inertia[i], q.damping[i], q.friction_dv[i], q.h
+    for _ in range(n):
+        tau = pd_torque(kp, kd, lim, st, w0, c, cd, phi, v)
+        vf = v + h * (tau - b * v) / J
+        if vf > df:
+            v = vf - df
+        elif vf < -df:
+            v = vf + df
+        else:
+            v = 0.0
+        phi += h * v
+    return phi, v
+
+
+def advance(q, phi, v, phi_cmd, phi_dot_cmd, t, t_end, last_cmd_t, watchdog_s, holding):
+    """Substeps from robot time t while t + h / 2 <= t_end, the watchdog checked before
+    each (no command for more than ``watchdog_s``: hold where it tripped). The state
+    lists are updated in place; returns (t, holding, watchdog trips)."""
+    h = q.h
+    trips = 0
+    while t + 0.5 * h <= t_end:
+        if not holding and t - last_cmd_t > watchdog_s:
+            holding = True
+            trips += 1
+            phi_cmd[:] = phi
+            phi_dot_cmd[:] = [0.0] * 4
+        for i in range(4):
+            phi[i], v[i] = actuator_substeps(q, i, phi[i], v[i], phi_cmd[i], phi_dot_cmd[i], 1)
+        t += h
+    return t, holding, trips
+
+
+@jit
+def integrate(q, phi0, v0, pc, pdc):  # pragma: no cover (compiled)
+    """N control periods of commands (N, 4) held per period, from (phi0, v0): the states
+    at the start of each period and after the last, (N + 1, 4) twice."""
+    n = pc.shape[0]
+    phis = np.empty((n + 1, 4))
+    vs = np.empty((n + 1, 4))
+    for i in range(4):
+        phi, v = phi0[i], v0[i]
+        for m in range(n):
+            phis[m, i] = phi
+            vs[m, i] = v
+            phi, v = actuator_substeps(q, i, phi, v, pc[m, i], pdc[m, i], q.substeps)
+        phis[n, i] = phi
+        vs[n, i] = v
+    return phis, vs
 
 
 class SimulatedRobot:
@@ -36,10 +131,7 @@ class SimulatedRobot:
         self.transmission = transmission
         self.h = 1.0 / (rate_hz * substeps)
         self.substeps = substeps
-        acts = controller.actuators
-        self._J = [a.inertia for a in acts]
-        self._b = [a.damping for a in acts]
-        self._tc = [a.coulomb for a in acts]
+        self.terms = robot_terms(controller, self.h, substeps)
         self.watchdog_s = watchdog_s
         self.reset(theta0)
 
@@ -76,95 +168,19 @@ class SimulatedRobot:
     def _advance(self, t: float) -> None:
         if self.t is None:
             self.t = self.last_cmd_t = t
-        h = self.h
-        while self.t + 0.5 * h <= t:
-            if not self.holding and self.t - self.last_cmd_t > self.watchdog_s:
-                self.holding = True
-                self.watchdog_trips += 1
-                self.phi_cmd = list(self.phi)
-                self.phi_dot_cmd = [0.0] * 4
-            self._substep(h)
-            self.t += h
+        self.t, self.holding, trips = advance(
+            self.terms, self.phi, self.phi_dot, self.phi_cmd, self.phi_dot_cmd, self.t, t,
+            self.last_cmd_t, self.watchdog_s, self.holding)
+        self.watchdog_trips += trips
 
-    def _substep(self, h: float) -> None:
-        tau = self.controller.torque(self.phi_cmd, self.phi_dot_cmd, self.phi, self.phi_dot)
-        phi, v = self.phi, self.phi_dot
-        for i in range(4):
-            J = self._J[i]
-            vf = v[i] + h * (tau[i] - self._b[i] * v[i]) / J
-            df = h * self._tc[i] / J
-            vf = vf - df if vf > df else (vf + df if vf < -df else 0.0)
-            v[i] = vf
-            phi[i] += h * vf
-
-    # ---------------------------------------------------------------- fast batch paths
-    def simulate(self, phi_cmd, phi_dot_cmd, substeps: int | None = None):
-        """Run N control periods (each ``substeps`` integration steps) from the present state
-        with commands (N, 4) held per period.
-
-        A tight pure-Python loop over floats (no per-step object or numpy overhead); returns the
-        actuator positions and velocities at the end of each period, (N, 4) each, and leaves the
-        robot in the final state. Same physics as ``send``/``read``.
-        """
-        pc = np.asarray(phi_cmd, dtype=float).tolist()
-        pdc = np.asarray(phi_dot_cmd, dtype=float).tolist()
-        h = self.h
-        k = substeps if substeps is not None else self.substeps
-        acts = self.controller.actuators
-        kp, kd = self.controller.gains.kp, self.controller.gains.kd
-        lim = [a.torque_limit for a in acts]
-        st = [a.stall_torque for a in acts]
-        w0 = [a.no_load_speed for a in acts]
-        hJ = [h / j for j in self._J]
-        b, fric = self._b, [h * tc / j for tc, j in zip(self._tc, self._J, strict=True)]
-        phi, v = list(self.phi), list(self.phi_dot)
-        out_p = [None] * len(pc)
-        out_v = [None] * len(pc)
-        rng4 = range(4)
-        for n in range(len(pc)):
-            c, cd = pc[n], pdc[n]
-            for _ in range(k):
-                for i in rng4:
-                    vi = v[i]
-                    tau = kp[i] * (c[i] - phi[i]) + kd[i] * (cd[i] - vi)
-                    w = vi / w0[i]
-                    hi = st[i] * (1.0 - w)
-                    lo = st[i] * (-1.0 - w)
-                    hi = min(hi, lim[i])
-                    lo = max(lo, -lim[i])
-                    tau = hi if tau > hi else (max(tau, lo))
-                    vf = vi + hJ[i] * (tau - b[i] * vi)
-                    df = fric[i]
-                    vf = vf - df if vf > df else (vf + df if vf < -df else 0.0)
-                    v[i] = vf
-                    phi[i] += h * vf
-            out_p[n] = tuple(phi)
-            out_v[n] = tuple(v)
-        self.phi, self.phi_dot = phi, v
-        return np.array(out_p).reshape(-1, 4), np.array(out_v).reshape(-1, 4)
-
-
-def simulate_many(controller: PDController, phi0, phi_cmd, phi_dot_cmd, h: float, substeps: int):
-    """Vectorised over K independent robots: commands (N, K, 4), phi0 (K, 4) -> phi, phi_dot.
-
-    For whole simulated studies: every trial of every subject advances in one numpy step.
-    """
-    acts = controller.actuators
-    J = np.array([a.inertia for a in acts])
-    b = np.array([a.damping for a in acts])
-    df = h * np.array([a.coulomb for a in acts]) / J
-    pc = np.asarray(phi_cmd, dtype=float)
-    pdc = np.asarray(phi_dot_cmd, dtype=float)
-    phi = np.array(phi0, dtype=float, copy=True)
-    v = np.zeros_like(phi)
-    out_p = np.empty_like(pc)
-    out_v = np.empty_like(pc)
-    for n in range(pc.shape[0]):
-        for _ in range(substeps):
-            tau = controller.torque_batch(pc[n], pdc[n], phi, v)
-            vf = v + h * (tau - b * v) / J
-            v = np.where(vf > df, vf - df, np.where(vf < -df, vf + df, 0.0))
-            phi = phi + h * v
-        out_p[n] = phi
-        out_v[n] = v
-    return out_p, out_v
+    def simulate(self, phi_cmd, phi_dot_cmd):
+        """Run N control periods from the present state with commands (N, 4) held per period
+        (``integrate``); returns the actuator positions and velocities at the end of each
+        period, (N, 4) each, and leaves the robot in the final state. Same physics as
+        ``send``/``read``, without the watchdog."""
+        pc = np.ascontiguousarray(np.reshape(np.asarray(phi_cmd, dtype=float), (-1, 4)))
+        pdc = np.ascontiguousarray(np.reshape(np.asarray(phi_dot_cmd, dtype=float), (-1, 4)))
+        phis, vs = integrate(self.terms, np.array(self.phi, float), np.array(self.phi_dot, float),
+                             pc, pdc)
+        self.phi, self.phi_dot = phis[-1].tolist(), vs[-1].tolist()
+        return phis[1:], vs[1:]

@@ -15,6 +15,10 @@ acceleration, wall) that engages again within ``EPISODE_GAP_S`` of its last acti
 the same episode and logs no new event: braking drops the acceleration flag for a tick or two
 and raises it again, which counted one braking as several interventions. The holds (non-finite,
 watchdog) log every onset.
+
+The limiter (joint, velocity, acceleration limits and the wall) is one function, ``limit_step``,
+of a ``LimiterTerms`` and the limiter's state: ``SafetyLayer`` runs it in the interpreter each
+tick of the 1 kHz loop, and the simulation's compiled loops (``batak.sim.kernels``) inline it.
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntFlag
+from typing import NamedTuple
+
+from numba.extending import register_jitable
 
 from batak.errors import ConfigError
 from batak.teleop.arm import ArmGeometry
@@ -75,7 +82,106 @@ class SafetyEvent:
     reason: str
 
 
-_WALL_BISECT = 14
+WALL_BISECT = 14
+"""Bisection steps that cut a command back to the wall (1/16384 of the step)."""
+
+
+class LimiterTerms(NamedTuple):
+    """What the limiter reads (``limiter_terms``): the limits, the loop period, the wall
+    and the robot's link lengths (for the end-effector's x)."""
+
+    joint_min: tuple[float, float, float, float]
+    joint_max: tuple[float, float, float, float]
+    velocity: tuple[float, float, float, float]
+    acceleration: tuple[float, float, float, float]
+    period_s: float
+    wall: float
+    """x (m) no command may put the end-effector beyond: target plane + margin."""
+    L1: float
+    upper: float
+    forearm: float
+
+
+def limiter_terms(limits: SafetyLimits, robot: ArmGeometry, period_s: float) -> LimiterTerms:
+    four = lambda xs: tuple(float(x) for x in xs)  # noqa: E731
+    return LimiterTerms(four(limits.joint_min), four(limits.joint_max), four(limits.velocity),
+                        four(limits.acceleration), float(period_s),
+                        float(limits.target_plane_x + limits.wall_margin), float(robot.L1),
+                        float(robot.upper), float(robot.forearm))
+
+
+@register_jitable
+def wall_x(q, t1, t2, t3, t4):
+    """x of the robot end-effector (toward the target plane) for joint angles t1..t4."""
+    s1, c1 = math.sin(t1), math.cos(t1)
+    s2, c2 = math.sin(t2), math.cos(t2)
+    s3, c3 = math.sin(t3), math.cos(t3)
+    s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
+    return (q.L1 * c2 * s1 + q.upper * (s3 * c1 + c3 * s1 * s2)
+            + q.forearm * (s34 * c1 + c34 * s1 * s2))
+
+
+@register_jitable
+def limit_step(q, theta_cmd, theta_dot_cmd, prev, vp, cand, tdot, joint_flags):
+    """The limiter for one fresh finite command: joint, velocity and acceleration limits,
+    then the workspace wall. Writes the safe command into ``cand`` and ``tdot`` and each
+    joint's flags into ``joint_flags``, moves the state (``prev``, the last safe command;
+    ``vp``, its velocity) on in place, and returns the flags."""
+    T = q.period_s
+    flags = 0
+    for i in range(4):
+        jf = 0
+        x = theta_cmd[i]
+        lo_i, hi_i = q.joint_min[i], q.joint_max[i]
+        if x < lo_i or x > hi_i:
+            jf |= 2  # JOINT_LIMIT
+            x = lo_i if x < lo_i else hi_i
+        e = x - prev[i]
+        v = e / T
+        vmax, dv = q.velocity[i], q.acceleration[i] * T
+        if abs(v) > vmax or abs(v - vp[i]) > dv:
+            if abs(v) > vmax:
+                jf |= 4  # VELOCITY_LIMIT
+            # fastest speed from which the discrete deceleration a T per step still stops
+            # within |e|: a T^2 n (n + 1) / 2 <= |e|, v = a T n
+            brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
+            mag = min(vmax, brake, abs(v))
+            v_lim = math.copysign(mag, e)
+            slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
+            if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
+                jf |= 8  # ACCEL_LIMIT
+                # only speeding up is limited: a command that turns back stops the
+                # joint (slowing) rather than carrying it on, past the command
+                v_lim = max(vp[i] + dv, 0.0) if v_lim > vp[i] else min(vp[i] - dv, 0.0)
+            elif v_lim != v and abs(v) <= vmax:
+                jf |= 8  # braked below a command that speeds up or slows down too fast
+            v = v_lim
+            x = prev[i] + v * T
+        cand[i] = x
+        td = theta_dot_cmd[i]
+        tdot[i] = vmax if td > vmax else max(td, -vmax)
+        joint_flags[i] = jf
+        flags |= jf
+    if wall_x(q, cand[0], cand[1], cand[2], cand[3]) > q.wall:
+        flags |= 16  # WORKSPACE_WALL: cut back along prev -> cand by bisection
+        lo, hi = 0.0, 1.0
+        if wall_x(q, prev[0], prev[1], prev[2], prev[3]) > q.wall:
+            hi = 0.0
+        for _ in range(WALL_BISECT if hi > 0 else 0):
+            mid = 0.5 * (lo + hi)
+            if wall_x(q, prev[0] + mid * (cand[0] - prev[0]), prev[1] + mid * (cand[1] - prev[1]),
+                      prev[2] + mid * (cand[2] - prev[2]),
+                      prev[3] + mid * (cand[3] - prev[3])) > q.wall:
+                hi = mid
+            else:
+                lo = mid
+        for i in range(4):
+            cand[i] = prev[i] + lo * (cand[i] - prev[i])
+            tdot[i] = 0.0
+    for i in range(4):
+        vp[i] = (cand[i] - prev[i]) / T
+        prev[i] = cand[i]
+    return flags
 
 
 class SafetyLayer:
@@ -85,7 +191,8 @@ class SafetyLayer:
         self.limits = limits
         self.robot = robot
         self.T = period_s
-        self.wall = limits.target_plane_x + limits.wall_margin
+        self.terms = limiter_terms(limits, robot, period_s)
+        self.wall = self.terms.wall
         self.events: list[SafetyEvent] = []
         self.counts = {f.name.lower(): 0 for f in SafetyFlag if f is not SafetyFlag.NONE}
         self.reset((0.0, 0.0, 0.0, 0.0), 0.0)
@@ -118,13 +225,7 @@ class SafetyLayer:
 
     def wall_x(self, th) -> float:
         """x of the robot end-effector (toward the target plane) for joint angles th."""
-        g = self.robot
-        s1, c1 = math.sin(th[0]), math.cos(th[0])
-        s2, c2 = math.sin(th[1]), math.cos(th[1])
-        s3, c3 = math.sin(th[2]), math.cos(th[2])
-        s34, c34 = math.sin(th[2] + th[3]), math.cos(th[2] + th[3])
-        return (g.L1 * c2 * s1 + g.upper * (s3 * c1 + c3 * s1 * s2)
-                + g.forearm * (s34 * c1 + c34 * s1 * s2))
+        return wall_x(self.terms, th[0], th[1], th[2], th[3])
 
     # ------------------------------------------------------------------ the filter
     def filter(self, t: float, theta_cmd, theta_dot_cmd, fresh: bool = True):
@@ -154,68 +255,16 @@ class SafetyLayer:
         return self._finish(t, cand, tdot, flags | limited, joints, theta_cmd)
 
     def limit(self, theta_cmd, theta_dot_cmd, joints: dict | None = None):
-        """The limiter alone, for a fresh finite command: joint, velocity and acceleration
-        limits and the workspace wall. Updates the limiter's state; returns (theta,
-        theta_dot, flags as an int). ``joints`` (if given) collects the joints per flag."""
-        T = self.T
-        lim = self.limits
-        flags = 0
-        prev, vp = self.prev, self.v_prev
-        cand = [0.0] * 4
-        tdot = [0.0] * 4
-        for i in range(4):
-            x = theta_cmd[i]
-            if x < lim.joint_min[i] or x > lim.joint_max[i]:
-                flags |= _JOINT
-                if joints is not None:
-                    joints.setdefault(_JOINT_F, []).append(i)
-                x = lim.joint_min[i] if x < lim.joint_min[i] else lim.joint_max[i]
-            e = x - prev[i]
-            v = e / T
-            vmax, dv = lim.velocity[i], lim.acceleration[i] * T
-            if abs(v) > vmax or abs(v - vp[i]) > dv:
-                if abs(v) > vmax:
-                    flags |= _VEL
-                    if joints is not None:
-                        joints.setdefault(_VEL_F, []).append(i)
-                # fastest speed from which the discrete deceleration a T per step still stops
-                # within |e|: a T^2 n (n + 1) / 2 <= |e|, v = a T n
-                brake = dv * (math.sqrt(0.25 + 2.0 * abs(e) / (dv * T)) - 0.5)
-                mag = min(vmax, brake, abs(v))
-                v_lim = math.copysign(mag, e)
-                slowing = v_lim * vp[i] >= 0.0 and abs(v_lim) <= abs(vp[i])
-                if not slowing and (v_lim > vp[i] + dv or v_lim < vp[i] - dv):
-                    flags |= _ACC
-                    if joints is not None:
-                        joints.setdefault(_ACC_F, []).append(i)
-                    # only speeding up is limited: a command that turns back stops the
-                    # joint (slowing) rather than carrying it on, past the command
-                    v_lim = max(vp[i] + dv, 0.0) if v_lim > vp[i] else min(vp[i] - dv, 0.0)
-                elif v_lim != v and abs(v) <= vmax:
-                    # braked below a command that speeds up or slows down too fast
-                    flags |= _ACC
-                    if joints is not None:
-                        joints.setdefault(_ACC_F, []).append(i)
-                v = v_lim
-                x = prev[i] + v * T
-            cand[i] = x
-            td = theta_dot_cmd[i]
-            tdot[i] = vmax if td > vmax else (max(td, -vmax))
-        if self.wall_x(cand) > self.wall:
-            flags |= _WALL
-            lo, hi = 0.0, 1.0
-            if self.wall_x(prev) > self.wall:
-                hi = 0.0
-            for _ in range(_WALL_BISECT if hi > 0 else 0):
-                mid = 0.5 * (lo + hi)
-                if self.wall_x([prev[i] + mid * (cand[i] - prev[i]) for i in range(4)]) > self.wall:
-                    hi = mid
-                else:
-                    lo = mid
-            cand = [prev[i] + lo * (cand[i] - prev[i]) for i in range(4)]
-            tdot = [0.0] * 4
-        self.v_prev = [(cand[i] - prev[i]) / T for i in range(4)]
-        self.prev = cand
+        """``limit_step`` on this layer's state, for a fresh finite command. Returns (theta,
+        theta_dot, flags as an int); ``joints`` (if given) collects the joints per flag."""
+        cand, tdot, per_joint = [0.0] * 4, [0.0] * 4, [0] * 4
+        flags = limit_step(self.terms, theta_cmd, theta_dot_cmd, self.prev, self.v_prev, cand,
+                           tdot, per_joint)
+        if flags and joints is not None:
+            for f in (_JOINT_F, _VEL_F, _ACC_F):
+                js = [i for i in range(4) if per_joint[i] & f]
+                if js:
+                    joints[f] = js
         return tuple(cand), tuple(tdot), flags
 
     def _finish(self, t, theta, theta_dot, flags, joints, raw):
@@ -262,5 +311,3 @@ class SafetyLayer:
 
 
 _JOINT_F, _VEL_F, _ACC_F = SafetyFlag.JOINT_LIMIT, SafetyFlag.VELOCITY_LIMIT, SafetyFlag.ACCEL_LIMIT
-_JOINT, _VEL, _ACC = int(_JOINT_F), int(_VEL_F), int(_ACC_F)
-_WALL = int(SafetyFlag.WORKSPACE_WALL)

@@ -11,15 +11,74 @@ phi3 = the shoulder-pitch Mini Cheetah actuator, phi4 = the elbow Mini Cheetah a
 
 All of these are linear, phi = G theta + phi0, so velocities map with G alone (eq. 8 is exact) and
 the inverse is exact. Ratios, signs, coupling and offsets are rig data.
+
+Each map is one scalar function of a ``TransmissionTerms`` and four numbers: the interpreter
+runs it in the 1 kHz loop (no dispatch to compiled code for four lines of arithmetic), numpy
+over whole columns in the batch forms, and compiled loops inline it
+(``numba.extending.register_jitable``: the simulation's ``batak.sim.kernels``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 from batak.errors import ConfigError
+
+
+class TransmissionTerms(NamedTuple):
+    """A ``Transmission`` as the compiled functions read it (``Transmission.terms``)."""
+
+    differential_ratio: float
+    pitch_ratio: float
+    elbow_ratio: float
+    elbow_coupling: float
+    signs: tuple[float, float, float, float]
+    offsets: tuple[float, float, float, float]
+
+
+@register_jitable
+def phi_from_theta(p, th):
+    """IK_phi_theta (eq. 7): actuator positions for topological joint positions th (4)."""
+    nd, s, o, ne = p.differential_ratio, p.signs, p.offsets, p.elbow_ratio
+    return (s[0] * nd * (th[0] + th[1]) + o[0],
+            s[1] * nd * (th[0] - th[1]) + o[1],
+            s[2] * p.pitch_ratio * th[2] + o[2],
+            s[3] * ne * (th[3] + p.elbow_coupling * th[2]) + o[3])
+
+
+@register_jitable
+def phi_dot_from_theta_dot(p, td):
+    """Eq. 8: actuator velocities for joint velocities td (4)."""
+    nd, s, ne = p.differential_ratio, p.signs, p.elbow_ratio
+    return (s[0] * nd * (td[0] + td[1]),
+            s[1] * nd * (td[0] - td[1]),
+            s[2] * p.pitch_ratio * td[2],
+            s[3] * ne * (td[3] + p.elbow_coupling * td[2]))
+
+
+@register_jitable
+def theta_from_phi(p, phi):
+    """Inverse of ``phi_from_theta``: what the robot's joints are, from its actuators."""
+    nd, s, o = p.differential_ratio, p.signs, p.offsets
+    a = s[0] * (phi[0] - o[0]) / nd
+    b = s[1] * (phi[1] - o[1]) / nd
+    t3 = s[2] * (phi[2] - o[2]) / p.pitch_ratio
+    t4 = s[3] * (phi[3] - o[3]) / p.elbow_ratio - p.elbow_coupling * t3
+    return (0.5 * (a + b), 0.5 * (a - b), t3, t4)
+
+
+@register_jitable
+def theta_dot_from_phi_dot(p, pd):
+    nd, s = p.differential_ratio, p.signs
+    a, b = s[0] * pd[0] / nd, s[1] * pd[1] / nd
+    t3 = s[2] * pd[2] / p.pitch_ratio
+    return (0.5 * (a + b), 0.5 * (a - b), t3,
+            s[3] * pd[3] / p.elbow_ratio - p.elbow_coupling * t3)
 
 
 @dataclass(frozen=True)
@@ -38,67 +97,42 @@ class Transmission:
         if any(s not in (-1.0, 1.0) for s in self.signs):
             raise ConfigError(f"transmission signs must be +1 or -1, got {self.signs}")
 
+    @cached_property
+    def terms(self) -> TransmissionTerms:
+        return TransmissionTerms(float(self.differential_ratio), float(self.pitch_ratio),
+                                 float(self.elbow_ratio), float(self.elbow_coupling),
+                                 tuple(float(v) for v in self.signs),
+                                 tuple(float(v) for v in self.offsets))
+
     @property
     def G(self) -> np.ndarray:
-        """d phi / d theta (4x4)."""
-        nd, s = self.differential_ratio, self.signs
-        G = np.array(
-            [
-                [nd, nd, 0.0, 0.0],
-                [nd, -nd, 0.0, 0.0],
-                [0.0, 0.0, self.pitch_ratio, 0.0],
-                [0.0, 0.0, self.elbow_ratio * self.elbow_coupling, self.elbow_ratio],
-            ]
-        )
-        return np.asarray(s, dtype=float)[:, None] * G
+        """d phi / d theta (4x4): eq. 8 applied to the unit joint velocities."""
+        return np.stack([np.array(phi_dot_from_theta_dot(self.terms, e)) for e in np.eye(4)],
+                        axis=1)
 
-    @property
-    def G_inv(self) -> np.ndarray:
-        return np.linalg.inv(self.G)
+    # one joint state (tuples), as the 1 kHz loop and the robot's microcontroller use them
+    def phi_from_theta(self, th) -> tuple:
+        return phi_from_theta(self.terms, th)
 
-    # scalar paths (pure math; four lines each so the 1 kHz step stays cheap)
-    def phi_from_theta(self, th):
-        """IK_phi_theta: actuator positions for topological joint positions."""
-        nd, s, o = self.differential_ratio, self.signs, self.offsets
-        ne = self.elbow_ratio
-        return (
-            s[0] * nd * (th[0] + th[1]) + o[0],
-            s[1] * nd * (th[0] - th[1]) + o[1],
-            s[2] * self.pitch_ratio * th[2] + o[2],
-            s[3] * ne * (th[3] + self.elbow_coupling * th[2]) + o[3],
-        )
+    def phi_dot_from_theta_dot(self, td) -> tuple:
+        return phi_dot_from_theta_dot(self.terms, td)
 
-    def phi_dot_from_theta_dot(self, td):
-        nd, s, ne = self.differential_ratio, self.signs, self.elbow_ratio
-        return (
-            s[0] * nd * (td[0] + td[1]),
-            s[1] * nd * (td[0] - td[1]),
-            s[2] * self.pitch_ratio * td[2],
-            s[3] * ne * (td[3] + self.elbow_coupling * td[2]),
-        )
+    def theta_from_phi(self, phi) -> tuple:
+        return theta_from_phi(self.terms, phi)
 
-    def theta_from_phi(self, phi):
-        """Inverse of ``phi_from_theta``: what the robot's joints are, from its actuators."""
-        nd, s, o = self.differential_ratio, self.signs, self.offsets
-        a = s[0] * (phi[0] - o[0]) / nd
-        b = s[1] * (phi[1] - o[1]) / nd
-        t3 = s[2] * (phi[2] - o[2]) / self.pitch_ratio
-        t4 = s[3] * (phi[3] - o[3]) / self.elbow_ratio - self.elbow_coupling * t3
-        return (0.5 * (a + b), 0.5 * (a - b), t3, t4)
+    def theta_dot_from_phi_dot(self, pd) -> tuple:
+        return theta_dot_from_phi_dot(self.terms, pd)
 
-    def theta_dot_from_phi_dot(self, pd):
-        nd, s = self.differential_ratio, self.signs
-        a, b = s[0] * pd[0] / nd, s[1] * pd[1] / nd
-        t3 = s[2] * pd[2] / self.pitch_ratio
-        return (0.5 * (a + b), 0.5 * (a - b), t3,
-                s[3] * pd[3] / self.elbow_ratio - self.elbow_coupling * t3)
+    # the same functions over (N, 4) arrays: numpy evaluates them a column at a time
+    def phi_from_theta_batch(self, theta) -> np.ndarray:
+        return np.stack(phi_from_theta(self.terms, _columns(theta)), axis=1)
 
-    # batch paths
-    def phi_from_theta_batch(self, theta):
-        return np.asarray(theta, dtype=float) @ self.G.T + np.asarray(self.offsets)
+    def phi_dot_from_theta_dot_batch(self, theta_dot) -> np.ndarray:
+        return np.stack(phi_dot_from_theta_dot(self.terms, _columns(theta_dot)), axis=1)
 
-    def phi_dot_from_theta_dot_batch(self, theta_dot):
-        return np.asarray(theta_dot, dtype=float) @ self.G.T
+    def theta_from_phi_batch(self, phi) -> np.ndarray:
+        return np.stack(theta_from_phi(self.terms, _columns(phi)), axis=1)
 
-    def theta_from_phi_batch(self, phi):
-        return (np.asarray(phi, dtype=float) - np.asarray(self.offsets)) @ self.G_inv.T
+
+def _columns(x) -> np.ndarray:
+    return np.reshape(np.asarray(x, dtype=float), (-1, 4)).T

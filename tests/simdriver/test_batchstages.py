@@ -1,9 +1,11 @@
-"""The fast path's batch stages against the scalar code they replace."""
+"""The fast path's fused robot loop (``kernels.robot_ticks``: one compiled pass, rows of a
+settled robot copied) against the same stages run one after the other."""
 
 import numpy as np
 
 from batak.sim import batchstages as bs
 from batak.teleop.chain import build_robot
+from batak.teleop.filters import filter_terms
 from batak.teleop.rig import load_rig
 from batak.teleop.safety import SafetyFlag, SafetyLayer
 
@@ -29,94 +31,13 @@ def _commands(rng, n=6000):
     return c, cd
 
 
-def test_compiled_robot_dynamics_are_the_scalar_recursion():
-    rig = load_rig()
-    rng = np.random.default_rng(3)
-    for trial in range(4):
-        robot = build_robot(rig, (0.0, 0.0, 0.0, 0.0))
-        it = bs.RobotIntegrator(robot)
-        c, cd = _commands(rng)
-        phi0 = np.array(robot.phi) if trial else c[0]
-        v0 = np.zeros(4) if trial < 2 else rng.uniform(-1, 1, 4)
-        p_fast, v_fast = it.run(phi0, v0, c, cd)
-        p_ref, v_ref = it.run_scalar(phi0, v0, c, cd)
-        # to the bit: the same operations in the same order, no fast-math
-        np.testing.assert_array_equal(p_fast, p_ref)
-        np.testing.assert_array_equal(v_fast, v_ref)
-        # the commands reach the clamps and friction's stick and slip
-        assert np.any(v_ref == 0.0) and np.any(np.abs(v_ref) > 1.0)
-    # the scalar reference is SimulatedRobot's own substep
-    robot = build_robot(rig, (0.0, 0.0, 0.0, 0.0))
-    it = bs.RobotIntegrator(robot)
-    c, cd = _commands(np.random.default_rng(4), 800)
-    p_ref, v_ref = it.run_scalar(np.array(robot.phi), np.zeros(4), c, cd)
-    for k in range(len(c)):
-        assert robot.phi == p_ref[k].tolist() and robot.phi_dot == v_ref[k].tolist()
-        robot.phi_cmd, robot.phi_dot_cmd = c[k].tolist(), cd[k].tolist()
-        for _ in range(robot.substeps):
-            robot._substep(robot.h)
-
-
-def test_compiled_limiter_is_the_safety_layer():
-    rig = load_rig()
-    a = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
-    b = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
-    rng = np.random.default_rng(1)
-    n = 4000
-    th0 = np.array([0.2, 0.4, 0.6, 0.8])
-    steps = rng.normal(0, 0.004, (n, 4)) + (rng.random((n, 4)) < 0.01) * rng.normal(0, 0.3, (n, 4))
-    cmd = th0 + np.cumsum(steps, axis=0)
-    # and a slow push through the workspace wall and back (the wall's bisection)
-    far = np.array([0.29, 0.92, 1.35, -0.03])  # wall_x about 0.35 m, beyond the 0.29 m wall
-    ramp = np.sin(np.linspace(0.0, np.pi, 1000))[:, None]
-    cmd[2500:3500] = cmd[2500] + ramp * (far - cmd[2500])
-    tdot = rng.normal(0, 5.0, (n, 4))
-    cmd[1500, 2] = np.nan  # off the fast path: the real filter takes that tick
-    t = np.arange(1, n + 1) * 1e-3
-    a.reset(th0.tolist(), 0.0)
-    b.reset(th0.tolist(), 0.0)
-    th_b, td_b, fl_b, vp_b = bs.safety_batch(b, t, cmd, tdot)
-    flags = 0
-    for k in range(n):
-        th_a, td_a, fl_a = a.filter(float(t[k]), cmd[k].tolist(), tdot[k].tolist(), True)
-        assert (list(th_a), list(td_a), int(fl_a)) == (th_b[k].tolist(), td_b[k].tolist(),
-                                                       int(fl_b[k])), k
-        assert a.v_prev == vp_b[k].tolist()
-        flags |= fl_a
-    assert (a.prev, a.v_prev, int(a._active), a.last_fresh_t) == \
-        (b.prev, b.v_prev, int(b._active), b.last_fresh_t)
-    assert flags & SafetyFlag.ACCEL_LIMIT and flags & SafetyFlag.VELOCITY_LIMIT \
-        and flags & SafetyFlag.JOINT_LIMIT and flags & SafetyFlag.NON_FINITE
-    assert np.count_nonzero(fl_b & SafetyFlag.WORKSPACE_WALL) > 50
-
-
-def test_batch_proximity_rule_is_the_virtual_boards():
-    rng = np.random.default_rng(7)
-    targets = rng.normal(0, 0.3, (6, 3))
-    radii = rng.uniform(10, 60, 6)
-    # points on and around each sphere, where a different rounding would flip the answer
-    pts = []
-    for i in range(6):
-        d = rng.normal(size=(3000, 3))
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        r = radii[i] / 1000.0 * (1 + rng.normal(0, 1e-15, 3000))
-        pts.append(targets[i] + d * r[:, None])
-    pts = np.concatenate(pts)
-    got = bs.inside_targets(targets, radii, pts)
-    want = np.array([np.linalg.norm(targets - q, axis=1) * 1000.0 <= radii for q in pts])
-    np.testing.assert_array_equal(got, want)
-    assert 0 < got.sum() < got.size
-
-
 def _robot_side(rig):
-    from batak.teleop.filters import VelocityApproximator
-
     robot = build_robot(rig, (0.1, 0.2, 0.3, 0.4))
     layer = SafetyLayer(rig.safety, rig.robot, rig.loop.period_s)
     theta_r = rig.transmission.theta_from_phi(robot.phi)
     layer.reset(theta_r, 0.0)
-    va = VelocityApproximator(rig.loop.velocity_cutoff_hz, rig.loop.period_s)
-    return bs.RobotSide(rig, layer, bs.RobotIntegrator(robot), va.a, va.gain, theta_r,
+    return bs.RobotSide(rig, layer, robot.terms,
+                        filter_terms(rig.loop.velocity_cutoff_hz, rig.loop.period_s), theta_r,
                         robot.phi, np.zeros(4))
 
 

@@ -3,8 +3,9 @@
 The layer stands between the mapping and a real robot next to a person, so its guarantees
 are checked on every path that limits commands: ``SafetyLayer.filter`` (what the 1 kHz
 ``TeleopLoop`` calls), the loop itself (its scheduler skips late ticks), and the compiled
-limiter the simulation runs (``kernels.limit_run``, and the fused ``RobotSide.run`` with its
-fall-back through ``batchstages.safety_batch``). Inputs are random limits, start poses,
+limiter compiled into the simulation's loops (``kernels.limit_run``, and the fused
+``RobotSide.run`` with its fall-back through ``batchstages.safety_batch``): the same
+``safety.limit_step``, interpreted and compiled. Inputs are random limits, start poses,
 commands (jumps, runs at and above the velocity limit, reversals, NaN, inf, huge values),
 stale ticks, watchdog expiry, e-stops and resets at any tick, and gaps of skipped ticks.
 
@@ -36,9 +37,16 @@ from batak.sim import batchstages as bs
 from batak.sim import kernels
 from batak.teleop import arm
 from batak.teleop.chain import build_loop, build_robot
-from batak.teleop.filters import VelocityApproximator
+from batak.teleop.filters import filter_terms
 from batak.teleop.rig import load_rig
-from batak.teleop.safety import EPISODE_FLAGS, EPISODE_GAP_S, SafetyFlag, SafetyLayer, SafetyLimits
+from batak.teleop.safety import (
+    EPISODE_FLAGS,
+    EPISODE_GAP_S,
+    SafetyFlag,
+    SafetyLayer,
+    SafetyLimits,
+    limiter_terms,
+)
 
 RIG = load_rig()
 GEOM = RIG.robot
@@ -387,13 +395,6 @@ def test_loop_sends_the_robot_only_safe_commands(start, program):
 
 
 # ------------------------------------------------------------------ the simulation's limiter
-def _limits_array(lim: SafetyLimits, T: float) -> np.ndarray:
-    """The compiled limiter's constants, as ``batchstages`` lays them out."""
-    return np.array([*lim.joint_min, *lim.joint_max, *lim.velocity, *lim.acceleration, T,
-                     lim.target_plane_x + lim.wall_margin, GEOM.L1, GEOM.upper,
-                     GEOM.forearm], float)
-
-
 def _open_loop(lim: SafetyLimits, T: float, start, program) -> tuple[np.ndarray, np.ndarray]:
     """Commands for a whole chunk at once (the compiled path takes arrays); a stale tick
     repeats the last command (the simulation has no stale ticks)."""
@@ -421,8 +422,8 @@ def test_compiled_limiter_output_is_safe(lim, T, start, program):
     vp = np.zeros(4)
     th, td = np.empty((n, 4)), np.empty((n, 4))
     flags, vprev = np.zeros(n, np.uint32), np.empty((n, 4))
-    assert kernels.limit_run(cmd, tdot, 0, prev, vp, _limits_array(lim, T), th, td, flags,
-                             vprev) == n
+    assert kernels.limit_run(limiter_terms(lim, GEOM, T), cmd, tdot, 0, prev, vp, th, td,
+                             flags, vprev) == n
     p, v = _pose(lim, start), [0.0] * 4
     for m in range(n):
         v = check_motion(lim, T, p, v, th[m].tolist(), cmd[m].tolist())
@@ -451,9 +452,8 @@ def test_simulation_robot_side_output_is_safe(start, program):
     layer = SafetyLayer(lim, GEOM, T)
     theta_r = RIG.transmission.theta_from_phi(robot.phi)
     layer.reset(theta_r, 0.0)
-    va = VelocityApproximator(RIG.loop.velocity_cutoff_hz, T)
-    side = bs.RobotSide(RIG, layer, bs.RobotIntegrator(robot), va.a, va.gain, theta_r,
-                        robot.phi, np.zeros(4))
+    side = bs.RobotSide(RIG, layer, robot.terms, filter_terms(RIG.loop.velocity_cutoff_hz, T),
+                        theta_r, robot.phi, np.zeros(4))
     cmd, _ = _open_loop(lim, T, start, program)
     targets = np.array(list(RIG.robot_targets.centres().values()), float)
     radii = np.full(len(targets), 50.0)
