@@ -97,9 +97,3 @@ class VelocityApproximator:
         v, _ = approximate_rows(self.terms, z, x)
         self.z = z.tolist()
         return v
-
-    def gain_at(self, freq_hz: float, period_s: float) -> complex:
-        """Discrete frequency response at ``freq_hz`` (velocity per unit position amplitude)."""
-        zinv = complex(math.cos(2 * math.pi * freq_hz * period_s),
-                       -math.sin(2 * math.pi * freq_hz * period_s))
-        return self.gain * (1 - zinv) / (1 - self.a * zinv)

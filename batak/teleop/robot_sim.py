@@ -161,9 +161,6 @@ class SimulatedRobot:
         self._advance(t)
         return tuple(self.phi), tuple(self.phi_dot)
 
-    def theta(self):
-        return self.transmission.theta_from_phi(self.phi)
-
     # ---------------------------------------------------------------- physics
     def _advance(self, t: float) -> None:
         if self.t is None:

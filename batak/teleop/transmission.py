@@ -72,15 +72,6 @@ def theta_from_phi(p, phi):
     return (0.5 * (a + b), 0.5 * (a - b), t3, t4)
 
 
-@register_jitable
-def theta_dot_from_phi_dot(p, pd):
-    nd, s = p.differential_ratio, p.signs
-    a, b = s[0] * pd[0] / nd, s[1] * pd[1] / nd
-    t3 = s[2] * pd[2] / p.pitch_ratio
-    return (0.5 * (a + b), 0.5 * (a - b), t3,
-            s[3] * pd[3] / p.elbow_ratio - p.elbow_coupling * t3)
-
-
 @dataclass(frozen=True)
 class Transmission:
     differential_ratio: float = 1.0
@@ -104,12 +95,6 @@ class Transmission:
                                  tuple(float(v) for v in self.signs),
                                  tuple(float(v) for v in self.offsets))
 
-    @property
-    def G(self) -> np.ndarray:
-        """d phi / d theta (4x4): eq. 8 applied to the unit joint velocities."""
-        return np.stack([np.array(phi_dot_from_theta_dot(self.terms, e)) for e in np.eye(4)],
-                        axis=1)
-
     # one joint state (tuples), as the 1 kHz loop and the robot's microcontroller use them
     def phi_from_theta(self, th) -> tuple:
         return phi_from_theta(self.terms, th)
@@ -119,9 +104,6 @@ class Transmission:
 
     def theta_from_phi(self, phi) -> tuple:
         return theta_from_phi(self.terms, phi)
-
-    def theta_dot_from_phi_dot(self, pd) -> tuple:
-        return theta_dot_from_phi_dot(self.terms, pd)
 
     # the same functions over (N, 4) arrays: numpy evaluates them a column at a time
     def phi_from_theta_batch(self, theta) -> np.ndarray:

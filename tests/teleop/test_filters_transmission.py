@@ -47,7 +47,10 @@ def test_transmission_round_trips(th, ratio, coupling, sign):
     tr = Transmission(ratio, 1.2, 0.8, coupling, (sign, 1.0, -1.0, sign), (0.1, -0.2, 0.3, 0.05))
     back = tr.theta_from_phi(tr.phi_from_theta(th))
     assert np.allclose(back, th, atol=1e-9)
-    assert np.allclose(tr.theta_dot_from_phi_dot(tr.phi_dot_from_theta_dot(th)), th, atol=1e-9)
+    # eq. 8: velocities map with the linear part alone
+    zero = tr.phi_from_theta((0.0, 0.0, 0.0, 0.0))
+    lin = np.subtract(tr.phi_from_theta(th), zero)
+    assert np.allclose(tr.phi_dot_from_theta_dot(th), lin, atol=1e-9)
     arr = np.array([th])
     assert np.allclose(tr.phi_from_theta_batch(arr)[0], tr.phi_from_theta(th))
     assert np.allclose(tr.theta_from_phi_batch(tr.phi_from_theta_batch(arr)), arr)
