@@ -39,10 +39,11 @@ def filter_terms(cutoff_hz: float, period_s: float) -> FilterTerms:
 @register_jitable
 def approximate(q, z, x, out):
     """One period: the velocity estimate of each joint into ``out``, z updated in place."""
+    a, g = q.a, q.gain
     for i in range(len(z)):
         e = x[i] - z[i]
-        out[i] = q.gain * e
-        z[i] = x[i] - q.a * e  # = a z + (1 - a) x
+        out[i] = g * e
+        z[i] = x[i] - a * e  # = a z + (1 - a) x
 
 
 @jit

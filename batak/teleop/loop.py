@@ -23,6 +23,7 @@ from batak.teleop import arm
 from batak.teleop.blend import blend_terms, blend_tick
 from batak.teleop.filters import VelocityApproximator
 from batak.teleop.safety import SafetyEvent, SafetyLayer
+from batak.teleop.transmission import phi_dot_from_theta_dot, phi_from_theta
 
 SAMPLE_DTYPE = SAMPLE_ROW.record_dtype(("mapping", "U8"))
 """Samples as a numpy record array (logging, IPC, replay): a field per sample row group."""
@@ -142,8 +143,8 @@ class TeleopLoop:
             cmd = self._mapped(th)
             tdot = self.velocity.update(cmd)
         theta, theta_dot, flags = self.safety.filter(t, cmd, tdot, fresh)
-        tr = self.transmission
-        return (theta, theta_dot, tr.phi_from_theta(theta), tr.phi_dot_from_theta_dot(theta_dot),
+        q = self.transmission.terms
+        return (theta, theta_dot, phi_from_theta(q, theta), phi_dot_from_theta_dot(q, theta_dot),
                 flags)
 
     def start(self) -> None:

@@ -127,18 +127,18 @@ def limit_step(q, theta_cmd, theta_dot_cmd, prev, vp, cand, tdot, joint_flags):
     then the workspace wall. Writes the safe command into ``cand`` and ``tdot`` and each
     joint's flags into ``joint_flags``, moves the state (``prev``, the last safe command;
     ``vp``, its velocity) on in place, and returns the flags."""
-    T = q.period_s
+    T, jmin, jmax, vel, acc = q.period_s, q.joint_min, q.joint_max, q.velocity, q.acceleration
     flags = 0
     for i in range(4):
         jf = 0
         x = theta_cmd[i]
-        lo_i, hi_i = q.joint_min[i], q.joint_max[i]
+        lo_i, hi_i = jmin[i], jmax[i]
         if x < lo_i or x > hi_i:
             jf |= 2  # JOINT_LIMIT
             x = lo_i if x < lo_i else hi_i
         e = x - prev[i]
         v = e / T
-        vmax, dv = q.velocity[i], q.acceleration[i] * T
+        vmax, dv = vel[i], acc[i] * T
         if abs(v) > vmax or abs(v - vp[i]) > dv:
             if abs(v) > vmax:
                 jf |= 4  # VELOCITY_LIMIT
@@ -193,6 +193,7 @@ class SafetyLayer:
         self.T = period_s
         self.terms = limiter_terms(limits, robot, period_s)
         self.wall = self.terms.wall
+        self._out = ([0.0] * 4, [0.0] * 4, [0] * 4)
         self.events: list[SafetyEvent] = []
         self.counts = {f.name.lower(): 0 for f in SafetyFlag if f is not SafetyFlag.NONE}
         self.reset((0.0, 0.0, 0.0, 0.0), 0.0)
@@ -257,7 +258,7 @@ class SafetyLayer:
     def limit(self, theta_cmd, theta_dot_cmd, joints: dict | None = None):
         """``limit_step`` on this layer's state, for a fresh finite command. Returns (theta,
         theta_dot, flags as an int); ``joints`` (if given) collects the joints per flag."""
-        cand, tdot, per_joint = [0.0] * 4, [0.0] * 4, [0] * 4
+        cand, tdot, per_joint = self._out  # scratch: returned as tuples
         flags = limit_step(self.terms, theta_cmd, theta_dot_cmd, self.prev, self.v_prev, cand,
                            tdot, per_joint)
         if flags and joints is not None:
