@@ -39,7 +39,7 @@ def filter_terms(cutoff_hz: float, period_s: float) -> FilterTerms:
 @register_jitable
 def approximate(q, z, x, out):
     """One period: the velocity estimate of each joint into ``out``, z updated in place."""
-    a, g = q.a, q.gain
+    a, g = q  # (a, gain): one unpacking, cheaper than field look-ups interpreted
     for i in range(len(z)):
         e = x[i] - z[i]
         out[i] = g * e

@@ -44,31 +44,31 @@ class TransmissionTerms(NamedTuple):
 @register_jitable
 def phi_from_theta(p, th):
     """IK_phi_theta (eq. 7): actuator positions for topological joint positions th (4)."""
-    nd, s, o, ne = p.differential_ratio, p.signs, p.offsets, p.elbow_ratio
+    nd, pr, ne, c, s, o = p  # one unpacking: cheaper than six field look-ups, interpreted
     return (s[0] * nd * (th[0] + th[1]) + o[0],
             s[1] * nd * (th[0] - th[1]) + o[1],
-            s[2] * p.pitch_ratio * th[2] + o[2],
-            s[3] * ne * (th[3] + p.elbow_coupling * th[2]) + o[3])
+            s[2] * pr * th[2] + o[2],
+            s[3] * ne * (th[3] + c * th[2]) + o[3])
 
 
 @register_jitable
 def phi_dot_from_theta_dot(p, td):
     """Eq. 8: actuator velocities for joint velocities td (4)."""
-    nd, s, ne = p.differential_ratio, p.signs, p.elbow_ratio
+    nd, pr, ne, c, s, _ = p
     return (s[0] * nd * (td[0] + td[1]),
             s[1] * nd * (td[0] - td[1]),
-            s[2] * p.pitch_ratio * td[2],
-            s[3] * ne * (td[3] + p.elbow_coupling * td[2]))
+            s[2] * pr * td[2],
+            s[3] * ne * (td[3] + c * td[2]))
 
 
 @register_jitable
 def theta_from_phi(p, phi):
     """Inverse of ``phi_from_theta``: what the robot's joints are, from its actuators."""
-    nd, s, o = p.differential_ratio, p.signs, p.offsets
+    nd, pr, ne, c, s, o = p
     a = s[0] * (phi[0] - o[0]) / nd
     b = s[1] * (phi[1] - o[1]) / nd
-    t3 = s[2] * (phi[2] - o[2]) / p.pitch_ratio
-    t4 = s[3] * (phi[3] - o[3]) / p.elbow_ratio - p.elbow_coupling * t3
+    t3 = s[2] * (phi[2] - o[2]) / pr
+    t4 = s[3] * (phi[3] - o[3]) / ne - c * t3
     return (0.5 * (a + b), 0.5 * (a - b), t3, t4)
 
 
