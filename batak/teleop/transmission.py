@@ -95,6 +95,12 @@ class Transmission:
                                  tuple(float(v) for v in self.signs),
                                  tuple(float(v) for v in self.offsets))
 
+    @cached_property
+    def velocity_terms(self) -> TransmissionTerms:
+        """The terms without offsets: velocities map by G alone, so the inverse of eq. 8 is
+        ``theta_from_phi`` over these (one formula for positions and velocities)."""
+        return self.terms._replace(offsets=(0.0, 0.0, 0.0, 0.0))
+
     # one joint state (tuples), as the 1 kHz loop and the robot's microcontroller use them
     def phi_from_theta(self, th) -> tuple:
         return phi_from_theta(self.terms, th)
@@ -104,6 +110,10 @@ class Transmission:
 
     def theta_from_phi(self, phi) -> tuple:
         return theta_from_phi(self.terms, phi)
+
+    def theta_dot_from_phi_dot(self, phi_dot) -> tuple:
+        """Joint velocities from actuator velocities (what real actuators report)."""
+        return theta_from_phi(self.velocity_terms, phi_dot)
 
     # the same functions over (N, 4) arrays: numpy evaluates them a column at a time
     def phi_from_theta_batch(self, theta) -> np.ndarray:

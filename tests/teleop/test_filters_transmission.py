@@ -51,6 +51,8 @@ def test_transmission_round_trips(th, ratio, coupling, sign):
     zero = tr.phi_from_theta((0.0, 0.0, 0.0, 0.0))
     lin = np.subtract(tr.phi_from_theta(th), zero)
     assert np.allclose(tr.phi_dot_from_theta_dot(th), lin, atol=1e-9)
+    # and back: what real actuators report as velocities, in joint space (offsets play no part)
+    assert np.allclose(tr.theta_dot_from_phi_dot(tr.phi_dot_from_theta_dot(th)), th, atol=1e-9)
     arr = np.array([th])
     assert np.allclose(tr.phi_from_theta_batch(arr)[0], tr.phi_from_theta(th))
     assert np.allclose(tr.theta_from_phi_batch(tr.phi_from_theta_batch(arr)), arr)
