@@ -88,3 +88,10 @@ class PDController:
     def __init__(self, gains: PDGains, actuators) -> None:
         self.gains = gains
         self.actuators = tuple(actuators)
+
+    def torque(self, phi_cmd, phi_dot_cmd, phi, phi_dot) -> list[float]:
+        """``pd_torque`` for the four actuators: what an emulated actuator reports as its load."""
+        kp, kd = self.gains.kp, self.gains.kd
+        return [pd_torque(kp[i], kd[i], a.torque_limit, a.stall_torque, a.no_load_speed,
+                          phi_cmd[i], phi_dot_cmd[i], phi[i], phi_dot[i])
+                for i, a in enumerate(self.actuators)]

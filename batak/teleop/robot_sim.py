@@ -127,13 +127,23 @@ class SimulatedRobot:
         watchdog_s: float = 0.010,
         theta0=(0.0, 0.0, 0.0, 0.0),
     ) -> None:
-        self.controller = controller
         self.transmission = transmission
         self.h = 1.0 / (rate_hz * substeps)
         self.substeps = substeps
-        self.terms = robot_terms(controller, self.h, substeps)
+        self.controller = controller
         self.watchdog_s = watchdog_s
         self.reset(theta0)
+
+    @property
+    def controller(self) -> PDController:
+        return self._controller
+
+    @controller.setter
+    def controller(self, controller: PDController) -> None:
+        """A new controller (an emulated actuator takes the gains of each command) takes
+        effect from the next substep: the physics' terms are rebuilt with it."""
+        self._controller = controller
+        self.terms = robot_terms(controller, self.h, self.substeps)
 
     def reset(self, theta0=(0.0, 0.0, 0.0, 0.0), t: float | None = None) -> None:
         """At rest at theta0. With t None the robot's time starts at the first send/read."""

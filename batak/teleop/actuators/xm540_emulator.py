@@ -57,6 +57,9 @@ class XM540Bus:
         self.answered = 0
         for i, s in self.servos.items():
             self.robot.phi[self.joint[i]] = s.present_angle()
+        # load the compiled physics now (about 0.25 s from numba's cache), not on the first
+        # packet: a servo that took that long would miss the host's first ping
+        self.robot.simulate([[0.0] * 4] * 0, [[0.0] * 4] * 0)
 
     # ------------------------------------------------------------------ host bytes in, out
     def handle(self, data: bytes, t: float, since: float | None = None) -> bytes:
