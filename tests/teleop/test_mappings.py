@@ -88,7 +88,10 @@ def test_every_mapping_is_finite_and_batch_equals_scalar(rig, th):
         m = cls(rig.human, rig.robot)
         c = m.command(th)
         assert all(math.isfinite(v) for v in c), name
-        assert np.allclose(m.command_batch(np.array([th]))[0], c, atol=1e-9), name
+        # atol 1e-7, not 1e-9: at a straight elbow the IK's acos turns one ulp of difference
+        # between numpy's and math's rounding into sqrt(2 ulp) ~ 1.5e-8 rad (hypothesis found
+        # theta = (0, 0, 2.7658, 0): task differed by 1.4e-8)
+        assert np.allclose(m.command_batch(np.array([th]))[0], c, atol=1e-7), name
 
 
 def test_unreachable_targets_clamp_not_nan(rig):
