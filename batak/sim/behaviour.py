@@ -13,10 +13,10 @@ time the driver sees is the robot's, not the ``hit_s`` reported here.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -34,9 +34,23 @@ from batak.sim.subject_file import SubjectParams, load_subject
 
 SECTIONS = ("human", "robot")
 ResponseKind = Literal["hit", "anticipation", "wrong_target", "miss"]
-Pace = Callable[[np.ndarray, np.ndarray], float]
-"""The shortest duration (s) a stroke from one fist position to another may take: in the
-robot section, what the robot can follow (``SimulatedRig.robot_pace``); None: no floor."""
+VIA_STEPS = 16
+"""Steps of the path fraction at which a teleoperator's curved fist path is planned (a
+spline joins them: the robot's end-effector stays within a few micrometres of its line)."""
+
+
+class Teleop(Protocol):
+    """What a teleoperating subject knows of the robot it steers (``SimulatedRig`` in the
+    robot section; None in the human section, where the fist is the striker)."""
+
+    def pace(self, path: MinJerkPath) -> float:
+        """The shortest duration (s) in which the robot follows ``path`` (given at 1 s)."""
+
+    def fist_for_robot_line(self, start: np.ndarray, end: np.ndarray,
+                            u: np.ndarray) -> np.ndarray | None:
+        """Fist positions (len(u), 3) that put the robot's end-effector at fractions ``u``
+        of the straight line between where fist ``start`` and fist ``end`` put it; None
+        where the mapping cannot (the line leaves the robot's workspace)."""
 
 MIN_REACTION_S = 0.100
 """Below this a response cannot be a reaction to the stimulus (it is an anticipation)."""
@@ -252,7 +266,7 @@ class SimulatedSubject:
         width_m: float,
         radius_m: float,
         trial: TrialState,
-        pace: Pace | None = None,
+        teleop: Teleop | None = None,
     ) -> Movement:
         """Aimed punch with endpoint scatter; a corrective submovement if it lands off target."""
         mv = self.params.movement
@@ -260,23 +274,45 @@ class SimulatedSubject:
             center + self._rng.normal(0.0, mv.endpoint_sd_m, 3) if mv.endpoint_sd_m > 0 else center
         )
         factor = trial.movement_factor * trial.speed_factor
-        primary = self._segment(start, end, onset_s, width_m, factor, pace)
+        primary = self._segment(start, end, onset_s, width_m, factor, teleop)
         if primary.path.entry_time(center, radius_m) is not None:
             return Movement((primary,))
         corr_onset = primary.end_s + CORRECTION_LATENCY_S * trial.speed_factor
-        return Movement((primary, self._segment(end, center, corr_onset, width_m, factor, pace)))
+        return Movement((primary,
+                         self._segment(end, center, corr_onset, width_m, factor, teleop)))
 
     def _segment(self, start, end, onset_s: float, width_m: float, factor: float,
-                 pace: Pace | None = None) -> Segment:
-        """A minimum-jerk stroke in Fitts time; never faster than ``pace`` allows (a
-        teleoperator does not outrun the robot: see ``SimulatedRig.robot_pace``)."""
+                 teleop: Teleop | None = None) -> Segment:
+        """A minimum-jerk stroke in Fitts time (``path``)."""
         mv = self.params.movement
         distance = float(np.linalg.norm(end - start))
         base = fitts_duration(distance, width_m, mv.fitts_a_s, mv.fitts_b_s_per_bit)
         duration = max(base * factor * self._duration_noise(), 1e-3)
-        if pace is not None:
-            duration = max(duration, pace(start, end))
-        return Segment(onset_s, MinJerkPath(start, end, duration))
+        return Segment(onset_s, self.path(start, end, duration, teleop))
+
+    def path(self, start, end, duration_s: float, teleop: Teleop | None = None) -> MinJerkPath:
+        """The fist's path of a stroke from ``start`` to ``end`` taking ``duration_s``.
+
+        Teleoperating, the subject steers the robot's end-effector: a share
+        ``robot_path_share`` of the path is planned straight in the robot's space (the fist
+        follows whatever curve the mapping asks for), the rest straight in the fist's own
+        (batak/sim/ASSUMPTIONS.md); and the stroke never outruns the robot
+        (``SimulatedRig.pace``).
+        """
+        start, end = as_point(start, "start"), as_point(end, "end")
+        if teleop is None:
+            return MinJerkPath(start, end, duration_s)
+        share = self.params.movement.robot_path_share
+        via = None
+        if share > 0.0:
+            u = np.linspace(0.0, 1.0, VIA_STEPS + 1)
+            steered = teleop.fist_for_robot_line(start, end, u)
+            if steered is not None:
+                via = (1.0 - share) * (start + np.multiply.outer(u, end - start)) \
+                    + share * steered
+                via[0], via[-1] = start, end
+        unit = MinJerkPath(start, end, 1.0, via)
+        return unit.timed(max(duration_s, teleop.pace(unit)))
 
     def _simple_rt(self, trial: TrialState) -> ExGaussian:
         r = self.params.reaction
@@ -318,7 +354,7 @@ class SimulatedSubject:
         *,
         target_width_m: float | None = None,
         timeout_s: float | None = None,
-        pace: Pace | None = None,
+        teleop: Teleop | None = None,
     ) -> Response:
         """React to ``target`` lighting (RxnS: n_alternatives=1, RxnM: 6).
 
@@ -349,7 +385,8 @@ class SimulatedSubject:
 
         if kind == "anticipation":
             hit_s = float(self._rng.uniform(*ANTICIPATION_WINDOW_S))
-            probe = self._stroke(start, points[aimed], 0.0, width, detect_radius_m, trial, pace)
+            probe = self._stroke(start, points[aimed], 0.0, width, detect_radius_m, trial,
+                                 teleop)
             shift = hit_s - (probe.entry_time(points[aimed], detect_radius_m) or probe.end_s)
             movement = Movement(tuple(Segment(s.onset_s + shift, s.path) for s in probe.segments))
         else:
@@ -357,7 +394,7 @@ class SimulatedSubject:
             if self._rng.random() < r.lapse_p:
                 onset += float(self._rng.exponential(r.lapse_mean_s)) if r.lapse_mean_s > 0 else 0.0
             movement = self._stroke(start, points[aimed], onset, width, detect_radius_m, trial,
-                                    pace)
+                                    teleop)
         hit = movement.entry_time(points[aimed], detect_radius_m)
         hit_target = aimed if hit is not None else None
         if hit is None or (timeout_s is not None and hit > timeout_s):
@@ -373,7 +410,7 @@ class SimulatedSubject:
         *,
         previous: Response | None = None,
         target_width_m: float | None = None,
-        pace: Pace | None = None,
+        teleop: Teleop | None = None,
     ) -> Response:
         """The next stroke of a Seq trial. The target is known, so there is no decision
         stage: after ``previous`` the fist finishes its stroke, dwells briefly and moves
@@ -391,14 +428,16 @@ class SimulatedSubject:
                 raise ValueError("previous Seq stroke has no hit; repeat it before moving on")
             dwell = self.params.movement.seq_dwell_s * trial.reaction_factor * trial.speed_factor
             onset = previous.movement.end_s - previous.hit_s + dwell * self._duration_noise()
-        movement = self._stroke(start, points[target], onset, width, detect_radius_m, trial, pace)
+        movement = self._stroke(start, points[target], onset, width, detect_radius_m, trial,
+                                teleop)
         hit = movement.entry_time(points[target], detect_radius_m)
         kind: ResponseKind = "hit" if hit is not None else "miss"
         return Response(
             kind, target, target, target if hit is not None else None, onset, hit, movement
         )
 
-    def return_home(self, response: Response, home_pos, pace: Pace | None = None) -> Movement:
+    def return_home(self, response: Response, home_pos,
+                    teleop: Teleop | None = None) -> Movement:
         """Back to the initial position after a stroke, in the response's time base."""
         trial = self._require(TESTS)
         home = as_point(home_pos, "home_pos")
@@ -410,7 +449,7 @@ class SimulatedSubject:
             onset,
             HOME_WIDTH_M,
             trial.movement_factor * trial.speed_factor,
-            pace,
+            teleop,
         )
         return Movement((seg,))
 
@@ -420,6 +459,7 @@ __all__ = [
     "Response",
     "Segment",
     "SimulatedSubject",
+    "Teleop",
     "TrialState",
     "inside_sphere",
 ]

@@ -48,11 +48,16 @@ REST_AFTER_S = 1e-6
 """Past its end by this much, every stroke of a movement is at s > 1 whatever the rounding."""
 PACE_SHARE = 1.0
 """How much of a joint's velocity and acceleration limit a simulated teleoperator's stroke
-asks for at most (``SimulatedRig.robot_pace``): up to the limits, not into the limiter
+asks for at most (``SimulatedRig.pace``): up to the limits, not into the limiter
 (at 1.25 the limiter bent the strokes to TR through TM's sphere again: 74 % of TR
 presentations were wrong-target hits in a six-subject demo)."""
 PACE_SAMPLES = 48
 """Points along a stroke at which its joint commands are evaluated for the pace."""
+INVERT_TOL_M = 1e-9
+"""Newton stops when every mapped point is this close to its goal (``SimulatedRig.invert``)."""
+STEER_TOL_M = 1e-6
+"""A fist point whose mapped robot end-effector stays farther than this from its goal is out
+of the mapping's reach (the robot's workspace clamp): the subject moves its fist straight."""
 
 
 class FistPlan:
@@ -159,7 +164,7 @@ class SimulatedRig:
         self.board_home = np.array(protocol.home_ndl) * self.striker_length
         self.t_start = clock.now() if session_start_s is None else session_start_s
         self.mapping = None
-        self.pace = self.robot_pace if section == "robot" else None
+        self.teleop = self if section == "robot" else None
         if section == "robot":
             self.mapping = make_mapping(CALIBRATION_MAPPING, self.human, self.rig.robot)
         self._fist_points()
@@ -190,22 +195,24 @@ class SimulatedRig:
             self.fist_radius = radius_board
             return
         scale = self.human.length / self.rig.robot.length
-        self.fist_targets = {n: self._invert(self.board_targets[i] * scale, self.board_targets[i])
-                             for i, n in enumerate(self.target_names)}
-        self.fist_home = self._invert(self.board_home * scale, self.board_home)
+        goals = np.vstack([self.board_targets, self.board_home])
+        fist, _ = self.invert(goals * scale, goals)
+        self.fist_targets = {n: fist[i] for i, n in enumerate(self.target_names)}
+        self.fist_home = fist[-1]
         self.fist_radius = radius_board * scale
 
-    def robot_point(self, fist) -> np.ndarray:
-        """Static map: fist position -> robot end-effector with the active mapping, at rest."""
-        th = arm.ik_position_batch(self.human, np.asarray(fist, float)[None],
-                                   np.array([NATURAL_SWIVEL]), 1.0, 0.0)
-        cmd = self.mapping.command_batch(th)
-        return arm.end_effector_batch(self.rig.robot, cmd)[0]
+    def robot_points(self, fist) -> np.ndarray:
+        """Static map: fist positions (N, 3) -> robot end-effectors with the active mapping,
+        at rest (the chain's fist -> human IK with the natural swivel -> mapping -> FK)."""
+        fist = np.asarray(fist, float)
+        th = arm.ik_position_batch(self.human, fist, np.full(len(fist), NATURAL_SWIVEL), 1.0,
+                                   0.0)
+        return arm.end_effector_batch(self.rig.robot, self.mapping.command_batch(th))
 
-    def robot_pace(self, start, end) -> float:
-        """The shortest stroke from fist ``start`` to ``end`` that the robot follows along its
-        path: the mapped joint commands of the minimum-jerk stroke stay within PACE_SHARE of
-        the safety layer's velocity and acceleration limits.
+    def pace(self, path: MinJerkPath) -> float:
+        """The shortest duration of the fist's ``path`` (given at 1 s) that the robot follows
+        along it: the mapped joint commands of the minimum-jerk stroke stay within PACE_SHARE
+        of the safety layer's velocity and acceleration limits (``Teleop.pace``).
 
         Faster, the limiter holds back the slow joints (the differential shoulder, 3 rad/s)
         while the others run on, and the end-effector leaves the straight path: towards TR
@@ -214,7 +221,7 @@ class SimulatedRig:
         the robot and moves at a pace it can follow (the paper's subjects named the robot's
         speed as what kept them from moving faster)."""
         tau = np.linspace(0.0, 1.0, PACE_SAMPLES + 1)
-        fist = MinJerkPath(start, end, 1.0).position(tau)
+        fist = path.position(tau * path.duration_s)
         th = arm.ik_position_batch(self.human, fist, np.full(len(tau), NATURAL_SWIVEL), 1.0, 0.0)
         cmd = self.mapping.command_batch(th)
         rate = np.gradient(cmd, tau, axis=0)  # d theta / d tau for a stroke of 1 s
@@ -224,23 +231,35 @@ class SimulatedRig:
         t_a = np.sqrt(np.max(np.abs(accel), axis=0) / (PACE_SHARE * np.asarray(lim.acceleration)))
         return float(max(t_v.max(), t_a.max()))
 
-    def _floor(self, start, end, duration: float) -> float:
-        return duration if self.pace is None else max(duration, self.pace(start, end))
+    def fist_for_robot_line(self, start, end, u) -> np.ndarray | None:
+        """``Teleop.fist_for_robot_line``: the fist points (len(u), 3) whose mapped robot
+        end-effector is at fractions ``u`` of the straight line between where ``start`` and
+        ``end`` put it; None if any is out of the mapping's reach."""
+        u = np.asarray(u, dtype=float)
+        r0, r1 = self.robot_points(np.array([start, end]))
+        guess = start + np.multiply.outer(u, np.asarray(end) - start)
+        fist, miss = self.invert(guess, r0 + np.multiply.outer(u, r1 - r0))
+        return fist if miss <= STEER_TOL_M else None
 
-    def _invert(self, guess, goal) -> np.ndarray:
-        """Fist position whose mapped robot end-effector is ``goal`` (Newton, numeric Jacobian)."""
-        p = np.asarray(guess, dtype=float).copy()
+    def invert(self, guess, goal) -> tuple[np.ndarray, float]:
+        """Fist positions (N, 3) whose mapped robot end-effectors are ``goal`` (N, 3), by
+        Newton's method from ``guess`` with a central-difference Jacobian; and the largest
+        distance left (m), above INVERT_TOL_M where a goal is out of reach."""
+        p = np.array(guess, dtype=float)
+        goal = np.asarray(goal, dtype=float)
+        n, h = len(p), 1e-6
+        steps = np.concatenate([np.eye(3) * h, -np.eye(3) * h])  # (6, 3)
+        miss = math.inf
         for _ in range(30):
-            r = self.robot_point(p) - goal
-            if np.linalg.norm(r) < 1e-9:
+            r = self.robot_points(p) - goal
+            miss = float(np.sqrt(np.max(np.sum(r * r, axis=1))))
+            if miss < INVERT_TOL_M:
                 break
-            jac = np.empty((3, 3))
-            for j in range(3):
-                d = np.zeros(3)
-                d[j] = 1e-6
-                jac[:, j] = (self.robot_point(p + d) - self.robot_point(p - d)) / 2e-6
-            p = p - np.linalg.lstsq(jac, r, rcond=None)[0]
-        return p
+            probe = self.robot_points((p[:, None, :] + steps[None]).reshape(-1, 3))
+            probe = probe.reshape(n, 6, 3)
+            jac = np.transpose(probe[:, :3] - probe[:, 3:], (0, 2, 1)) / (2 * h)
+            p = p - np.einsum("nij,nj->ni", np.linalg.pinv(jac), r)
+        return p, miss
 
     # ------------------------------------------------------------- runner interface
     def position(self, now: float):
@@ -299,9 +318,8 @@ class SimulatedRig:
         if dist < SETTLE_POINT_M:
             return
         mv = self.subject.params.movement
-        dur = self._floor(start, point,
-                          2.0 * fitts_duration(dist, 0.05, mv.fitts_a_s, mv.fitts_b_s_per_bit))
-        move = Movement((Segment(delay_s, MinJerkPath(start, np.asarray(point, float), dur)),))
+        dur = 2.0 * fitts_duration(dist, 0.05, mv.fitts_a_s, mv.fitts_b_s_per_bit)
+        move = Movement((Segment(delay_s, self.subject.path(start, point, dur, self.teleop)),))
         self._commit(now, move, now, None, None)
 
     def _on_leds(self, host_t: float, board_us: int, leds: int) -> None:
@@ -324,7 +342,7 @@ class SimulatedRig:
             self._now_trial("Seq", host_t)
             self._seq = {"pos": 0, "corrections": 0}
             r = self.subject.seq_movement(target, self.fist_targets, self.plan.rest,
-                                          self.fist_radius, pace=self.pace)
+                                          self.fist_radius, teleop=self.teleop)
             self._seq_commit(host_t, r, host_t)
         elif test in ("RxnS", "RxnM") and self._prepared is not None:
             _, prep_target, response, committed = self._prepared
@@ -349,13 +367,13 @@ class SimulatedRig:
         self._seq["pos"] += 1
         self._seq["corrections"] = 0
         if self._seq["pos"] >= len(order):
-            back = self.subject.return_home(prev, self.fist_home, self.pace)
+            back = self.subject.return_home(prev, self.fist_home, self.teleop)
             self._commit(t_ref, back, t_hit, None, None)
             self._seq = None
             return
         nxt = self.subject.seq_movement(order[self._seq["pos"]], self.fist_targets,
                                         self.plan.rest, self.fist_radius, previous=prev,
-                                        pace=self.pace)
+                                        teleop=self.teleop)
         # the next stroke is timed from this hit; the subject needs to see it first
         self._seq_commit(t_hit, nxt, t_hit)
 
@@ -377,8 +395,8 @@ class SimulatedRig:
         mv = self.subject.params.movement
         dist = float(np.linalg.norm(goal - start))
         dur = 1.5 * fitts_duration(dist, 2 * self.fist_radius, mv.fitts_a_s, mv.fitts_b_s_per_bit)
-        move = Movement((Segment(0.15, MinJerkPath(start, goal,
-                                                   self._floor(start, goal, max(dur, 0.05)))),))
+        move = Movement((Segment(0.15, self.subject.path(start, goal, max(dur, 0.05),
+                                                         self.teleop)),))
         return Response("hit", target, target, target, 0.15, None, move)
 
     # --- RxnS / RxnM -----------------------------------------------------------------
@@ -401,7 +419,7 @@ class SimulatedRig:
         start = self.plan.position(t_on) if self.plan.end_time <= t_on else self.plan.rest
         r = self.subject.respond(target, {t: self.fist_targets[t] for t in self._choices()},
                                  start, n_alt, self.fist_radius,
-                                 timeout_s=self.protocol.timing.miss_timeout_s, pace=self.pace)
+                                 timeout_s=self.protocol.timing.miss_timeout_s, teleop=self.teleop)
         if r.kind == "anticipation":
             self._prepared = (due_us, target, r, True)
             self._reaction_commit(t_on, r, now)
@@ -423,7 +441,7 @@ class SimulatedRig:
         t = k / RATE_HZ
         t_ref, r = self._rx["last"]
         back = self.subject.return_home(dataclasses.replace(r, hit_s=t - t_ref), self.fist_home,
-                                        self.pace)
+                                        self.teleop)
         self._commit(t_ref, back, t, None, None)
 
     def _reaction_miss(self, k: int) -> None:

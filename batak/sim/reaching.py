@@ -1,13 +1,17 @@
-"""Reaching: minimum-jerk straight paths, Fitts' law durations, sphere entry times.
+"""Reaching: minimum-jerk paths, Fitts' law durations, sphere entry times.
 
 A punch from the start point to the target is modelled as a minimum-jerk movement
 x(s) = x0 + D (10 s^3 - 15 s^4 + 6 s^5), s = t / T, whose duration T follows Fitts'
 law. The proximity switch fires when the fist first comes within its detection
-distance r of the target, so the hit time is the first t with |x(t) - c| <= r. The
-path is a straight segment traversed monotonically, so this reduces to a quadratic
-in the path fraction u and one monotone quintic u(s) = u*, solved by bisection to
-1e-12 of T: the fast path and a 1 kHz (or 1 MHz) stepwise check agree, and
+distance r of the target, so the hit time is the first t with |x(t) - c| <= r. A
+straight path is traversed monotonically, so this reduces to a quadratic in the path
+fraction u and one monotone quintic u(s) = u*, solved by bisection to 1e-12 of T:
+the fast path and a 1 kHz (or 1 MHz) stepwise check agree, and
 ``first_sample_inside`` makes them agree sample for sample.
+
+A path may also be curved (``via``: its points at equal steps of the path fraction u,
+joined by a cubic spline) with the same minimum-jerk timing along it: a teleoperator's
+fist whose mapped robot end-effector moves straight (``batak.sim.behaviour``).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 PEAK_SPEED_FACTOR = 1.875
 """Minimum-jerk peak speed is 1.875 D / T, reached at s = 1/2."""
@@ -75,9 +80,16 @@ def inside_sphere(position, center, radius_m: float) -> bool | np.ndarray:
     return np.sum(d * d, axis=-1) <= radius_m * radius_m
 
 
+ENTRY_GRID = 128
+"""Steps of the path fraction at which a curved path is searched for its first entry into a
+sphere, before bisection: finer than any sphere the path could cross between two steps."""
+
+
 @dataclass(frozen=True, eq=False)
 class MinJerkPath:
-    """A straight minimum-jerk movement from ``start`` to ``end`` taking ``duration_s``.
+    """A minimum-jerk movement from ``start`` to ``end`` taking ``duration_s``: straight, or
+    along the curve through ``via`` ((K + 1, 3) points at u = 0, 1/K, .., 1, first and last
+    ``start`` and ``end``; a cubic spline in u between them).
 
     Time t is measured from movement onset; before onset the point is at ``start``,
     after ``duration_s`` it rests at ``end``.
@@ -86,12 +98,37 @@ class MinJerkPath:
     start: np.ndarray
     end: np.ndarray
     duration_s: float
+    via: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", as_point(self.start, "start"))
         object.__setattr__(self, "end", as_point(self.end, "end"))
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
             raise ValueError(f"duration_s must be positive, got {self.duration_s}")
+        if self.via is not None:
+            via = np.array(self.via, dtype=float)
+            if via.ndim != 2 or via.shape[1] != 3 or len(via) < 3 or \
+                    not np.all(np.isfinite(via)):
+                raise ValueError(f"via must be (K + 1, 3) finite points, K >= 2, got {via.shape}")
+            if not (np.array_equal(via[0], self.start) and np.array_equal(via[-1], self.end)):
+                raise ValueError("via must begin at start and end at end")
+            object.__setattr__(self, "via", via)
+            object.__setattr__(self, "_curve",
+                               CubicSpline(np.linspace(0.0, 1.0, len(via)), via, axis=0))
+
+    def timed(self, duration_s: float) -> MinJerkPath:
+        """The same path taking ``duration_s``."""
+        return MinJerkPath(self.start, self.end, duration_s, self.via)
+
+    def along(self, u):
+        """Point(s) at path fraction(s) u in [0, 1]: (3,) or (len(u), 3)."""
+        u = np.asarray(u, dtype=float)
+        if self.via is None:
+            return self.start + np.multiply.outer(u, self.displacement)
+        out = self._curve(u)
+        # the ends exactly (a spline's value at a knot is its polynomial's, within rounding)
+        return np.where((u <= 0.0)[..., None], self.start,
+                        np.where((u >= 1.0)[..., None], self.end, out))
 
     @property
     def displacement(self) -> np.ndarray:
@@ -107,13 +144,16 @@ class MinJerkPath:
 
     def position(self, t):
         """Position(s) at time(s) t (s from onset): shape (3,) or (len(t), 3)."""
-        u = min_jerk_shape(np.asarray(t, dtype=float) / self.duration_s)
-        return self.start + np.multiply.outer(u, self.displacement)
+        return self.along(min_jerk_shape(np.asarray(t, dtype=float) / self.duration_s))
 
     def velocity(self, t):
         """Velocity (m/s) at time(s) t."""
-        du = min_jerk_shape_rate(np.asarray(t, dtype=float) / self.duration_s) / self.duration_s
-        return np.multiply.outer(du, self.displacement)
+        t = np.asarray(t, dtype=float)
+        du = min_jerk_shape_rate(t / self.duration_s) / self.duration_s
+        if self.via is None:
+            return np.multiply.outer(du, self.displacement)
+        tangent = self._curve(min_jerk_shape(t / self.duration_s), 1)
+        return du[..., None] * tangent
 
     def sample_times(self, rate_hz: float, t0: float = 0.0) -> np.ndarray:
         """Loop tick times k / rate (absolute, in the caller's time base) covering the movement.
@@ -136,11 +176,15 @@ class MinJerkPath:
         """First time after onset (s) with |x(t) - c| <= r, or None if the path never enters.
 
         |p + u d|^2 = r^2 with p = start - c, d = end - start is quadratic in u; the
-        smaller root in [0, 1] is the entry fraction, then u(s) is inverted exactly.
+        smaller root in [0, 1] is the entry fraction, then u(s) is inverted exactly. A
+        curved path: the first of ENTRY_GRID steps of u inside, bisected to 1e-12 in u.
         """
         c = as_point(center, "center")
         if radius_m < 0:
             raise ValueError(f"radius_m must be >= 0, got {radius_m}")
+        if self.via is not None:
+            u = self._curved_entry(c, radius_m)
+            return None if u is None else _invert_shape(u) * self.duration_s
         p = self.start - c
         d = self.displacement
         cc = float(p @ p) - radius_m * radius_m
@@ -160,6 +204,23 @@ class MinJerkPath:
         if u is None:
             return None
         return _invert_shape(u) * self.duration_s
+
+    def _curved_entry(self, c: np.ndarray, radius_m: float) -> float | None:
+        grid = np.linspace(0.0, 1.0, ENTRY_GRID + 1)
+        inside = inside_sphere(self.along(grid), c, radius_m)
+        if not inside.any():
+            return None
+        i = int(np.argmax(inside))
+        if i == 0:
+            return 0.0
+        lo, hi = float(grid[i - 1]), float(grid[i])
+        while hi - lo > 1e-12:
+            mid = 0.5 * (lo + hi)
+            if inside_sphere(self.along(mid), c, radius_m):
+                hi = mid
+            else:
+                lo = mid
+        return hi
 
     def first_sample_inside(
         self, center, radius_m: float, rate_hz: float, t0: float = 0.0

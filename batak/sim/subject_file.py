@@ -73,6 +73,9 @@ class MovementParams:
     endpoint_sd_m: float
     seq_dwell_s: float
     return_pause_s: float
+    robot_path_share: float = 1.0
+    """Teleoperating, how much of a stroke is planned straight for the robot's end-effector
+    (1) rather than for the subject's own fist (0): batak/sim/ASSUMPTIONS.md."""
 
 
 @dataclass(frozen=True)
@@ -194,6 +197,7 @@ SUBJECT = tl.Table({
         "endpoint_sd_m": tl.Number(0.0, 0.05, "m"),
         "seq_dwell_s": tl.Number(0.0, 0.5, "s"),
         "return_pause_s": tl.Number(0.0, 1.0, "s"),
+        "robot_path_share": tl.Number(0.0, 1.0, default=1.0),
     }, into=MovementParams),
     "noise": tl.Table({
         "trial_sd": tl.Number(0.0, 0.5, "log units"),

@@ -1,4 +1,5 @@
-"""The fist plan's batch positions against its one-time-at-a-time evaluation."""
+"""The fist plan's batch positions against its one-time-at-a-time evaluation, with straight
+and curved (steered) strokes."""
 
 import numpy as np
 
@@ -16,7 +17,13 @@ def _plan(rng) -> FistPlan:
         for _ in range(rng.integers(1, 3)):  # a stroke and maybe a correction
             p1 = p0 + rng.normal(size=3) * 0.2
             duration = rng.uniform(0.05, 0.6)
-            segments.append(Segment(onset, MinJerkPath(p0, p1, duration)))
+            via = None
+            if rng.random() < 0.5:  # a curved stroke, as a teleoperator's fist makes
+                u = np.linspace(0.0, 1.0, 17)
+                via = p0 + np.multiply.outer(u, p1 - p0) + np.outer(u * (1 - u),
+                                                                    rng.normal(size=3) * 0.1)
+                via[0], via[-1] = p0, p1
+            segments.append(Segment(onset, MinJerkPath(p0, p1, duration, via)))
             onset += duration + rng.uniform(0, 0.2)
             p0 = p1
         plan.add(t, Movement(tuple(segments)), 0.0)
