@@ -55,6 +55,29 @@ def straightness(points: np.ndarray, cuts: np.ndarray | None = None) -> float:
     return length / chord if chord > 1e-12 else math.nan
 
 
+def rest_cuts(t: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Row indices where a path comes to rest between two movements: in each stretch slower
+    than ONSET_FRACTION of the path's peak speed (the motor-control threshold of movement onset
+    that the step responses use), its slowest sample; stretches at the path's ends are not
+    between movements. A stroke then counts from rest to rest, whatever it overshoots or
+    turns inside a target's sphere, and a return home is a stroke of its own."""
+    from batak.analysis.step_responses import ONSET_FRACTION  # one threshold (its figures
+    # import this module)
+
+    p = np.asarray(points, dtype=float)
+    dt = np.diff(np.asarray(t, dtype=float))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
+    finite = np.isfinite(speed)
+    if not finite.any() or not np.nanmax(speed[finite]) > 0:
+        return np.zeros(0, dtype=int)
+    slow = np.where(finite, speed < ONSET_FRACTION * np.max(speed[finite]), False)
+    edges = np.diff(np.concatenate(([0], slow.astype(np.int8), [0])))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return np.array([a + int(np.argmin(speed[a:b])) for a, b in zip(starts, ends, strict=True)
+                     if a > 0 and b < len(speed)], dtype=int)
+
+
 def principal_direction(points: np.ndarray) -> np.ndarray:
     """Unit vector of the largest spread of the points (first principal component)."""
     p = np.asarray(points, dtype=float)
@@ -106,7 +129,8 @@ def trajectory_metrics(samples: pd.DataFrame, strikes_s: pd.DataFrame | None = N
     """Per trial of the last five: straightness and peak height (ndl) of each system's path,
     and the frontal and sagittal orientation offset between the human's and the robot's path.
 
-    ``strikes_s``: columns session_id, t_s of the valid strikes, used to cut movements.
+    Straightness is that of the trial's strokes: each path is cut at the strikes and where it
+    comes to rest (``rest_cuts``). ``strikes_s``: columns session_id, t_s of the valid strikes.
     ``last``: ``last_trials(samples, n_last, trials)`` when the caller has it already.
     """
     keys = [*COMBO_KEYS, "part", "trial"]
@@ -133,7 +157,8 @@ def trajectory_metrics(samples: pd.DataFrame, strikes_s: pd.DataFrame | None = N
             if np.isfinite(p).all(axis=1).sum() < 2:
                 continue
             paths[system] = p
-            row[f"{system}_straightness"] = straightness(p, cuts)
+            mine = rest_cuts(t, p) if cuts is None else np.union1d(cuts, rest_cuts(t, p))
+            row[f"{system}_straightness"] = straightness(p, mine)
             row[f"{system}_peak_height_ndl"] = float(np.nanmax(p[:, 2]))
         for view, (h, v) in VIEWS.items():
             cols = ["xyz".index(h), "xyz".index(v)]

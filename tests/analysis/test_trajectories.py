@@ -22,6 +22,26 @@ def test_straightness_and_height_by_hand():
     assert TJ.path_length(corner) == 2.0
 
 
+def test_strokes_are_cut_where_the_path_comes_to_rest():
+    """Out to a target, a pause, back home, a pause (as in RxnS): two straight strokes, however
+    far apart the strikes, and an overshoot past the target counts in its own stroke."""
+    t = np.arange(0.0, 2.0, 0.005)
+    def stroke(t0):
+        s = np.clip((t - t0) / 0.4, 0, 1)
+        return s * s * s * (10 - 15 * s + 6 * s * s)
+
+    u = stroke(0.2) - 0.95 * stroke(1.0)  # out 0.2-0.6 s, back (nearly home) 1.0-1.4 s
+    out_and_back = np.column_stack([0.3 * u, 0.1 * u, 0 * u])
+    cuts = TJ.rest_cuts(t, out_and_back)
+    assert len(cuts) == 1 and 0.6 <= t[cuts[0]] <= 1.0
+    assert TJ.straightness(out_and_back, cuts) == pytest.approx(1.0)
+    assert TJ.straightness(out_and_back) > 10  # one chord home to home
+    bump = out_and_back.copy()
+    bump[:, 0] += 0.03 * np.exp(-((t - 0.65) / 0.05) ** 2)  # past the target and back
+    assert TJ.straightness(bump, TJ.rest_cuts(t, bump)) > 1.05
+    assert len(TJ.rest_cuts(t, np.zeros((len(t), 3)))) == 0  # never moved
+
+
 def test_orientation_offset_is_sign_free():
     s = np.linspace(0, 1, 20)
     a = np.column_stack([s, np.zeros_like(s)])

@@ -86,9 +86,13 @@ def _paths(store, tables, key, trials) -> dict:
         for col in ("straightness", "peak_height_ndl"):
             out[f"{mapping}_human_{col}"] = float(g[f"human_{col}"].mean())
             out[f"{mapping}_robot_{col}"] = float(g[f"robot_{col}"].mean())
+    for (mapping, test), g in m.groupby(["mapping", "test"]):  # the report's table's rows
+        for system in ("human", "robot"):
+            out[f"{mapping}_{test}_{system}_straightness"] = float(
+                g[f"{system}_straightness"].mean())
     return out
 
 
 if __name__ == "__main__":
     for k, v in measure(sys.argv[1]).items():
-        print(f"{k:34s} {v:.4g}" if isinstance(v, float) else f"{k:34s} {v}")
+        print(f"{k:34s} {v:.6g}" if isinstance(v, float) else f"{k:34s} {v}")

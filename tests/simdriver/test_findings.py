@@ -56,8 +56,19 @@ def test_joint_mapping_paths_are_higher_than_the_robots_and_task_paths_closer(de
     assert joint > 0 and abs(task) < abs(joint), f
 
 
-@pytest.mark.xfail(strict=True, reason="not modelled: a subject that plans the robot's path "
-                   "(batak/sim/ASSUMPTIONS.md, 'Not modelled')")
-def test_joint_mapping_paths_are_less_straight_than_the_robots(demo):
+@pytest.mark.parametrize("test", ["Seq", "RxnS", "RxnM"])
+def test_joint_mapping_paths_are_less_straight_and_task_paths_match_the_robots_more(demo, test):
     _, f = demo
-    assert f["joint_human_straightness"] > f["joint_robot_straightness"], f
+    h = {m: f[f"{m}_{test}_human_straightness"] for m in ("joint", "task")}
+    r = {m: f[f"{m}_{test}_robot_straightness"] for m in ("joint", "task")}
+    assert h["joint"] > h["task"], f
+    assert abs(h["task"] - r["task"]) < abs(h["joint"] - r["joint"]), f
+
+
+@pytest.mark.xfail(strict=True, reason="the simulated robot's tracking (lag, overshoot, bow) "
+                   "makes its paths the less straight ones under both mappings "
+                   "(batak/sim/ASSUMPTIONS.md, 'Known differences')")
+@pytest.mark.parametrize("test", ["Seq", "RxnS", "RxnM"])
+def test_joint_mapping_paths_are_less_straight_than_the_robots(demo, test):
+    _, f = demo
+    assert f[f"joint_{test}_human_straightness"] > f[f"joint_{test}_robot_straightness"], f
