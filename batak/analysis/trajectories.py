@@ -55,17 +55,23 @@ def straightness(points: np.ndarray, cuts: np.ndarray | None = None) -> float:
     return length / chord if chord > 1e-12 else math.nan
 
 
+REST_MIN_S = 0.02
+"""The shortest stretch of slowness that counts as a rest: a reversal (an overshoot's apex)
+passes through zero speed in an instant, a rest lasts (a Seq dwell is ~45 ms)."""
+
+
 def rest_cuts(t: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Row indices where a path comes to rest between two movements: in each stretch slower
     than ONSET_FRACTION of the path's peak speed (the motor-control threshold of movement onset
-    that the step responses use), its slowest sample; stretches at the path's ends are not
-    between movements. A stroke then counts from rest to rest, whatever it overshoots or
+    that the step responses use) for at least REST_MIN_S, its slowest sample; stretches at the
+    path's ends are not between movements. A stroke then counts from rest to rest, whatever it overshoots or
     turns inside a target's sphere, and a return home is a stroke of its own."""
     from batak.analysis.step_responses import ONSET_FRACTION  # one threshold (its figures
     # import this module)
 
     p = np.asarray(points, dtype=float)
-    dt = np.diff(np.asarray(t, dtype=float))
+    t = np.asarray(t, dtype=float)
+    dt = np.diff(t)
     with np.errstate(invalid="ignore", divide="ignore"):
         speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
     finite = np.isfinite(speed)
@@ -75,7 +81,7 @@ def rest_cuts(t: np.ndarray, points: np.ndarray) -> np.ndarray:
     edges = np.diff(np.concatenate(([0], slow.astype(np.int8), [0])))
     starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
     return np.array([a + int(np.argmin(speed[a:b])) for a, b in zip(starts, ends, strict=True)
-                     if a > 0 and b < len(speed)], dtype=int)
+                     if a > 0 and b < len(speed) and t[b] - t[a] >= REST_MIN_S], dtype=int)
 
 
 def principal_direction(points: np.ndarray) -> np.ndarray:
