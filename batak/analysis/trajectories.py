@@ -64,8 +64,8 @@ def rest_cuts(t: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Row indices where a path comes to rest between two movements: in each stretch slower
     than ONSET_FRACTION of the path's peak speed (the motor-control threshold of movement onset
     that the step responses use) for at least REST_MIN_S, its slowest sample; stretches at the
-    path's ends are not between movements. A stroke then counts from rest to rest, whatever it overshoots or
-    turns inside a target's sphere, and a return home is a stroke of its own."""
+    path's ends are not between movements. A stroke then counts from rest to rest, whatever it
+    overshoots or turns inside a target's sphere, and a return home is a stroke of its own."""
     from batak.analysis.step_responses import ONSET_FRACTION  # one threshold (its figures
     # import this module)
 
