@@ -29,15 +29,21 @@ from batak.tomlread import (
     load,
 )
 
-# One number key of each file: (loader, file, table, key, its line, what it must be)
+# One number key of each file: (loader, file, its table's header, the table's place, key, its
+# line, what it must be, the table's keys); "rig bus": a table another module declares
 FILES = {
-    "rig": (load_rig, PROTOCOLS_DIR / "rig_default.toml", "loop", "rate_hz", "rate_hz = 1000",
-            "a number in [100, 10000] Hz",
+    "rig": (load_rig, PROTOCOLS_DIR / "rig_default.toml", "[loop]", "loop", "rate_hz",
+            "rate_hz = 1000", "a number in [100, 10000] Hz",
             "blend_rate_rad_s, blend_time_s, publish_hz, rate_hz, velocity_cutoff_hz"),
-    "protocol": (load_protocol, PROTOCOLS_DIR / "wang2021.toml", "logging", "rate_hz",
-                 "rate_hz = 200", "a number in [1, 1000] Hz", "rate_hz"),
-    "subject": (load_subject, SUBJECTS_DIR / "S01.toml", "fatigue", "tau_h", "tau_h = 1.5",
-                "a number in [0.1, 50] h", "max_slowdown, tau_h"),
+    "rig bus": (load_rig, PROTOCOLS_DIR / "rig_wang2021_arm.toml",
+                '[[robot.bus]]\nkind = "cheetah"', "robot.bus[2]", "command_timeout_ms",
+                "command_timeout_ms = 50", "a number in [1, 1000] ms",
+                "actuator, bitrate, channel, command_timeout_ms, host_id, interface, kind, "
+                "reply_timeout_ms, udp_port"),
+    "protocol": (load_protocol, PROTOCOLS_DIR / "wang2021.toml", "[logging]", "logging",
+                 "rate_hz", "rate_hz = 200", "a number in [1, 1000] Hz", "rate_hz"),
+    "subject": (load_subject, SUBJECTS_DIR / "S01.toml", "[fatigue]", "fatigue", "tau_h",
+                "tau_h = 1.5", "a number in [0.1, 50] h", "max_slowdown, tau_h"),
 }
 
 
@@ -49,12 +55,12 @@ def _error(loader, path) -> str:
 
 @pytest.mark.parametrize("name", sorted(FILES))
 def test_the_same_fault_reads_the_same_in_every_file(tmp_path, name):
-    loader, shipped, table, key, line, kind, allowed = FILES[name]
+    loader, shipped, header, table, key, line, kind, allowed = FILES[name]
     text = shipped.read_text()
-    assert text.count(line) == 1 and f"[{table}]\n" in text
+    assert text.count(line) == 1 and text.count(f"{header}\n") == 1
     bad = tmp_path / "bad.toml"
     faults = {
-        "unknown key": (text.replace(f"[{table}]\n", f"[{table}]\nbogus = 1\n"),
+        "unknown key": (text.replace(f"{header}\n", f"{header}\nbogus = 1\n"),
                         f"{bad}: key '{table}.bogus': not a known key; allowed: {allowed}"),
         "wrong type": (text.replace(line, f'{key} = "fast"'),
                        f"{bad}: key '{table}.{key}': expected {kind}, got 'fast'"),
@@ -80,7 +86,7 @@ def test_the_same_fault_reads_the_same_in_every_file(tmp_path, name):
 def test_a_file_that_is_not_there_is_named(tmp_path, name):
     loader = FILES[name][0]
     assert _error(loader, tmp_path / "gone.toml") .startswith(
-        f"{tmp_path / 'gone.toml'}: {name} file not found")
+        f"{tmp_path / 'gone.toml'}: {name.split()[0]} file not found")
 
 
 def test_every_shipped_file_loads():

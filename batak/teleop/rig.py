@@ -13,7 +13,7 @@ from pathlib import Path
 
 from batak.builtin import PROTOCOLS_DIR
 from batak.errors import InvalidValue
-from batak.teleop.actuators.config import BUS_TABLES, parse_buses
+from batak.teleop.actuators.config import BUS, bus_configs, one_bus_each
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDGains
 from batak.teleop.linkage import Linkage
@@ -146,8 +146,8 @@ RIG = Table({
             "kd": _four(0, 1e3, "N m s/rad"),
             "sim_substeps": Number(1, 64, integer=True),
         }),
-        "bus": BUS_TABLES,
-    }),
+        "bus": List(BUS, default=(), hint="one [[robot.bus]] table per actuator bus"),
+    }, checks=(one_bus_each,)),
     "targets": Table({"robot": BOARD, "human": BOARD}),
     "safety": Table({
         "joint_min_deg": _four(-180, 180, "deg", DEG),
@@ -197,7 +197,7 @@ def load_rig(path: str | Path | None = None) -> Rig:
             counts_per_rev=lk["counts_per_rev"]),
         robot_targets=targets["robot"],
         human_targets=targets["human"],
-        buses=parse_buses(robot["bus"], str(p)),
+        buses=bus_configs(robot["bus"], str(p)),
     )
 
 

@@ -1,7 +1,7 @@
 """Real actuators on the robot link: DYNAMIXEL (Protocol 2.0) and Cheetah-type (CAN) buses.
 
 ``bus.py`` holds the interface a bus implements and ``ActuatorRobot``, the robot link over buses;
-``config.py`` reads the rig file's ``[[robot.bus]]`` tables; one module per kind implements a bus;
+``config.py`` declares the rig file's ``[[robot.bus]]`` tables; a module per kind implements a bus;
 the emulators behind a pty / python-can's virtual bus let all of it run here.
 """
 

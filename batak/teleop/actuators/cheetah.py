@@ -29,8 +29,9 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from batak.errors import ConfigError, TeleopError
+from batak.errors import ConfigError, InvalidValue, TeleopError
 from batak.teleop.actuators.bus import BusCounters, actuator_fault
+from batak.tomlread import fault
 
 ENTER_MOTOR_MODE = bytes([0xFF] * 7 + [0xFC])
 EXIT_MOTOR_MODE = bytes([0xFF] * 7 + [0xFD])
@@ -72,6 +73,16 @@ class BusSettings:
     udp_port: int = field(default=0, metadata={"range": (0, 65535)})
     """python-can's udp_multicast interface only (an emulated rig's line between processes):
     its UDP port, 0 for python-can's default; rigs emulated side by side need their own."""
+
+
+def _not_the_host(v: dict) -> None:
+    for k, a in enumerate(v["actuator"]):
+        if a.id == v["host_id"]:
+            raise InvalidValue(f"id {a.id} is the host's (host_id)", ("actuator", k, "id"))
+
+
+BUS_CHECKS = (_not_the_host,)
+"""The rules between a bus table's keys (``actuators/config.py`` reads the tables)."""
 
 
 @dataclass(frozen=True)
@@ -361,7 +372,8 @@ class CheetahBus:
 # ------------------------------------------------------------------------------ from the rig
 def config_from_bus(cfg, rig) -> CheetahConfig:
     """A ``CheetahConfig`` from the rig file's ``BusConfig`` (``actuators/config.py``) and the
-    rig's gains; a gain or joint range the frames cannot carry is a ConfigError naming the key."""
+    rig's gains; a gain or joint range the frames cannot carry is a ConfigError naming the key
+    (tomlread's wording: it is a rule across the rig's tables, checked when the bus opens)."""
     s = cfg.settings
     motors = []
     for k, a in enumerate(cfg.actuators, 1):
@@ -370,22 +382,16 @@ def config_from_bus(cfg, rig) -> CheetahConfig:
         kp, kd = rig.gains.kp[a.joint], rig.gains.kd[a.joint]
         for name, gain, top in (("kp_max", kp, r.kp_max), ("kd_max", kd, r.kd_max)):
             if gain > top:
-                raise ConfigError(f"{cfg.path}: key {key}{name}: the rig's gain "
-                                  f"{name[:2]} = {gain} for actuator {a.joint + 1} exceeds "
-                                  f"{name} = {top}")
+                raise fault(cfg.path, key + name, f"the rig's gain {name[:2]} = {gain} for "
+                            f"actuator {a.joint + 1} exceeds {name} = {top}")
         need = _angle_span(rig, a)
         if need >= r.p_max:
-            raise ConfigError(f"{cfg.path}: key {key}p_max: the joint limits need positions up "
-                              f"to {need:.3f} rad on actuator {a.joint + 1}, beyond p_max = "
-                              f"{r.p_max}")
-        if a.id == s.host_id:
-            raise ConfigError(f"{cfg.path}: key {key}id: id {a.id} is the host's "
-                              f"({cfg.key}.host_id)")
+            raise fault(cfg.path, key + "p_max", f"the joint limits need positions up to "
+                        f"{need:.3f} rad on actuator {a.joint + 1}, beyond p_max = {r.p_max}")
         motors.append(CheetahMotor(a.joint, a.id, r, kp, kd))
     options = (("port", s.udp_port),) if s.udp_port else ()
-    return CheetahConfig(cfg.interface or "socketcan", cfg.channel or "can0", tuple(motors),
-                         s.command_timeout_ms / 1000.0, cfg.bitrate or 1_000_000,
-                         s.reply_timeout_ms / 1000.0, s.host_id, options)
+    return CheetahConfig(cfg.interface, cfg.channel, tuple(motors), s.command_timeout_ms / 1000.0,
+                         cfg.bitrate, s.reply_timeout_ms / 1000.0, s.host_id, options)
 
 
 def _angle_span(rig, a) -> float:

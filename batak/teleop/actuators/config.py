@@ -1,13 +1,13 @@
-"""``[[robot.bus]]`` tables of a rig file -> frozen ``BusConfig`` (which actuator is where).
+"""The rig file's ``[[robot.bus]]`` tables (which actuator is where): ``BUS``, read by tomlread.
 
 One table per bus::
 
     [[robot.bus]]
-    kind = "dynamixel"            # a key of KINDS
+    kind = "dynamixel"            # a key of KINDS: picks the table's shape
     port = "/dev/ttyUSB0"         # serial kinds: device path and baud rate
     baud = 4000000
-    # interface = "socketcan"     # CAN kinds: python-can interface and channel (and bitrate)
-    # channel = "can0"
+    # interface = "socketcan"     # CAN kinds: python-can interface (default socketcan),
+    # channel = "can0"            # channel and bitrate (default 1000000)
     # ... any other key is the kind's own (its module's ``BusSettings`` fields)
     [[robot.bus.actuator]]
     joint = "differential A"      # or 1..4: ACTUATOR_NAMES order
@@ -18,46 +18,34 @@ One table per bus::
 
 A kind is a module (``KINDS``) with two frozen dataclasses, ``BusSettings`` and
 ``ActuatorSettings``, whose fields (int, float, str, bool; a default makes a key optional;
-``metadata={"range": (lo, hi)}`` or ``{"choices": (...)}`` bounds it) say which extra keys its
-tables take, and ``open_bus(cfg: BusConfig, rig) -> ActuatorBus``. Every error is a ConfigError
-naming the file and the key; the four actuators must each be on exactly one bus.
+``metadata={"range": (lo, hi)}`` or ``{"choices": (...)}`` bounds it, a name ending in ``_ms``,
+``_us``, ``_deg`` or ``_a`` gives its unit) are its tables' own keys, its rules between them
+(``BUS_CHECKS``, ``ACTUATOR_CHECKS``, tomlread checks), and ``open_bus(cfg: BusConfig, rig)
+-> ActuatorBus``. ``BUS`` is a ``Tagged`` on ``kind`` placed in the rig's ``robot`` table, so a
+fault reads as every other (``key 'robot.bus[2].baud': expected ...``); ``ONE_BUS_EACH`` is that
+table's check that the four actuators are each on exactly one bus.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 from dataclasses import dataclass
 
-from batak.errors import ConfigError
+from batak.errors import InvalidValue
+from batak.teleop.actuators import cheetah, dynamixel
 from batak.teleop.actuators.bus import ACTUATOR_NAMES
-from batak.tomlread import Field
+from batak.tomlread import DEG, REQUIRED, Field, List, Number, OneOf, Table, Tagged, Text
 
-KINDS = {
-    "dynamixel": "batak.teleop.actuators.dynamixel",
-    "cheetah": "batak.teleop.actuators.cheetah",
-}
-"""Bus kind -> module implementing it."""
+SERIAL = {"port": Text(), "baud": Number(9600, 10_000_000, "baud", integer=True)}
+CAN = {"interface": Text(default="socketcan", hint="a python-can interface"),
+       "channel": Text(),
+       "bitrate": Number(10_000, 8_000_000, "bit/s", integer=True, default=1_000_000)}
 
-@dataclass(frozen=True)
-class _BusTables(Field):
-    """The rig schema's ``robot.bus``: the raw tables, handed to ``parse_buses`` (which checks
-    them with each kind's own dataclasses; moving that onto tomlread's kinds is to come)."""
+KINDS = {"dynamixel": (dynamixel, SERIAL), "cheetah": (cheetah, CAN)}
+"""Bus kind -> the module implementing it and the keys of its line."""
 
-    default: object = None
-
-    def kind(self) -> str:
-        return "[[robot.bus]] tables"
-
-    def check(self, value):
-        return value
-
-
-BUS_TABLES = _BusTables()
-
-BUS_KEYS = ("kind", "port", "baud", "interface", "channel", "bitrate", "actuator")
-ACTUATOR_KEYS = ("joint", "id", "direction", "offset_deg")
+UNITS = {"_ms": "ms", "_us": "us", "_deg": "deg", "_a": "A"}
 
 
 @dataclass(frozen=True)
@@ -93,126 +81,110 @@ class BusConfig:
 
 
 def kind_module(kind: str):
-    return importlib.import_module(KINDS[kind])
+    return KINDS[kind][0]
 
 
-def _fail(path: str, key: str, expected: str, got) -> ConfigError:
-    return ConfigError(f"{path}: key {key}: expected {expected}, got {got!r}")
-
-
-def _number(path, key, v, lo=-math.inf, hi=math.inf, integer=False):
-    if (isinstance(v, bool) or not isinstance(v, int if integer else (int, float))
-            or not math.isfinite(v) or not lo <= v <= hi):
-        raise _fail(path, key, f"{'an integer' if integer else 'a number'} in [{lo}, {hi}]", v)
-    return int(v) if integer else float(v)
-
-
-def _string(path, key, v):
-    if not isinstance(v, str) or not v:
-        raise _fail(path, key, "a non-empty string", v)
-    return v
-
-
-def parse_settings(cls, table: dict, path: str, prefix: str, skip=()):
-    """The keys of ``table`` not in ``skip`` as an instance of the frozen dataclass ``cls``."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    extra = sorted(set(table) - set(fields) - set(skip))
-    if extra:
-        raise ConfigError(f"{path}: key {prefix}{extra[0]}: not a known key; allowed: "
-                          f"{', '.join(sorted(set(fields) | set(skip)))}")
-    values = {}
-    for name, f in fields.items():
-        key = prefix + name
-        if name not in table:
-            if (f.default is dataclasses.MISSING
-                    and f.default_factory is dataclasses.MISSING):
-                raise ConfigError(f"{path}: key {key}: missing")
-            continue
-        v = table[name]
+def settings_keys(cls) -> dict[str, Field]:
+    """The fields of a kind's frozen dataclass ``cls`` as tomlread kinds, by key."""
+    out: dict[str, Field] = {}
+    for f in dataclasses.fields(cls):
+        default = REQUIRED if f.default is dataclasses.MISSING else f.default
         kind = f.type if isinstance(f.type, str) else f.type.__name__
-        if kind == "bool":
-            if not isinstance(v, bool):
-                raise _fail(path, key, "true or false", v)
+        unit = next((u for end, u in UNITS.items() if f.name.endswith(end)), "")
+        if "choices" in f.metadata:
+            out[f.name] = OneOf(tuple(f.metadata["choices"]), default=default)
         elif kind in ("int", "float"):
             lo, hi = f.metadata.get("range", (-math.inf, math.inf))
-            v = _number(path, key, v, lo, hi, integer=kind == "int")
+            out[f.name] = Number(lo, hi, unit, integer=kind == "int", default=default)
+        elif kind == "bool":
+            out[f.name] = OneOf((True, False), default=default)
         elif kind == "str":
-            v = _string(path, key, v)
+            out[f.name] = Text(default=default)
         else:
-            raise ConfigError(f"{path}: key {key}: a setting of type {kind} is not supported")
-        choices = f.metadata.get("choices")
-        if choices is not None and v not in choices:
-            raise _fail(path, key, f"one of {list(choices)}", v)
-        values[name] = v
-    return cls(**values)
+            raise TypeError(f"{cls.__qualname__}.{f.name}: a setting of type {kind}")
+    return out
 
 
-def _joint(path: str, key: str, v) -> int:
-    if isinstance(v, str):
+@dataclass(frozen=True)
+class Joint(Field):
+    """An actuator by its name in ACTUATOR_NAMES (any case) or its place 1..4; held as 0..3."""
+
+    def kind(self) -> str:
+        return "one of " + ", ".join(map(repr, ACTUATOR_NAMES)) + " or an integer in [1, 4]"
+
+    def check(self, value):
         names = [n.lower() for n in ACTUATOR_NAMES]
-        if v.lower() in names:
-            return names.index(v.lower())
-        raise _fail(path, key, f"one of {list(ACTUATOR_NAMES)} or 1..4", v)
-    return _number(path, key, v, 1, 4, integer=True) - 1
+        if isinstance(value, str) and value.lower() in names:
+            return names.index(value.lower())
+        if type(value) is int and 1 <= value <= 4:
+            return value - 1
+        raise self._wrong(value)
 
 
-def parse_buses(tables, path: str) -> tuple[BusConfig, ...]:
-    """The ``[[robot.bus]]`` tables (a list of dicts, or None: no buses) of rig file ``path``."""
-    if tables is None:
-        return ()
-    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
-        raise _fail(path, "robot.bus", "[[robot.bus]] tables", tables)
-    out, owner = [], {}
-    for n, t in enumerate(tables, 1):
-        pre = f"robot.bus[{n}]."
-        kind = t.get("kind")
-        if kind not in KINDS:
-            raise _fail(path, pre + "kind", f"one of {sorted(KINDS)}", kind)
-        try:
-            mod = kind_module(kind)
-        except ImportError as exc:
-            raise ConfigError(f"{path}: key {pre}kind: {kind!r} buses are not available in "
-                              f"this installation ({exc})") from exc
-        settings = parse_settings(mod.BusSettings, t, path, pre, skip=BUS_KEYS)
-        port = _string(path, pre + "port", t["port"]) if "port" in t else None
-        baud = _number(path, pre + "baud", t["baud"], 9600, 10_000_000, True) \
-            if "baud" in t else None
-        iface = _string(path, pre + "interface", t["interface"]) if "interface" in t else None
-        chan = _string(path, pre + "channel", t["channel"]) if "channel" in t else None
-        bitrate = _number(path, pre + "bitrate", t["bitrate"], 10_000, 8_000_000, True) \
-            if "bitrate" in t else None
-        if port is None and chan is None:
-            raise ConfigError(f"{path}: key {pre}port: a bus needs a port (serial) or an "
-                              "interface and channel (CAN)")
-        acts = t.get("actuator")
-        if not isinstance(acts, list) or not acts or not all(isinstance(a, dict) for a in acts):
-            raise _fail(path, pre + "actuator", "one or more [[robot.bus.actuator]] tables",
-                        acts)
-        actuators, ids = [], set()
-        for k, a in enumerate(acts, 1):
-            ap = f"{pre}actuator[{k}]."
-            for req in ("joint", "id"):
-                if req not in a:
-                    raise ConfigError(f"{path}: key {ap}{req}: missing")
-            j = _joint(path, ap + "joint", a["joint"])
-            if j in owner:
-                raise ConfigError(f"{path}: key {ap}joint: actuator {j + 1} "
-                                  f"({ACTUATOR_NAMES[j]}) is already on {owner[j]}")
-            owner[j] = f"robot.bus[{n}]"
-            ident = _number(path, ap + "id", a["id"], 0, 0x7FF, True)
-            if ident in ids:
-                raise ConfigError(f"{path}: key {ap}id: id {ident} twice on one bus")
-            ids.add(ident)
-            d = _number(path, ap + "direction", a.get("direction", 1), -1, 1)
-            if d not in (-1.0, 1.0):
-                raise _fail(path, ap + "direction", "1 or -1", a["direction"])
-            off = math.radians(_number(path, ap + "offset_deg", a.get("offset_deg", 0.0),
-                                       -3600, 3600))
-            aset = parse_settings(mod.ActuatorSettings, a, path, ap, skip=ACTUATOR_KEYS)
-            actuators.append(ActuatorConfig(j, ident, d, off, aset))
-        out.append(BusConfig(kind, f"robot.bus[{n}]", path, port, baud, iface, chan, bitrate,
-                             tuple(actuators), settings))
-    if out and sorted(owner) != [0, 1, 2, 3]:
-        missing = [ACTUATOR_NAMES[j] for j in range(4) if j not in owner]
-        raise ConfigError(f"{path}: key robot.bus: no bus drives {', '.join(missing)}")
-    return tuple(out)
+ACTUATOR = {
+    "joint": Joint(),
+    "id": Number(0, 0x7FF, integer=True, hint="DYNAMIXEL ID / CAN id"),
+    "direction": OneOf((1.0, -1.0), default=1.0),
+    "offset_deg": Number(-3600, 3600, "deg", scale=DEG, default=0.0, to="offset"),
+}
+
+
+def _split(own, settings, build):
+    """``into`` for a table whose ``own`` keys fill the kind's ``settings`` dataclass."""
+    def into(**v):
+        return build(**{k: x for k, x in v.items() if k not in own},
+                     settings=settings(**{k: v[k] for k in own}))
+    return into
+
+
+def _ids_once(v: dict) -> None:
+    ids = [a.id for a in v["actuator"]]
+    for k, ident in enumerate(ids):
+        if ident in ids[:k]:
+            raise InvalidValue(f"id {ident} twice on one bus (also actuator"
+                               f"[{ids.index(ident) + 1}])", ("actuator", k, "id"))
+
+
+def _bus_table(kind: str) -> Table:
+    mod, line = KINDS[kind]
+    bus_own, act_own = settings_keys(mod.BusSettings), settings_keys(mod.ActuatorSettings)
+    if set(bus_own) & {"kind", "actuator", *line} or set(act_own) & set(ACTUATOR):
+        raise TypeError(f"{mod.__name__}: a setting shadows a common [[robot.bus]] key")
+    actuator = Table({**ACTUATOR, **act_own}, checks=getattr(mod, "ACTUATOR_CHECKS", ()),
+                     into=_split(act_own, mod.ActuatorSettings, ActuatorConfig))
+    return Table({
+        "kind": OneOf((kind,)),
+        **line,
+        **bus_own,
+        "actuator": List(actuator, min_len=1, hint="one [[robot.bus.actuator]] per actuator"),
+    }, checks=(_ids_once, *getattr(mod, "BUS_CHECKS", ())),
+        into=_split(bus_own, mod.BusSettings, dict))
+
+
+BUS = Tagged(tag="kind", tables={kind: _bus_table(kind) for kind in KINDS})
+"""One ``[[robot.bus]]`` table: its shape is its kind's."""
+
+
+def one_bus_each(v: dict) -> None:
+    """The ``robot`` table's check: with buses, each actuator is on exactly one of them."""
+    owner: dict[int, int] = {}
+    for n, bus in enumerate(v["bus"]):
+        for k, a in enumerate(bus["actuator"]):
+            if a.joint in owner:
+                raise InvalidValue(f"actuator {a.joint + 1} ({ACTUATOR_NAMES[a.joint]}) is "
+                                   f"already on robot.bus[{owner[a.joint] + 1}]",
+                                   ("bus", n, "actuator", k, "joint"))
+            owner[a.joint] = n
+    missing = [name for j, name in enumerate(ACTUATOR_NAMES) if j not in owner]
+    if v["bus"] and missing:
+        raise InvalidValue(f"no bus drives {', '.join(missing)}", "bus")
+
+
+def bus_configs(buses: tuple[dict, ...], path: str) -> tuple[BusConfig, ...]:
+    """The checked ``robot.bus`` tables of rig file ``path`` as ``BusConfig``."""
+    return tuple(BusConfig(kind=b["kind"], key=f"robot.bus[{n}]", path=path,
+                           port=b.get("port"), baud=b.get("baud"),
+                           interface=b.get("interface"), channel=b.get("channel"),
+                           bitrate=b.get("bitrate"), actuators=b["actuator"],
+                           settings=b["settings"])
+                 for n, b in enumerate(buses, 1))

@@ -22,7 +22,7 @@ import math
 import select
 from dataclasses import dataclass, field
 
-from batak.errors import TeleopError
+from batak.errors import InvalidValue, TeleopError
 from batak.teleop.actuators import xm540_table as X
 from batak.teleop.actuators.bus import BusCounters, actuator_fault
 
@@ -59,6 +59,16 @@ class ActuatorSettings:
     min_angle_deg: float = field(default=-180.0, metadata=_r(-180.0, 180.0))
     max_angle_deg: float = field(default=180.0, metadata=_r(-180.0, 180.0))
     current_limit_a: float = field(default=5.5, metadata=_r(0.0, 5.5))
+
+
+def _min_below_max(v: dict) -> None:
+    if v["min_angle_deg"] >= v["max_angle_deg"]:
+        raise InvalidValue(f"must be below max_angle_deg ({v['max_angle_deg']:g}), got "
+                           f"{v['min_angle_deg']:g}", "min_angle_deg")
+
+
+ACTUATOR_CHECKS = (_min_below_max,)
+"""The rules between an actuator table's keys (``actuators/config.py`` reads the tables)."""
 
 
 def open_bus(cfg, rig) -> DynamixelBus:
@@ -108,10 +118,6 @@ class DynamixelBus:
         self.limits = [(X.to_counts(math.radians(a.settings.min_angle_deg)),
                         X.to_counts(math.radians(a.settings.max_angle_deg)))
                        for a in cfg.actuators]
-        for a, (lo, hi) in zip(cfg.actuators, self.limits, strict=True):
-            if lo >= hi:
-                raise TeleopError(f"{cfg.path}: {cfg.key}: id {a.id}: min_angle_deg must be "
-                                  "below max_angle_deg")
         self.port = self.ph = self.writer = self.reader = None
         self.torque = False
 
@@ -170,7 +176,7 @@ class DynamixelBus:
         port = _port_class()(self.cfg.port)
         port.reply_timeout_ms = s.reply_timeout_ms
         try:
-            ok = port.openPort() and port.setBaudRate(self.cfg.baud or 1_000_000)
+            ok = port.openPort() and port.setBaudRate(self.cfg.baud)
         except Exception as exc:  # pyserial's SerialException / OSError
             raise TeleopError(f"cannot open DYNAMIXEL port {self.cfg.port!r}: {exc}") from exc
         if not ok:

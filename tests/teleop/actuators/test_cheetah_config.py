@@ -55,12 +55,11 @@ def test_the_rig_file_reaches_the_bus(tmp_path):
 
 
 @pytest.mark.parametrize("bus_extra, pitch_extra, message", [
-    ("", "kp_max = 100", "key robot.bus[1].actuator[3].kp_max: the rig's gain kp = 134.0 for "
-                         "actuator 3 exceeds kp_max = 100"),
-    ("", "kd_max = 2", "key robot.bus[1].actuator[3].kd_max: the rig's gain kd = 3.1"),
-    ("", "p_max = 2", "key robot.bus[1].actuator[3].p_max: the joint limits need positions up "
-                      "to 2.269 rad"),
-    ("host_id = 3", "", "key robot.bus[1].actuator[3].id: id 3 is the host's"),
+    ("", "kp_max = 100", "key 'robot.bus[1].actuator[3].kp_max': the rig's gain kp = 134.0 "
+                         "for actuator 3 exceeds kp_max = 100"),
+    ("", "kd_max = 2", "key 'robot.bus[1].actuator[3].kd_max': the rig's gain kd = 3.1"),
+    ("", "p_max = 2", "key 'robot.bus[1].actuator[3].p_max': the joint limits need positions "
+                      "up to 2.269 rad"),
 ])
 def test_what_the_frames_cannot_carry_is_refused_naming_the_key(tmp_path, bus_extra,
                                                                 pitch_extra, message):
@@ -71,19 +70,31 @@ def test_what_the_frames_cannot_carry_is_refused_naming_the_key(tmp_path, bus_ex
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize("pitch_extra, message", [
-    ("kp_max = -1", "key robot.bus[1].actuator[3].kp_max: expected a number in [0.1, 100000.0]"),
-    ("t_max = 'big'", "key robot.bus[1].actuator[3].t_max: expected a number"),
-    ("i_max = 40", "key robot.bus[1].actuator[3].i_max: not a known key"),
+@pytest.mark.parametrize("bus_extra, pitch_extra, message", [
+    ("", "kp_max = -1",
+     "key 'robot.bus[1].actuator[3].kp_max': expected a number in [0.1, 100000], got -1"),
+    ("", "t_max = 'big'",
+     "key 'robot.bus[1].actuator[3].t_max': expected a number in [0.1, 10000], got 'big'"),
+    ("", "i_max = 40", "key 'robot.bus[1].actuator[3].i_max': not a known key; allowed: "
+                       "direction, id, joint, kd_max, kp_max, offset_deg, p_max, t_max, v_max"),
+    ("host_id = 3", "", "key 'robot.bus[1].actuator[3].id': id 3 is the host's (host_id)"),
+    ("udp_port = 70000", "", "key 'robot.bus[1].udp_port': expected an integer in [0, 65535], "
+                             "got 70000"),
+    ('port = "/dev/ttyUSB0"', "", "key 'robot.bus[1].port': not a known key; allowed: actuator, "
+     "bitrate, channel, command_timeout_ms, host_id, interface, kind, reply_timeout_ms, "
+     "udp_port"),
 ])
-def test_a_bad_range_key_is_refused_when_the_rig_loads(tmp_path, pitch_extra, message):
-    with pytest.raises(ConfigError, match="rig.toml: " + message.replace("[", r"\[")
-                       .replace("]", r"\]").replace(".", r"\.")):
-        load_rig(rig_file(tmp_path, "", pitch_extra))
+def test_a_bad_bus_key_is_refused_when_the_rig_loads(tmp_path, bus_extra, pitch_extra, message):
+    p = rig_file(tmp_path, bus_extra, pitch_extra)
+    with pytest.raises(ConfigError) as e:
+        load_rig(p)
+    assert str(e.value) == f"{p}: {message}"
 
 
 def test_the_command_timeout_must_be_stated(tmp_path):
     p = rig_file(tmp_path)
     p.write_text(p.read_text().replace("command_timeout_ms = 40\n", ""))
-    with pytest.raises(ConfigError, match=r"key robot\.bus\[1\]\.command_timeout_ms: missing"):
+    with pytest.raises(ConfigError) as e:
         load_rig(p)
+    assert str(e.value) == (f"{p}: key 'robot.bus[1].command_timeout_ms': missing; expected "
+                            "a number in [1, 1000] ms")

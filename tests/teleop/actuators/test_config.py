@@ -10,7 +10,7 @@ import pytest
 
 from batak.errors import ConfigError
 from batak.teleop.rig import load_rig
-from tests.teleop.actuators.rigs import dynamixel_bus, write_rig
+from tests.teleop.actuators.rigs import JOINTS, dynamixel_bus, write_rig
 
 
 def test_a_dynamixel_bus_parses_into_frozen_dataclasses(tmp_path):
@@ -42,21 +42,41 @@ def test_rig_file_for_the_paper_arm_puts_the_shoulder_on_dynamixel_and_the_rest_
                                                                   "socketcan", "can0")
 
 
+ALLOWED = ("actuator, baud, bus_watchdog_ms, feedforward_1st_gain, feedforward_2nd_gain, kind, "
+           "operating_mode, port, position_d_gain, position_i_gain, position_p_gain, "
+           "profile_acceleration, profile_velocity, reply_timeout_ms, return_delay_us")
 BAD = [
-    ('kind = "dynamixel"', 'kind = "servo"', "robot.bus[1].kind: expected one of"),
-    ("baud = 4000000", "baud = 12", "robot.bus[1].baud: expected an integer in"),
+    ('kind = "dynamixel"', 'kind = "servo"',
+     "'robot.bus[1].kind': expected one of 'dynamixel', 'cheetah', got 'servo'"),
+    ('kind = "dynamixel"\n', "", "'robot.bus[1].kind': missing; expected one of 'dynamixel', "
+                                  "'cheetah'"),
+    ("baud = 4000000", "baud = 12",
+     "'robot.bus[1].baud': expected an integer in [9600, 10000000] baud, got 12"),
     ("bus_watchdog_ms = 100", "bus_watchdog_ms = 100\nwatchdog = 3",
-     "robot.bus[1].watchdog: not a known key"),
+     f"'robot.bus[1].watchdog': not a known key; allowed: {ALLOWED}"),
+    ('kind = "dynamixel"', 'kind = "dynamixel"\nchannel = "can0"',
+     f"'robot.bus[1].channel': not a known key; allowed: {ALLOWED}"),
     ("bus_watchdog_ms = 100", 'bus_watchdog_ms = 100\noperating_mode = "pwm"',
-     "robot.bus[1].operating_mode: expected one of"),
-    ("direction = -1", "direction = 0.5", "robot.bus[1].actuator[2].direction: expected 1 or -1"),
-    ('joint = "elbow"', 'joint = "wrist"', "robot.bus[1].actuator[4].joint: expected one of"),
+     "'robot.bus[1].operating_mode': expected one of 'position', 'extended_position', "
+     "'current_based_position', got 'pwm'"),
+    ("bus_watchdog_ms = 100", "bus_watchdog_ms = 10",
+     "'robot.bus[1].bus_watchdog_ms': expected an integer in [20, 2540] ms, got 10"),
+    ("direction = -1", "direction = 0.5",
+     "'robot.bus[1].actuator[2].direction': expected one of 1, -1, got 0.5"),
+    ('joint = "elbow"', 'joint = "wrist"',
+     "'robot.bus[1].actuator[4].joint': expected one of 'differential A', 'differential B', "
+     "'shoulder pitch', 'elbow' or an integer in [1, 4], got 'wrist'"),
     ('joint = "elbow"', 'joint = "shoulder pitch"',
-     "robot.bus[1].actuator[4].joint: actuator 3 (shoulder pitch) is already on robot.bus[1]"),
-    ("id = 4", "id = 3", "robot.bus[1].actuator[4].id: id 3 twice on one bus"),
+     "'robot.bus[1].actuator[4].joint': actuator 3 (shoulder pitch) is already on robot.bus[1]"),
+    ("id = 4", "id = 3", "'robot.bus[1].actuator[4].id': id 3 twice on one bus (also "
+                         "actuator[3])"),
     ("offset_deg = 5.0", "offset_deg = 5.0\nmax_angle_deg = 400",
-     "robot.bus[1].actuator[3].max_angle_deg: expected a number in"),
-    ('port = "/dev/ttyUSB0"\n', "", "robot.bus[1].port: a bus needs a port"),
+     "'robot.bus[1].actuator[3].max_angle_deg': expected a number in [-180, 180] deg, got 400"),
+    ("offset_deg = 5.0", "offset_deg = 5.0\nmin_angle_deg = 100\nmax_angle_deg = 90",
+     "'robot.bus[1].actuator[3].min_angle_deg': must be below max_angle_deg (90), got 100"),
+    ('port = "/dev/ttyUSB0"\n', "", "'robot.bus[1].port': missing; expected a non-empty string"),
+    ("baud = 4000000\n", "",
+     "'robot.bus[1].baud': missing; expected an integer in [9600, 10000000] baud"),
 ]
 
 
@@ -68,13 +88,23 @@ def test_a_wrong_bus_table_is_one_line_naming_file_and_key(tmp_path, old, new, m
     path.write_text(text.replace(old, new, 1))
     with pytest.raises(ConfigError) as err:
         load_rig(path)
-    assert str(err.value).startswith(f"{path}: key {message}")
-    assert "\n" not in str(err.value)
+    assert str(err.value) == f"{path}: key {message}"
 
 
 def test_every_actuator_must_be_on_a_bus(tmp_path):
     path = write_rig(tmp_path / "r.toml", dynamixel_bus("/dev/ttyUSB0", ids=(1, 2, 3),
                                                         joints=("differential A",
                                                                 "differential B", "elbow")))
-    with pytest.raises(ConfigError, match=r"key robot.bus: no bus drives shoulder pitch$"):
+    with pytest.raises(ConfigError) as err:
         load_rig(path)
+    assert str(err.value) == f"{path}: key 'robot.bus': no bus drives shoulder pitch"
+
+
+def test_an_actuator_is_on_one_bus_only(tmp_path):
+    path = write_rig(tmp_path / "r.toml",
+                     dynamixel_bus("/dev/ttyUSB0", ids=(1, 2), joints=JOINTS[:2]),
+                     dynamixel_bus("/dev/ttyUSB1", ids=(1, 2), joints=(JOINTS[2], JOINTS[1])))
+    with pytest.raises(ConfigError) as err:
+        load_rig(path)
+    assert str(err.value) == (f"{path}: key 'robot.bus[2].actuator[2].joint': actuator 2 "
+                              "(differential B) is already on robot.bus[1]")
