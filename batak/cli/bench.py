@@ -53,9 +53,11 @@ def teleop(
              "measures (SCHED_FIFO, mlockall, CPU affinity, no GC), idle and beside a CPU "
              "and memory load of its own, stopped by itself."),
     robot: str = typer.Option("sim", "--robot",
-                              help="With --stress: the loop's robot link, sim or serial:URL; "
-                                   "its time per tick is reported (the bus time of a real "
-                                   "actuator link)."),
+                              help="With --stress: the loop's robot link, as the session's "
+                                   "--teleop robot=: sim, serial:URL, RIG.toml or "
+                                   "emulated:RIG.toml (the rig's actuators served by emulators "
+                                   "the bench starts and stops); bus_us_per_tick_* is its time "
+                                   "per tick."),
     workers: int = typer.Option(None, min=1,
                                 help="With --stress: load processes (default: cores + 1)."),
     mem_mb: int = typer.Option(64, "--mem-mb", min=1, max=4096,
@@ -69,7 +71,8 @@ def teleop(
             figures = run_stress_bench(loop_seconds, robot=robot, workers=workers,
                                        mem_mb=mem_mb)
         except KeyboardInterrupt:
-            err_console.print("interrupted: the load and the loop process are stopped")
+            err_console.print("interrupted: the load, the loop process and any emulators "
+                              "are stopped")
             raise typer.Exit(130) from None
         if not as_json:
             figures = {k: v for k, v in figures.items() if not k.startswith("floor_")

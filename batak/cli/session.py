@@ -50,14 +50,9 @@ def _teleop(spec: str, store, subject: str, section: str):
                                   "source=...,robot=... (source: sim|replay:F|serial:URL; "
                                   "robot: sim|serial:URL|RIG.toml|emulated:RIG.toml)")
             opts[key] = value
-    robot, rig_path, emulated = opts["robot"], None, None
-    if robot.endswith(".toml"):  # the rig file's [[robot.bus]] actuators, maybe emulated
-        rig_path, robot = robot, "rig"
-        if rig_path.startswith("emulated:"):
-            from batak.teleop.actuators.emulate import EmulatedRig
+    from batak.teleop.actuators.emulate import robot_link
 
-            emulated = EmulatedRig(rig_path.partition(":")[2])
-            rig_path = str(emulated.path)
+    robot, rig_path, emulated = robot_link(opts["robot"])  # a rig's actuators, maybe emulated
     subj = {x.code: x for x in store.subjects()}[subject]
     proc = TeleopProcess(LoopSpec(source=opts["source"], robot=robot, rig_path=rig_path,
                                   human=(subj.l1_m, subj.upper_arm_m, subj.forearm_m),

@@ -14,13 +14,16 @@ pilot, ``--robot``'s link) with the real-time measures of ``batak.teleop.realtim
 them ("off"), idle and then beside ``StressLoad``: ``loop_period_error_us_p99[_idle|_stress]
 [_rt]``; beside each, a bare sleep-and-spin loop with no work under the same measures
 (``floor_*``: what the machine gives any loop, the loop's own work is the difference); and the
-robot link's time per tick (``robot_link_us_per_tick_*``: the bus time of an actuator link, the
-physics of the simulated robot).
+robot link's time per tick, each run: ``bus_us_per_tick_*`` through actuators (``--robot
+emulated:RIG.toml``: the rig's buses served by emulators this bench starts and stops, as the
+session's ``--teleop robot=``; ``RIG.toml``, ``serial:URL``), ``robot_link_us_per_tick_*``
+the simulated robot's physics (``sim``, which has no bus).
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
@@ -31,6 +34,7 @@ import numpy as np
 from batak.clock import WallClock
 from batak.errors import TeleopError
 from batak.teleop import realtime
+from batak.teleop.actuators.emulate import robot_link
 from batak.teleop.chain import build_loop, build_robot
 from batak.teleop.ipc import LoopSpec, TeleopProcess, sigint_ignored
 from batak.teleop.loop import next_tick
@@ -127,14 +131,15 @@ def _timed(fn) -> float:
 
 GOAL_P99_US = 100.0
 GOAL_RATIO = 5.0
-BUS_PENDING = ("pending: no actuator bus on --robot sim (the emulated DYNAMIXEL and "
-               "Cheetah-type rigs of issue 19 parts 1-2 are not in this build)")
+NO_BUS = ("none: --robot sim has no actuator bus (--robot "
+          "emulated:protocols/rig_wang2021_arm.toml runs the paper's arm, emulated)")
 
 
-def _loop_process_ticks(seconds: float, mode: str, robot: str) -> tuple[dict, dict]:
+def _loop_process_ticks(seconds: float, mode: str, robot: str,
+                        rig_path: str | None) -> tuple[dict, dict]:
     """Run the loop process for ``seconds`` and return (its tick record, its final health)."""
-    proc = TeleopProcess(LoopSpec(mapping="task3d", robot=robot, max_s=seconds, realtime=mode,
-                                  record_ticks=True))
+    proc = TeleopProcess(LoopSpec(mapping="task3d", robot=robot, rig_path=rig_path,
+                                  max_s=seconds, realtime=mode, record_ticks=True))
     try:
         proc.start(timeout=120.0)
         health = proc.wait_stopped(timeout=seconds + 60.0)
@@ -172,8 +177,8 @@ def _in_child(fn, *args):
         pool.shutdown(cancel_futures=True)
 
 
-def _stats(base: str, suffix: str, values_us: np.ndarray, out: dict) -> None:
-    out[f"{base}_median{suffix}"] = round(float(np.median(values_us)), 2)
+def _stats(base: str, suffix: str, values_us: np.ndarray, out: dict, mid="median") -> None:
+    out[f"{base}_{mid}{suffix}"] = round(float(np.median(values_us)), 2)
     out[f"{base}_p99{suffix}"] = round(float(np.percentile(values_us, 99)), 2)
     out[f"{base}_max{suffix}"] = round(float(values_us.max()), 2)
 
@@ -181,7 +186,16 @@ def _stats(base: str, suffix: str, values_us: np.ndarray, out: dict) -> None:
 def run_stress_bench(loop_seconds: float = 2.0, robot: str = "sim", workers: int | None = None,
                      mem_mb: int = 64) -> dict:
     """Period error of the loop process with and without the real-time measures, idle and
-    beside a load of ``workers`` processes of ``mem_mb`` each (all in this one run)."""
+    beside a load of ``workers`` processes of ``mem_mb`` each (all in this one run), through
+    ``robot`` (``sim``, ``serial:URL``, ``RIG.toml``, ``emulated:RIG.toml``); emulators
+    started for it are stopped on every way out, Ctrl-C too."""
+    with tempfile.TemporaryDirectory(prefix="batak-bench-") as tmp:
+        kind, rig_path, emulated = robot_link(robot, tmp)
+        with emulated or nullcontext():
+            return _stress_runs(loop_seconds, kind, rig_path, workers, mem_mb)
+
+
+def _stress_runs(loop_seconds, robot, rig_path, workers, mem_mb) -> dict:
     out: dict = {}
     steps = int(loop_seconds * 1000)
     budget = 4 * loop_seconds + 240.0  # two loop starts on a busy machine, then it stops
@@ -192,21 +206,25 @@ def run_stress_bench(loop_seconds: float = 2.0, robot: str = "sim", workers: int
                 out["stress_workers"], out["stress_mem_mb"] = load.workers, mem_mb
             for mode, tag in (("fifo", "_rt"), ("off", "")):
                 sfx = f"_{phase}{tag}"
-                ticks, health = _loop_process_ticks(loop_seconds, mode, robot)
+                ticks, health = _loop_process_ticks(loop_seconds, mode, robot, rig_path)
                 _stats("loop_period_error_us", sfx,
                        _period_errors(ticks["tick_times"], ticks["T"]), out)
                 out[f"loop_overruns{sfx}"] = health["overruns"]
                 if mode != "off":
                     out[f"realtime_{phase}"] = health["realtime"]
-                    _stats("robot_link_us_per_tick", f"_{phase}", ticks["link_s"] * 1e6, out)
+                # the first tick's link time holds loop.start's read (a rig's configuration)
+                link_us = ticks["link_s"][1:] * 1e6
+                if robot == "sim":
+                    if mode != "off":
+                        _stats("robot_link_us_per_tick", f"_{phase}", link_us, out)
+                else:
+                    _stats("bus_us_per_tick", sfx, link_us, out, mid="p50")
                 bare = _in_child(bare_loop_ticks, steps, mode)
                 _stats("floor_period_error_us", sfx, _period_errors(bare, 0.001), out)
             if phase == "stress":  # else the figures were not measured beside it
                 out["stress_load_ran_throughout"] = all(p.is_alive() for p in load.procs)
     if robot == "sim":
-        out["bus_us_per_tick"] = BUS_PENDING
-    else:
-        out["bus_us_per_tick_p99"] = out["robot_link_us_per_tick_p99_stress"]
+        out["bus_us_per_tick"] = NO_BUS
     rt, plain = out["loop_period_error_us_p99_stress_rt"], out["loop_period_error_us_p99_stress"]
     met = rt <= GOAL_P99_US and rt * GOAL_RATIO <= plain
     out["stress_goal"] = (f"{'met' if met else 'not met'}: p99 {rt:.0f} us with the measures "

@@ -59,7 +59,11 @@ class EmulatedBus:
         self.lines: queue.Queue[str] = queue.Queue()
         self.events: list[str] = []  # "watchdog <id> <t>" lines, as they came
         threading.Thread(target=self._pump, daemon=True).start()
-        first = self._next(timeout, lambda ln: ln.startswith(self.word + " "))
+        try:  # Ctrl-C while it starts must not leave it running (it is in a session of its own)
+            first = self._next(timeout, lambda ln: ln.startswith(self.word + " "))
+        except BaseException:
+            self.close()
+            raise
         if first is None:
             err = self.proc.stderr.read() if self.proc.poll() is not None else ""
             self.close()
@@ -147,7 +151,7 @@ class EmulatedRig:
             self.path.write_text(with_keys(text, {n: {"port": b.path} for n, b in
                                                   self.buses.items() if b.word == "pty"}))
             load_rig(self.path)  # the copy must say what the original says, lines aside
-        except Exception:
+        except BaseException:  # Ctrl-C too: the emulators started so far are stopped
             self.close()
             raise
 
@@ -160,6 +164,21 @@ class EmulatedRig:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def robot_link(robot: str, out_dir: str | Path | None = None):
+    """A ``--teleop robot=`` (or ``bench teleop --robot``) value as (``LoopSpec.robot``,
+    ``LoopSpec.rig_path``, the ``EmulatedRig`` started for it or None): ``sim`` and
+    ``serial:URL`` as they are; ``RIG.toml`` that rig file's actuator buses; ``emulated:RIG.toml``
+    the same served by emulators started here (the caller closes them after the loop; the copy
+    of the rig goes in ``out_dir``, default a new temporary folder)."""
+    if not robot.endswith(".toml"):
+        return robot, None, None
+    if not robot.startswith("emulated:"):
+        return "rig", robot, None
+    path = Path(robot.partition(":")[2])
+    emulated = EmulatedRig(path, None if out_dir is None else Path(out_dir) / path.name)
+    return "rig", str(emulated.path), emulated
 
 
 _BUS = re.compile(r"^\s*\[\[\s*robot\.bus\s*\]\]", re.M)
