@@ -30,7 +30,6 @@ thread or a process's main loop) reads ``clock.now()``, so the same emulator run
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
@@ -293,15 +292,10 @@ def main(argv=None, stdin=None, out=None) -> None:
     angle=.. velocity=.. motor_mode=0|1 driving=0|1``) and ``quit`` from stdin; before each
     answer says ``timeout <id> <t>`` for each command timeout since the last."""
     from batak.clock import WallClock
-    from batak.teleop.rig import load_rig
+    from batak.teleop.actuators.config import rig_and_bus_from_argv
 
     stdin, out = stdin or sys.stdin, out or sys.stdout
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rig", required=True)
-    ap.add_argument("--bus", type=int, default=1, help="which [[robot.bus]] (1-based)")
-    args = ap.parse_args(argv)
-    rig = load_rig(args.rig)
-    cfg = rig.buses[args.bus - 1]
+    rig, cfg = rig_and_bus_from_argv(argv, __doc__.splitlines()[0])
     emu = from_rig(cfg, rig, WallClock()).start()
     said = 0
     try:

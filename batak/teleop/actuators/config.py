@@ -188,3 +188,18 @@ def bus_configs(buses: tuple[dict, ...], path: str) -> tuple[BusConfig, ...]:
                            bitrate=b.get("bitrate"), actuators=b["actuator"],
                            settings=b["settings"])
                  for n, b in enumerate(buses, 1))
+
+
+def rig_and_bus_from_argv(argv, description: str):
+    """``--rig R --bus N`` of an emulator's command line: the rig and its N-th bus table
+    (1-based), as each kind's emulator process is started (``emulate.EmulatedRig``)."""
+    import argparse
+
+    from batak.teleop.rig import load_rig
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--rig", required=True)
+    ap.add_argument("--bus", type=int, default=1, help="which [[robot.bus]] (1-based)")
+    args = ap.parse_args(argv)
+    rig = load_rig(args.rig)
+    return rig, rig.buses[args.bus - 1]

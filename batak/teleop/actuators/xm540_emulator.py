@@ -20,7 +20,6 @@ wrong CRC; ``fail``: latch a hardware error) come through the methods or, when s
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import select
@@ -308,14 +307,9 @@ def _u16(p: bytes, k: int) -> int:
 
 def main(argv=None) -> None:
     """Serve the DYNAMIXEL buses of a rig file's ``[[robot.bus]]`` tables (the ``n``-th)."""
-    from batak.teleop.rig import load_rig
+    from batak.teleop.actuators.config import rig_and_bus_from_argv
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rig", required=True)
-    ap.add_argument("--bus", type=int, default=1, help="which [[robot.bus]] (1-based)")
-    args = ap.parse_args(argv)
-    rig = load_rig(args.rig)
-    cfg = rig.buses[args.bus - 1]
+    rig, cfg = rig_and_bus_from_argv(argv, __doc__.splitlines()[0])
     servos = {a.id: a.joint for a in cfg.actuators}
     PtyXM540Bus(XM540Bus(rig, servos)).serve()
 
