@@ -175,11 +175,15 @@ def test_errors_survive_pickling() -> None:
 
     from batak import errors
 
+    made = {errors.BoardNack: ("boom", 7), errors.SessionStopped: ("boom", 7),
+            errors.ActuatorFault: (2, "overload", "shoulder pitch")}
     for cls in vars(errors).values():
         if isinstance(cls, type) and issubclass(cls, errors.BatakError):
-            e = cls("boom", 7) if cls in (errors.BoardNack, errors.SessionStopped) else cls("boom")
+            e = cls(*made.get(cls, ("boom",)))
             back = pickle.loads(pickle.dumps(e))
-            assert type(back) is cls and str(back) == "boom"
+            assert type(back) is cls and str(back) == str(e)
+            assert str(back) == ("actuator 3 (shoulder pitch): overload"
+                                 if cls is errors.ActuatorFault else "boom")
             assert getattr(back, "code", None) == getattr(e, "code", None)
             assert back.exit_code == e.exit_code
 
