@@ -9,7 +9,10 @@ J = 1 - 3 / (4 (n - 1) - 1) the small-sample correction with df n - 1, and both 
 resamples of the subjects' differences) of the mean difference. Within a subject the last ten
 per-trial means are compared with Welch's t: descriptive only (consecutive trials of one person
 are not independent samples of the population), and Holm-adjusted over each table's rows.
-The crossover model is ``crossover``'s; adaptation detection and learning curves live in
+Between subjects (two groups, e.g. the sequence groups) ``two_groups`` gives the pooled-variance
+t on n_a + n_b - 2 df (the classical 2x2 crossover's test of a between-subject term, Hills and
+Armitage 1979), Welch's t, the exact Mann-Whitney U and Hedges' g. The crossover model is
+``crossover``'s; adaptation detection and learning curves live in
 ``adaptation`` and ``learning`` and are re-exported here.
 """
 
@@ -187,3 +190,41 @@ def robot_vs_human_across_subjects(stable: pd.DataFrame, value: str = "stable_me
             rows.append({"test": test, "mapping": m}
                         | paired_comparison(both[m], both[HUMAN_MAPPING], **kw))
     return pd.DataFrame(rows)
+
+
+def two_groups(a, b, unit: str = "ms") -> dict[str, float]:
+    """Two independent groups, a - b: pooled-variance t (df n_a + n_b - 2), Welch's t, the
+    exact Mann-Whitney U (ties would make it approximate: they do not occur in continuous
+    outcomes), Hedges' g = (mean_a - mean_b) / pooled SD x J (J = 1 - 3 / (4 df - 1))."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    na, nb = len(a), len(b)
+    mean = float(np.mean(a) - np.mean(b)) if na and nb else NAN
+    out = {"n_a": na, "n_b": nb, f"mean_diff_{unit}": mean}
+    names = ("t", "df", "p_t", "t_welch", "df_welch", "p_welch", "u", "p_mannwhitney", "g")
+    df = na + nb - 2
+    ss = float(np.sum((a - a.mean()) ** 2) + np.sum((b - b.mean()) ** 2)) if na and nb else NAN
+    if na < 1 or nb < 1 or df < 1 or not ss > 0:
+        return out | dict.fromkeys(names, NAN)
+    sd = math.sqrt(ss / df)
+    t = mean / (sd * math.sqrt(1 / na + 1 / nb))
+    mw = stats.mannwhitneyu(a, b, method="exact")
+    values = (t, float(df), float(2 * stats.t.sf(abs(t), df)), *welch(a, b),
+              float(mw.statistic), float(mw.pvalue), mean / sd * (1 - 3 / (4 * df - 1)))
+    return out | dict(zip(names, values, strict=True))
+
+
+def last_n_means(means: np.ndarray, n: int = 10) -> np.ndarray:
+    """Per row (one subject's per-trial means in trial order, NaN after its last trial): the
+    mean of its last ``n`` trials (the stable mean); NaN for a row with fewer."""
+    y = np.atleast_2d(np.asarray(means, dtype=float))
+    count = np.isfinite(y).sum(axis=1)
+    idx = np.clip(count[:, None] - n + np.arange(n)[None], 0, None)
+    out = np.take_along_axis(y, idx, axis=1).mean(axis=1)
+    return np.where(count >= n, out, NAN)
+
+
+def first_gap(means: np.ndarray, n: int = 10) -> np.ndarray:
+    """Per row (as ``last_n_means``): the mean of the first ``n`` trials over the mean of the
+    last ``n``, minus 1: how much was left to learn (NaN for a row with fewer than n)."""
+    y = np.atleast_2d(np.asarray(means, dtype=float))
+    return np.nanmean(y[:, :n], axis=1) / last_n_means(y, n) - 1.0

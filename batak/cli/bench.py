@@ -134,9 +134,14 @@ def power(
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON."),
     studies: int = typer.Option(500, min=10, help="Simulated studies per N."),
     ns: str = typer.Option("4..24:2", "--n", help="Numbers of subjects: FROM..TO[:STEP]."),
+    workers: int = typer.Option(None, "--workers", min=1,
+                                help="Processes running the studies (default: one per core)."),
+    cluster: str = typer.Option(None, "--cluster",
+                                help="A Dask scheduler's ADDRESS or 'local', as batak power."),
 ) -> None:
     """A power curve's speed (wang2021, the shipped population): studies_per_s."""
     from batak.cli.power import _ns
-    from batak.sim.power import run_bench
+    from batak.sim.power_sweep import run_bench
 
-    _show("batak bench power", run_bench(_ns(ns), studies), as_json)
+    _show("batak bench power", run_bench(_ns(ns), studies, workers=workers, cluster=cluster),
+          as_json)

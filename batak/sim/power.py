@@ -1,32 +1,34 @@
-"""Power by simulated studies (``batak power``): how many subjects a study needs.
+"""Power by simulated studies (``batak power``): the question, its hypothesis, the outcomes.
 
 For each N, many studies of N subjects drawn from a population (``population``) run through
-the trial-level surrogate of the robot section (``surrogate``); each study's paired outcome
-(joint vs task, per subject) goes through the test ``batak report`` uses (paired t and exact
-Wilcoxon: ``analysis.stats.paired_comparison``; or the sign-flip test below), and the share
-of studies with p <= alpha is the power, with its exact (Clopper-Pearson) interval.
+the trial-level surrogate of the robot section (``surrogate``); each study's outcomes go through
+the test ``batak report`` uses (``power_tests``), and the share of studies with p <= alpha is
+the power, with its exact (Clopper-Pearson) interval (``power_sweep`` runs the studies).
 
 The effect of interest is a hypothesis about the population. ``size=None`` takes the
-population file as it is (its [effects] are the truth). With a size, the two mappings are
-first made exchangeable (``exchangeable``: the joint mapping learnt as the task one, symmetric
-transfer, no pace difference), then one difference is put in: ``stable``, the joint mapping's
-lasting slowdown (1 + size) times the task's; ``adaptation``, the task mapping's learning rate
-``size`` times the joint's. With no difference the rejection rate is alpha (the tests' level).
+population file as it is (its [effects] and transfer are the truth). With a size, the two
+mappings are first made exchangeable (``exchangeable``: the joint mapping learnt as the task
+one, symmetric transfer, no pace difference), then one difference is put in: ``stable``, the
+joint mapping's lasting slowdown (1 + size) times the task's; ``adaptation``, the task
+mapping's learning rate ``size`` times the joint's; ``order``, a transfer asymmetry: the
+share of joint practice that counts for the task mapping ``size`` more than the other way.
+With no difference the rejection rate is alpha (the tests' level).
+
+``stable`` and ``adaptation`` compare each subject's two mappings (paired). ``order`` is the
+paper's transfer finding, between subjects: the second mapping's first-ten gap of the
+joint-first group against the task-first group's.
 """
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import stats
 
-from batak.analysis.stats import paired_comparison
-from batak.engine.protocol import Protocol
 from batak.sim import surrogate as sg
 from batak.sim.population import Population, draw_values
+from batak.sim.power_tests import STATS
 
 SEQ_ORDER = ("TL", "TM", "TR", "BR", "BM", "BL")
 
@@ -54,37 +56,9 @@ def default_layout() -> Layout:
     return Layout(targets=targets, home=(0.25, 0.0, -0.30))
 
 
-EFFECTS = ("stable", "adaptation")
-STATS = ("t", "wilcoxon", "signflip")
-EXACT_FLIPS = 16
-"""Up to this many subjects the sign-flip test enumerates all 2^n flips; above, it draws
-``RANDOM_FLIPS`` of them (a seeded Monte-Carlo permutation p value, (b + 1) / (B + 1))."""
-RANDOM_FLIPS = 20_000
-
-
-def sign_flip_p(differences: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-    """Two-sided paired permutation p values of rows of differences (studies, n), or one row."""
-    d = np.atleast_2d(np.asarray(differences, dtype=float))
-    n = d.shape[1]
-    if n < 1:
-        raise ValueError("need at least one paired difference")
-    if n <= EXACT_FLIPS:
-        signs = np.array(list(itertools.product((1.0, -1.0), repeat=n)))
-        p = np.mean(np.abs(signs @ d.T) >= np.abs(d.sum(axis=1)) - 1e-12, axis=0)
-    else:
-        rng = rng or np.random.default_rng(0)
-        signs = rng.choice((1.0, -1.0), size=(RANDOM_FLIPS, n))
-        b = np.sum(np.abs(signs @ d.T) >= np.abs(d.sum(axis=1)) - 1e-12, axis=0)
-        p = (b + 1) / (RANDOM_FLIPS + 1)
-    return p if np.ndim(differences) > 1 else float(p[0])
-
-
-def p_values(a: np.ndarray, b: np.ndarray, stat: str, rng: np.random.Generator) -> np.ndarray:
-    """Per study (rows), the two-sided p of the paired test ``stat`` of a vs b."""
-    if stat == "signflip":
-        return sign_flip_p(a - b, rng)
-    key = {"t": "p_t", "wilcoxon": "p_wilcoxon"}[stat]
-    return np.array([paired_comparison(x, y, n_boot=1)[key] for x, y in zip(a, b, strict=True)])
+EFFECTS = ("stable", "adaptation", "order")
+PAIRED = ("stable", "adaptation")
+"""The effects compared within subjects; ``order`` is compared between the sequence groups."""
 
 
 def exchangeable(pop: Population) -> Population:
@@ -95,6 +69,18 @@ def exchangeable(pop: Population) -> Population:
     params["transfer.task_to_joint"] = params["transfer.joint_to_task"]
     swapped = replace(pop, params=params)
     return swapped.with_effects(joint_over_task_asymptote=1.0, task_over_joint_rate=1.0)
+
+
+def transfer_asymmetry(pop: Population, size: float) -> Population:
+    """``pop`` with task_to_joint drawn as joint_to_task's distribution moved down by ``size``
+    (a share of practice; draws stay clipped into the subject file's range)."""
+    params = dict(pop.params)
+    j2t = params["transfer.joint_to_task"]
+    if j2t.kind == "lognormal" and not j2t.centre - size > 0:
+        raise ValueError(f"a lognormal transfer's median {j2t.centre} minus the size {size} "
+                         "must stay > 0")
+    params["transfer.task_to_joint"] = replace(j2t, centre=j2t.centre - size)
+    return replace(pop, params=params)
 
 
 @dataclass(frozen=True)
@@ -117,6 +103,10 @@ class Question:
             raise ValueError(f"alpha and target must be in (0, 1), got {self.alpha}, "
                              f"{self.target}")
 
+    @property
+    def paired(self) -> bool:
+        return self.effect in PAIRED
+
 
 def hypothesis(pop: Population, q: Question) -> tuple[Population, dict | None]:
     """The population the studies are drawn from, and the surrogate's rig factors (None: the
@@ -128,94 +118,40 @@ def hypothesis(pop: Population, q: Question) -> tuple[Population, dict | None]:
     rig = {(m, t): sg.RIG_FACTOR[("task", t)] for (_, t) in sg.RIG_FACTOR for m in sg.MAPPINGS}
     if q.effect == "stable":
         return even.with_effects(joint_over_task_asymptote=1.0 + q.size), rig
+    if q.effect == "order":
+        return transfer_asymmetry(even, q.size), rig
     return even.with_effects(task_over_joint_rate=q.size), rig
 
 
+def joint_first(n: int) -> np.ndarray:
+    """Which of a study's n subjects start with the joint mapping: the even places, so the
+    groups are n/2 each, and for odd n the joint-first group has the one more (the study's
+    allocation, Williams rows in blocks, makes the counts differ by at most one)."""
+    return np.arange(n) % 2 == 0
+
+
 def outcomes(trials: sg.Trials, q: Question) -> tuple[np.ndarray, np.ndarray]:
-    """Per subject (joint, task): stable means (s) or first-ten gaps (how much was left)."""
+    """Per subject (joint, task): stable means (s) or first-ten gaps (how much was left);
+    ``order``: every subject's second mapping's first-ten gap, twice (split by group later)."""
     if q.effect == "stable":
         return trials.stable_means(q.test, "joint"), trials.stable_means(q.test, "task")
-    return trials.first_gap(q.test, "joint"), trials.first_gap(q.test, "task")
+    joint, task = trials.first_gap(q.test, "joint"), trials.first_gap(q.test, "task")
+    if q.effect == "order":
+        second = np.where(trials.joint_first, task, joint)
+        return second, second
+    return joint, task
 
 
 def simulate_outcomes(design: sg.Design, pop: Population, q: Question, n: int, studies: int,
-                      seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(joint, task) outcomes of ``studies`` simulated studies of ``n`` subjects: (studies, n)
-    each; half the subjects (the even places) joint-first, as the allocation balances them."""
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The outcomes of ``studies`` simulated studies of ``n`` subjects, compared by the test:
+    paired effects (joint, task), (studies, n) each; ``order`` (joint-first group,
+    task-first group), (studies, n_joint_first) and (studies, n_task_first)."""
     pop_h, rig = hypothesis(pop, q)
-    rng = np.random.default_rng([seed, n])
     values = draw_values(pop_h, studies * n, rng)
-    joint_first = np.tile(np.arange(n) % 2 == 0, studies)
-    trials = sg.simulate(design, values, joint_first, rng, rig=rig)
-    a, b = outcomes(trials, q)
-    return a.reshape(studies, n), b.reshape(studies, n)
-
-
-@dataclass(frozen=True)
-class PowerPoint:
-    n: int
-    studies: int
-    rejections: int
-    power: float
-    low: float
-    high: float
-    mean_difference: float  # mean over studies of the mean joint - task outcome
-    relative_difference: float | None  # stable: mean joint / mean task - 1
-
-
-def power_at(design: sg.Design, pop: Population, q: Question, n: int, studies: int,
-             seed: int = 0) -> PowerPoint:
-    """Power at one N, with its exact 95 % Monte-Carlo interval (Clopper-Pearson)."""
-    if n < 2:
-        raise ValueError(f"need at least 2 subjects, got {n}")
-    a, b = simulate_outcomes(design, pop, q, n, studies, seed)
-    p = p_values(a, b, q.stat, np.random.default_rng([seed, n, 1]))
-    k = int(np.sum(p <= q.alpha))
-    ci = stats.binomtest(k, studies).proportion_ci(method="exact")
-    return PowerPoint(n, studies, k, k / studies, float(ci.low), float(ci.high),
-                      float(np.mean(a - b)),
-                      float(np.mean(a) / np.mean(b) - 1.0) if q.effect == "stable" else None)
-
-
-def power_curve(protocol: Protocol, pop: Population, q: Question, ns: Sequence[int],
-                studies: int, seed: int = 0) -> dict:
-    """Power per N and the smallest N whose power reaches ``q.target`` (None if none)."""
-    design = sg.design(protocol)
-    points = [power_at(design, pop, q, n, studies, seed) for n in ns]
-    reached = [pt.n for pt in points if pt.power >= q.target]
-    return {
-        "protocol": protocol.name, "population": pop.name, "effect": q.effect,
-        "size": q.size, "test": q.test, "stat": q.stat, "alpha": q.alpha,
-        "target_power": q.target, "studies_per_n": studies, "seed": seed,
-        "smallest_n": min(reached) if reached else None,
-        "points": [vars(pt) for pt in points],
-    }
-
-
-def analytic_t_power(n: int, dz: float, alpha: float = 0.05) -> float:
-    """Power of the two-sided paired t test for a standardised effect d_z = mean / sd of the
-    differences (noncentral t, noncentrality d_z sqrt(n), df n - 1)."""
-    df = n - 1
-    crit = stats.t.ppf(1 - alpha / 2, df)
-    nc = dz * np.sqrt(n)
-    return float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
-
-
-def run_bench(ns: Sequence[int], studies: int, seed: int = 0) -> dict:
-    """``batak bench power``: the wall and CPU time of one power curve (wang2021, the shipped
-    population, adaptation in Seq, paired t), and simulated studies per wall second."""
-    import os
-    import time
-
-    from batak.engine.protocol import load_protocol
-    from batak.sim.population import load_population
-
-    proto, pop = load_protocol("wang2021"), load_population()
-    t0, c0 = time.perf_counter(), time.process_time()
-    result = power_curve(proto, pop, Question(), ns, studies, seed)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    total = studies * len(ns)
-    return {"studies_per_s": round(total / wall, 1), "studies": total, "wall_s": round(wall, 2),
-            "cpu_s": round(cpu, 2), "studies_per_cpu_s": round(total / cpu, 1),
-            "ns": f"{min(ns)}..{max(ns)}", "subjects": studies * sum(ns),
-            "smallest_n": result["smallest_n"], "cores": os.cpu_count()}
+    first = joint_first(n)
+    trials = sg.simulate(design, values, np.tile(first, studies), rng, rig=rig)
+    a, b = (x.reshape(studies, n) for x in outcomes(trials, q))
+    if q.paired:
+        return a, b
+    return a[:, first], b[:, ~first]

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from batak.analysis.stats import first_gap, last_n_means
 from batak.engine.protocol import Protocol, StopRule
 from batak.engine.stopping import stable_windows
 from batak.errors import ConfigError
@@ -96,15 +97,12 @@ class Trials:
 
     def stable_means(self, test: str, mapping: str, n_last: int = STABLE_TRIALS) -> np.ndarray:
         """Mean of each subject's last ``n_last`` trials (the stable mean)."""
-        y = self.means[(test, mapping)]
-        n = self.n_trials(test, mapping)
-        idx = n[:, None] - n_last + np.arange(n_last)[None]
-        return np.take_along_axis(y, idx, axis=1).mean(axis=1)
+        return last_n_means(self.means[(test, mapping)], n_last)
 
-    def first_gap(self, test: str, mapping: str, n: int = 10) -> np.ndarray:
-        """First-ten over last-ten mean, minus 1: how much was left to learn."""
-        return np.nanmean(self.means[(test, mapping)][:, :n], axis=1) / self.stable_means(
-            test, mapping, n) - 1.0
+    def first_gap(self, test: str, mapping: str, n: int = STABLE_TRIALS) -> np.ndarray:
+        """First-ten over last-ten mean, minus 1: how much was left to learn (the report's
+        ``analysis.stats.first_gap``)."""
+        return first_gap(self.means[(test, mapping)], n)
 
 
 def values_of(subjects: tuple[SubjectParams, ...]) -> dict[str, np.ndarray]:

@@ -12,16 +12,9 @@ from typer.testing import CliRunner
 from batak.cli import app
 from batak.engine.protocol import load_protocol
 from batak.sim.population import draw_values, load_population
-from batak.sim.power import (
-    Question,
-    analytic_t_power,
-    exchangeable,
-    p_values,
-    power_at,
-    power_curve,
-    sign_flip_p,
-    simulate_outcomes,
-)
+from batak.sim.power import Question, exchangeable, simulate_outcomes
+from batak.sim.power_sweep import power_at, power_curve
+from batak.sim.power_tests import analytic_t_power, p_values, sign_flip_p
 from batak.sim.surrogate import design, simulate
 
 PROTOCOL = load_protocol("wang2021")
@@ -65,18 +58,22 @@ def _wilcoxon_size(n: int, alpha: float) -> float:
 
 
 @pytest.mark.parametrize("stat", ["t", "wilcoxon", "signflip"])
-def test_with_no_effect_the_rejection_rate_is_the_tests_level(stat):
+def test_with_no_effect_the_rejection_rate_is_at_most_the_tests_level(stat):
     q = Question(effect="stable", size=0.0, test="RxnS", stat=stat)
     pt = power_at(DESIGN, POP, q, N, STUDIES, seed=11)
     level = {"t": 0.05, "wilcoxon": _wilcoxon_size(N, 0.05),
              "signflip": np.floor(0.05 * 2 ** (N - 1)) / 2 ** (N - 1)}[stat]
     se = np.sqrt(level * (1 - level) / STUDIES)
-    assert abs(pt.power - level) < 3 * se, (pt, level)
+    # Not above the level; somewhat below it: a subject's second mapping gains from the first
+    # (transfer, practice) and the sequences are balanced exactly, so the period effect, which
+    # cancels in the mean difference, still widens the paired differences' spread (measured
+    # at 12,000 studies: paired t 0.040, about 0.8 of its level; ASSUMPTIONS.md)
+    assert 0.8 * level - 3 * se < pt.power < level + 3 * se, (pt, level)
 
 
 def test_with_a_known_effect_power_matches_the_analytic_paired_t():
     q = Question(effect="stable", size=0.06, test="RxnS", stat="t")
-    a, b = simulate_outcomes(DESIGN, POP, q, N, STUDIES, seed=5)
+    a, b = simulate_outcomes(DESIGN, POP, q, N, STUDIES, np.random.default_rng(5))
     d = (a - b).ravel()
     dz = d.mean() / d.std(ddof=1)
     p = p_values(a, b, "t", np.random.default_rng(0))
@@ -145,7 +142,7 @@ def test_batak_power_table_names_the_smallest_n():
 
 
 @pytest.mark.parametrize("args, says", [
-    (["--effect", "order"], "expected one of stable, adaptation"),
+    (["--effect", "carryover"], "expected one of stable, adaptation, order"),
     (["--stat", "welch"], "expected one of t, wilcoxon, signflip"),
     (["--n", "1..4"], "every N must be at least 2"),
     (["--n", "four"], "expected FROM..TO[:STEP]"),
