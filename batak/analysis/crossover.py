@@ -11,6 +11,11 @@ approximation statsmodels prints, which is too liberal for six subjects.
 
 The second-minus-first difference between the two sequence groups that batak once called an
 "order effect" is, in a 2x2 crossover, the mapping effect under another name; it is gone.
+What the paper reports as transfer is kept, for what it is (``second_mapping_gap``): how much
+each sequence group had left to learn on its second mapping, compared between the groups
+(``stats.two_groups``, the same test ``batak power --effect order`` plans for). In period 2 the
+groups use different mappings, so the difference mixes the mapping's own effect with the
+differential carry-over: it says which sequence adapts faster to its second mapping, not why.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from scipy import stats
 from statsmodels.regression.mixed_linear_model import MixedLM
 from statsmodels.tools.sm_exceptions import ConvergenceWarning
 
+from batak.analysis.stats import first_gap, two_groups
 from batak.analysis.tables import usable_trials
 
 TERMS = ("mapping", "period", "sequence")
@@ -128,3 +134,30 @@ def what_it_can_show(trials: pd.DataFrame) -> list[str]:
         f"exact Wilcoxon test on {n} pairs reaches at best p = {p_wil:.3g}; a p above 0.05 "
         "is no evidence that the mappings are equal.",
     ]
+
+
+def second_mapping_gap(trials: pd.DataFrame, n: int = 10) -> pd.DataFrame:
+    """Per robot test: each subject's second mapping's first-ten gap (``stats.first_gap``: its
+    first ten usable per-trial means over its last ten, minus 1), the two sequence groups
+    compared by ``stats.two_groups`` (a: the first sequence in code order). A test without two
+    sequence groups, or a subject with fewer than ``n`` such trials, is left out."""
+    robot = usable_trials(trials)
+    robot = robot[robot["section"] == "robot"]
+    per = periods(trials)
+    second = robot.merge(per[per["period"] == 2], on=["subject", "mapping"])
+    rows = []
+    for test, g in second.groupby("test", sort=True):
+        subjects = [(x["sequence"].iloc[0], x["mean_ms"].to_numpy(float))
+                    for _, x in g.groupby("subject", sort=True)]
+        y = np.full((len(subjects), max(len(m) for _, m in subjects)), np.nan)
+        for row, (_, means) in zip(y, subjects, strict=True):
+            row[:len(means)] = means
+        gap = pd.Series(first_gap(y, n), index=[seq for seq, _ in subjects]).dropna()
+        seqs = sorted(set(gap.index))
+        if len(seqs) != 2:
+            continue
+        a, b = gap[gap.index == seqs[0]], gap[gap.index == seqs[1]]
+        rows.append({"test": test, "contrast": f"{seqs[0]} - {seqs[1]}",
+                     "mean_gap_a": float(a.mean()), "mean_gap_b": float(b.mean())}
+                    | two_groups(a, b, unit="gap"))
+    return pd.DataFrame(rows)

@@ -21,7 +21,8 @@ DIGITS = (  # (column-name test, decimals), the first match wins
     (lambda c: c.endswith("_s"), 3),
     (lambda c: c.endswith(("_ndl", "_cv", "_drift", "overshoot", "steady_state_error")), 3),
     (lambda c: c.startswith("half"), 1),
-    (lambda c: c in ("t", "w", "dz", "g_av", "ratio") or c.endswith("straightness"), 2),
+    (lambda c: c in ("t", "w", "dz", "g_av", "g", "ratio") or c.endswith("straightness"), 2),
+    (lambda c: c.endswith("_gap") or c.startswith("mean_gap"), 3),
 )
 
 
@@ -194,6 +195,20 @@ def crossover_section(model: pd.DataFrame, caveats: list[str]) -> list[str]:
         "ignoring period; this model separates them.\n",
         md_table(shown),
         *[f"- {c}\n" for c in caveats],
+    ]
+
+
+def second_mapping_section(gaps: pd.DataFrame) -> list[str]:
+    cols = ["test", "contrast", "n_a", "n_b", "mean_gap_a", "mean_gap_b", "mean_diff_gap", "t",
+            "df", "p_t", "p_mannwhitney", "g"]
+    return [
+        "## Adapting to the second mapping, by sequence\n",
+        "Robot section, per test: each subject's second mapping's first ten per-trial means "
+        "over its last ten, minus 1 (how much was left to learn), sequence group a against b: "
+        "pooled t (n - 2 df) and exact Mann-Whitney, between subjects. The groups' second "
+        "mappings differ, so this mixes the mapping's effect with the carry-over (the "
+        "sequence term above).\n",
+        md_table(gaps[[c for c in cols if c in gaps]] if len(gaps) else gaps),
     ]
 
 

@@ -87,6 +87,25 @@ def test_order_effect_and_transfer_are_gone():
     assert not hasattr(S, "order_effect") and not hasattr(S, "order_table")
 
 
+def test_second_mapping_gap_compares_the_sequence_groups_by_two_groups():
+    rows, gaps = [], {}
+    for i, s in enumerate(SUBJECTS):
+        order = "AB" if FIRST[s] == "A" else "BA"
+        gaps[s] = 0.1 * (i + 1) + (0.5 if FIRST[s] == "B" else 0.0)  # B-A: more left to learn
+        for part, m in enumerate(order, start=1):
+            means = [400.0 * (1 + gaps[s])] * 10 + [400.0] * 12 if part == 2 else [400.0] * 15
+            rows += [{"subject": s, "section": "robot", "part": part, "mapping": m,
+                      "test": "Seq", "trial": k, "mean_ms": y, "sd_ms": 10.0, "complete": True,
+                      "excluded": False} for k, y in enumerate(means, start=1)]
+    table = C.second_mapping_gap(conform(pd.DataFrame(rows), "trials")).set_index("test")
+    a, b = [gaps[s] for s in SUBJECTS[:3]], [gaps[s] for s in SUBJECTS[3:]]
+    row = table.loc["Seq"]
+    assert row.contrast == "A-B - B-A" and (row.n_a, row.n_b) == (3, 3)
+    assert row.mean_gap_a == pytest.approx(np.mean(a)) and row.p_t == pytest.approx(
+        S.two_groups(a, b)["p_t"])
+    assert row.mean_diff_gap == pytest.approx(-0.8)
+
+
 # -- error rates ------------------------------------------------------------------------------
 
 
