@@ -158,30 +158,37 @@ def executor(cluster: str | None = None, workers: int | None = None) -> Iterator
         client = Client(cluster, timeout=CONNECT_TIMEOUT_S)
     except (OSError, ValueError, TypeError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise BatakError(f"--cluster {cluster}: no Dask scheduler answered there within "
-                         f"{CONNECT_TIMEOUT_S} s ({first})") from None
+        raise BatakError(f"--cluster {cluster}: no Dask scheduler reached there ({first})"
+                         ) from None
     with client:
         yield client.get_executor()
 
 
 def run_bench(ns: Sequence[int], studies: int, seed: int = 0, workers: int | None = None,
-              cluster: str | None = None) -> dict:
+               cluster: str | None = None) -> dict:
     """``batak bench power``: the wall time of one power curve (wang2021, the shipped
     population, adaptation in Seq, paired t) through the sweep's executor, and simulated
-    studies per wall second; ``cpu_s`` is this process's CPU time (the workers' not counted)."""
+    studies per wall second; ``cpu_s`` is this process's CPU time and its finished children's
+    (the pool's workers; a remote cluster's are not counted)."""
+    import resource
     import time
 
     from batak.engine.protocol import load_protocol
     from batak.sim.population import load_population
 
+    def cpu() -> float:
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return time.process_time() + kids.ru_utime + kids.ru_stime
+
     proto, pop = load_protocol("wang2021"), load_population()
     workers = workers or os.cpu_count() or 1
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), cpu()
     with executor(cluster, workers) as ex:
         result = power_curve(proto, pop, Question(), ns, studies, seed, ex)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, used = time.perf_counter() - t0, cpu() - c0
     total = studies * len(ns)
     return {"studies_per_s": round(total / wall, 1), "studies": total, "wall_s": round(wall, 2),
-            "cpu_s": round(cpu, 2), "ns": f"{min(ns)}..{max(ns)}",
-            "subjects": studies * sum(ns), "smallest_n": result["smallest_n"],
-            "workers": workers, "cluster": cluster, "cores": os.cpu_count()}
+            "cpu_s": round(used, 2), "studies_per_cpu_s": round(total / used, 1),
+            "ns": f"{min(ns)}..{max(ns)}", "subjects": studies * sum(ns),
+            "smallest_n": result["smallest_n"], "workers": workers, "cluster": cluster,
+            "cores": os.cpu_count()}
