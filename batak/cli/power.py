@@ -105,7 +105,7 @@ def power(
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
-    table = Table(title=f"power: {effect} in {test}, {stat} test, alpha {alpha}, "
+    table = Table(title=f"power: {effect} in {test}, {result['stat_name']} test, alpha {alpha}, "
                         f"{studies} studies per N")
     diff = "mean joint - task" if q.paired else "mean joint-first - task-first"
     for col in ("N", "power", "95 % interval", diff):

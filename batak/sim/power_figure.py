@@ -26,7 +26,7 @@ def power_figure(result: dict, path: Path) -> list[Path]:
     ax.set_ylabel("power")
     ax.set_ylim(0, 1)
     size = "population as is" if result["size"] is None else f"size {result['size']:g}"
-    ax.set_title(f"{result['effect']} in {result['test']} ({size}), {result['stat']} test, "
+    ax.set_title(f"{result['effect']} in {result['test']} ({size}), {result['stat_name']} test, "
                  f"{result['studies_per_n']} studies per N", fontsize=9)
     ax.legend(fontsize=8, loc="lower right")
     return save(fig, Path(path).with_suffix(""))

@@ -24,7 +24,7 @@ from batak.errors import BatakError
 from batak.sim import surrogate as sg
 from batak.sim.population import Population
 from batak.sim.power import Question, simulate_outcomes
-from batak.sim.power_tests import p_values
+from batak.sim.power_tests import TEST_NAMES, p_values
 
 CHUNK = 100
 """Studies per work unit: large enough that the surrogate's arrays amortise its per-trial
@@ -123,7 +123,8 @@ def power_curve(protocol: Protocol, pop: Population, q: Question, ns: Sequence[i
     reached = [pt.n for pt in pts if pt.power >= q.target]
     return {
         "protocol": protocol.name, "population": pop.name, "effect": q.effect,
-        "size": q.size, "test": q.test, "stat": q.stat, "alpha": q.alpha,
+        "size": q.size, "test": q.test, "stat": q.stat,
+        "stat_name": TEST_NAMES[q.paired][q.stat], "alpha": q.alpha,
         "target_power": q.target, "studies_per_n": studies, "seed": seed,
         "smallest_n": min(reached) if reached else None,
         "points": [vars(pt) for pt in pts],

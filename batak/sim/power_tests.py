@@ -21,6 +21,11 @@ from scipy import stats
 from batak.analysis.stats import paired_comparison, two_groups
 
 STATS = ("t", "wilcoxon", "signflip")
+TEST_NAMES = {True: {"t": "paired t", "wilcoxon": "exact Wilcoxon signed-rank",
+                     "signflip": "sign-flip permutation"},
+              False: {"t": "two-sample t", "wilcoxon": "exact Mann-Whitney",
+                      "signflip": "label permutation"}}
+"""What ``--stat`` names, paired (True) and between two groups (False)."""
 EXACT_FLIPS = 16
 """Up to this many subjects the sign-flip test enumerates all 2^n flips, and the label
 permutation test all splits while there are at most 2^16 of them (N <= 18 in two halves);

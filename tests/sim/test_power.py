@@ -131,6 +131,7 @@ def test_batak_power_prints_json_and_a_figure(tmp_path):
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     assert [p["n"] for p in out["points"]] == [4, 8] and out["stat"] == "wilcoxon"
+    assert out["stat_name"] == "exact Wilcoxon signed-rank"
     assert out["points"][1]["relative_difference"] > 0.05
     assert (tmp_path / "curve.png").stat().st_size > 0 and (tmp_path / "curve.svg").exists()
 

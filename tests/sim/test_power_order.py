@@ -141,6 +141,7 @@ def test_batak_power_order_prints_json():
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     assert out["effect"] == "order" and [p["n"] for p in out["points"]] == [6, 9]
+    assert out["stat_name"] == "label permutation"
     assert out["points"][1]["mean_difference"] < 0
     assert out["points"][1]["relative_difference"] is None
 
