@@ -128,15 +128,17 @@ def test_page_says_what_a_paper_quotes(known, tmp_path):
     for heading in ("## Statistics used", "## Robot vs human across subjects",
                     "## Accuracy: wrong-target, anticipation and miss rates",
                     "## The crossover: mapping, period and carry-over",
+                    "## Adapting to the second mapping, by sequence",
                     "## Per-subject tests (descriptive)"):
         assert heading in page
     assert "J = 1 - 3 / (4 (n - 1) - 1)" in page and "d_z = mean(d) / SD(d)" in page
     assert "order_effect" not in rep.tables and "transfer_ms" not in page
     assert "order effect" not in page.lower()
     for name in ("error_rates", "robot_vs_human_across_subjects", "crossover",
-                 "adaptation_summary", "errors_robot_vs_human"):
+                 "adaptation_summary", "errors_robot_vs_human", "second_mapping_gap"):
         assert (tmp_path / "tables" / f"{name}.csv").exists(), name
     assert "p_holm" in rep.tables["mappings_within_subject"]
+    assert "Seq" in set(rep.tables["second_mapping_gap"]["test"])
     # rounded to their precision: no number in a table carries more than three decimals
     cells = [c.strip() for t in page_tables(page) for line in t[2:] for c in line.split("|")]
     assert not [c for c in cells if re.fullmatch(r"-?\d+\.\d{4,}", c)]
