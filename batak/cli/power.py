@@ -65,13 +65,15 @@ def power(
                                 help="Save the power curve here (PNG and SVG, suffix replaced)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     workers: int = typer.Option(None, "--workers", min=1,
-                                help="Processes (or local Dask workers) running the studies "
-                                     "(default: one per core; 1: this process)."),
+                                help="Processes (or --cluster local's Dask workers) running "
+                                     "the studies (default: one per core; 1: this process); "
+                                     "a cluster at an ADDRESS has its own workers."),
     cluster: str = typer.Option(None, "--cluster",
                                 help="Run the studies on Dask: a scheduler's ADDRESS (e.g. "
                                      "tcp://host:8786) or 'local' (a local Dask cluster of "
-                                     "--workers); needs pip install 'batak[cluster]'. The "
-                                     "answer is the same as without."),
+                                     "--workers); needs Dask here (batak's extra 'cluster') "
+                                     "and batak on the cluster's workers. The answer is the "
+                                     "same as without."),
 ) -> None:
     """Power per N of a planned study, from simulated studies of a subject population."""
     from batak.engine.protocol import TESTS, load_protocol
