@@ -12,7 +12,8 @@ one, symmetric transfer, no pace difference), then one difference is put in: ``s
 joint mapping's lasting slowdown (1 + size) times the task's; ``adaptation``, the task
 mapping's learning rate ``size`` times the joint's; ``order``, a transfer asymmetry: the
 share of joint practice that counts for the task mapping ``size`` more than the other way.
-With no difference the rejection rate is alpha (the tests' level).
+With no difference the rejection rate is the test's level: exactly for ``order``, somewhat
+below it for the paired tests (the period effect: ASSUMPTIONS.md, "Power surrogate").
 
 ``stable`` and ``adaptation`` compare each subject's two mappings (paired). ``order`` is the
 paper's transfer finding, between subjects: the second mapping's first-ten gap of the
