@@ -23,6 +23,7 @@ it equal to the classes)::
         EngineError         exit 6: the protocol engine's state does not allow it
             BlindingError       it would reveal or change the blinded allocation
         ExportError         exit 1: an export asked for something unknown or unwritable
+        FitError            exit 1: a study holds too little to fit a population to
         SessionStopped      exit 128 + signal: a signal stopped the session (resumable)
         DemoInterrupted     exit 130: Ctrl-C during ``batak demo``
 """
@@ -130,6 +131,11 @@ class LeaseLost(StoreError):
 
 class ExportError(BatakError):
     """An export was asked for something unknown or could not be written."""
+
+
+class FitError(BatakError):
+    """``batak sim fit``: the study holds too little to fit a population (no study, too few
+    subjects with both sections)."""
 
 
 class SessionStopped(BatakError):

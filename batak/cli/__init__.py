@@ -11,7 +11,7 @@ import sys
 import typer
 
 from batak import __version__
-from batak.cli import bench, board, db, demo, export, power, protocol, session, study, teleop
+from batak.cli import bench, board, db, demo, export, power, protocol, session, sim, study, teleop
 from batak.errors import BatakError
 
 app = typer.Typer(
@@ -39,6 +39,7 @@ app.add_typer(teleop.app, name="teleop")
 app.add_typer(bench.app, name="bench")
 app.add_typer(protocol.app, name="protocol")
 app.add_typer(db.app, name="db")
+app.add_typer(sim.app, name="sim")
 
 
 def _version(value: bool) -> None:

@@ -12,6 +12,10 @@ assumptions (``[effects]``): the joint mapping's lasting slowdown is the task ma
 Drawn values are clipped into the subject file's own ranges, so every drawn subject is valid
 for the subject model (``draw_subjects`` builds them through ``subject_file.SUBJECT`` itself).
 Drawing is a pure function of (population, n, seed).
+
+A population fitted to a study (``batak sim fit``, ``batak.sim.fit``) carries a ``[fit]``
+table: where it came from and, per key, whether it was fitted and its 95 % intervals. It is
+read here for the record and draws nothing; ``population_text`` writes a population file.
 """
 
 from __future__ import annotations
@@ -85,6 +89,7 @@ class Population:
     correlations: tuple[Correlation, ...]
     effects: Effects
     source: str = ""
+    fit: dict[str, Any] | None = None  # the [fit] table of a fitted population, as read
 
     def with_effects(self, **changes: float) -> Population:
         """The same population with some effects changed (a power analysis's hypothesis)."""
@@ -128,6 +133,20 @@ def _dists(table: tl.Table, prefix: str) -> tl.Table:
 
 
 RATIO = tl.Number(0.2, 5.0, hint="a ratio of the two mappings' values")
+FIT_STATUS = ("fitted", "centre", "kept")
+"""fitted: centre and spread from the study; centre: the spread kept from the base; kept: the
+base population's distribution (the study did not identify it)."""
+INTERVAL = tl.List(tl.Number(), n=2, default=None, hint="a 95 % bootstrap interval")
+FIT = tl.Table({
+    "study": tl.Text(blank=True), "database": tl.Text(), "base": tl.Text(),
+    "subjects": tl.Number(1, 1e9, integer=True), "seed": tl.Number(0, 2**63, integer=True),
+    "bootstrap": tl.Number(0, 1e9, integer=True),
+    "param": tl.AnyKeys(value=tl.Table({
+        "status": tl.OneOf(FIT_STATUS), "how": tl.Text(blank=True, default=""),
+        "subjects": tl.Number(0, 1e9, integer=True, default=0),
+        "centre_95": INTERVAL, "spread_95": INTERVAL}), default={}),
+}, default=None)
+"""A fitted population's record (ASSUMPTIONS.md, "Fitting a population")."""
 CORRELATION = tl.Table({"between": tl.List(tl.Text(), n=2, unique=True),
                         "r": tl.Number(-0.95, 0.95)})
 POPULATION = tl.Table({
@@ -137,6 +156,7 @@ POPULATION = tl.Table({
     "correlation": tl.List(CORRELATION, default=()),
     "effects": tl.Table({"joint_over_task_asymptote": RATIO, "task_over_joint_rate": RATIO},
                         into=Effects),
+    "fit": FIT,
 })
 """The population file's schema: the subject file's tables, each number a distribution."""
 
@@ -167,7 +187,7 @@ def parse_population(data: dict[str, Any], path: Path) -> Population:
                                f"not a drawn key; drawn keys are e.g. reaction.mu_s, got {name!r}")
         correlations.append(Correlation(tuple(c["between"]), c["r"]))
     pop = Population(v["name"], v["description"], params, models, tuple(correlations),
-                     v["effects"], str(path))
+                     v["effects"], str(path), v["fit"])
     try:
         _cholesky(pop)
     except InvalidValue as exc:
@@ -179,6 +199,45 @@ def load_population(path: str | Path = POPULATION_FILE) -> Population:
     """Read and validate a population file (default: the shipped one)."""
     path = Path(path)
     return parse_population(tl.parse(tl.read(path, "population"), path), path)
+
+
+def _dist_table(d: Dist) -> dict[str, Any]:
+    if d.kind == "normal":
+        return {"dist": "normal", "mean": _g(d.centre), "sd": _g(d.spread)}
+    if d.kind == "lognormal":
+        return {"dist": "lognormal", "median": _g(d.centre), "sd_log": _g(d.spread)}
+    return {"dist": "fixed", "value": _g(d.centre)}
+
+
+def _g(x: float) -> float:
+    """Five significant digits: what a fit can tell, and readable."""
+    return float(f"{x:.5g}")
+
+
+def population_data(pop: Population) -> dict[str, Any]:
+    """The population as a decoded population file (``parse_population`` reads it back)."""
+    data: dict[str, Any] = {"name": pop.name, "description": pop.description}
+    for key, d in pop.params.items():
+        *tables, leaf = key.split(".")
+        node = data
+        for t in tables:
+            node = node.setdefault(t, {})
+        node[leaf] = _dist_table(d)
+    for curve, model in pop.curve_models.items():
+        data["learning"][curve] = {"model": model, **data["learning"][curve]}
+    data["correlation"] = [{"between": list(c.between), "r": c.r} for c in pop.correlations]
+    data["effects"] = {k: _g(v) for k, v in vars(pop.effects).items()}
+    if pop.fit is not None:
+        data["fit"] = pop.fit
+    return data
+
+
+def population_text(pop: Population, header: str = "") -> str:
+    """A population file's text (TOML, by tomli-w), ``header`` as comment lines first."""
+    import tomli_w
+
+    lines = "".join(f"# {line}\n".replace("# \n", "#\n") for line in header.splitlines())
+    return lines + tomli_w.dumps(population_data(pop), indent=2)
 
 
 def _cholesky(pop: Population) -> np.ndarray:
