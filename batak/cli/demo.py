@@ -17,6 +17,8 @@ from batak.errors import DemoInterrupted, StoreError
 
 DEMO_DB = Path("data") / "demo.sqlite"
 SIDE_FILES = ("-wal", "-shm", "-lock")
+MAX_DRAWN = 500
+SUBJECT_FILES = 6
 COMPILE_NOTICE = ("First run of this install: the simulator's kernels are compiled first "
                   "(10-15 s on two cores, once; they are cached for the next runs).")
 
@@ -45,14 +47,20 @@ def demo(
         None, "--db",
         help=f"Where to put the demo study (default: {DEMO_DB}, replaced on each run)."),
     protocol: str = typer.Option("wang2021", help=PROTOCOL_HELP),
-    subjects: int = typer.Option(6, min=1, max=6,
-                                 help="How many of the simulated subjects S01-S06."),
+    subjects: int = typer.Option(6, min=1, max=MAX_DRAWN,
+                                 help="How many subjects: of S01-S06, or (with --population) "
+                                      "drawn from the population."),
+    population: Path = typer.Option(None, "--population",
+                                    help="Draw the subjects from this population file "
+                                         "(e.g. subjects/population.toml or one fitted by "
+                                         "batak sim fit) with --seed, not S01-S06."),
     seed: int = typer.Option(0, help="Seed: the same seed gives the same study."),
     workers: int = typer.Option(None, min=1,
                                 help="Subjects simulated at once, one process each "
                                      "(default: one per core). The hits do not depend on it."),
 ) -> None:
-    """Run a simulated study: six subjects, both sections, on virtual time; then a summary."""
+    """Run a simulated study (S01-S06, or N subjects drawn from a population), both sections,
+    on virtual time; then a summary."""
     from batak.engine.protocol import load_protocol
     from batak.engine.study import check_seed
     from batak.store import open_store
@@ -61,6 +69,13 @@ def demo(
     # Everything that can be refused is checked before any file is touched.
     check_seed(seed)
     load_protocol(protocol)
+    if population is None and subjects > SUBJECT_FILES:
+        raise typer.BadParameter(f"at most {SUBJECT_FILES} without --population (the subject "
+                                 f"files S01-S06), got {subjects}", param_hint="--subjects")
+    if population is not None:
+        from batak.sim.population import load_population
+
+        load_population(population)
     target = db if db is not None else str(DEMO_DB)
     path = sqlite_file(resolve_url(target))
     if path is not None and path.is_dir():
@@ -77,7 +92,8 @@ def demo(
         built = path.with_name(f".{path.name}.{os.getpid()}.building")
         _remove(built)
     try:
-        result = _run(str(built) if built else target, protocol, subjects, seed, workers)
+        result = _run(str(built) if built else target, protocol, subjects, seed, workers,
+                      population)
         if built is not None:
             _install(built, path)
     except BaseException as err:
@@ -87,10 +103,11 @@ def demo(
             raise DemoInterrupted(f"demo interrupted: {target} left as it was"
                                   if built else "demo interrupted") from None
         raise
-    _show(result, seed, target)
+    _show(result, seed, target, population)
 
 
-def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None):
+def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None,
+         population: Path | None = None):
     from batak.jit import cache_is_cold
     from batak.sim.demo import run_demo
 
@@ -115,7 +132,7 @@ def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None):
                 shown[0] = now
 
         result = run_demo(db, protocol, subjects, seed, progress,
-                          workers=workers or os.cpu_count() or 1)
+                          workers=workers or os.cpu_count() or 1, population=population)
         # the total was an estimate (a stable stopping rule ends when it ends): the last
         # frame shows what ran, complete
         done = bar.tasks[0].completed
@@ -123,7 +140,7 @@ def _run(db: str, protocol: str, subjects: int, seed: int, workers: int | None):
         return result
 
 
-def _show(result, seed: int, target: str) -> None:
+def _show(result, seed: int, target: str, population: Path | None = None) -> None:
     """The stable means, one row per part x test and one column per subject (six subjects
     fit 80 columns however many mappings a protocol has); then what to run next."""
     parts = sorted({(r["section"], r["mapping_code"]) for r in result.summary},
@@ -146,7 +163,8 @@ def _show(result, seed: int, target: str) -> None:
             table.add_row("human" if section == "human" else f"robot {code}", test, *row)
     console.print(f"stable mean reaction times, ms (last ten trials), seed {seed}:")
     console.print(table)
-    console.print("Mapping effects are the subject files' assumptions, not findings.",
+    whose = "subject files'" if population is None else f"population file's ({population})"
+    console.print(f"Mapping effects are the {whose} assumptions, not findings.",
                   soft_wrap=True)
     console.print(f"{result.sim_s / 3600:.1f} h of sessions simulated. Robot mappings are shown "
                   "by their blinded codes.", soft_wrap=True)

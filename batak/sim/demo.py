@@ -37,7 +37,8 @@ from batak.engine.study import create_study, open_or_resume, study_protocol
 from batak.errors import StoreError
 from batak.sim.behaviour import SimulatedSubject
 from batak.sim.driver import SimulatedRig
-from batak.sim.subject_file import load_subjects
+from batak.sim.population import draw_subjects, load_population
+from batak.sim.subject_file import SubjectParams, load_subjects
 from batak.store import db as store_db
 from batak.store import open_store
 from batak.store.sample_writer import SampleWriter
@@ -172,9 +173,25 @@ def stable_means(store) -> list[dict]:
     return out
 
 
+def study_subjects(subjects_dir: str | Path, population: str | Path | None, n: int,
+                   seed: int) -> tuple[SubjectParams, ...]:
+    """The simulated subjects: the first ``n`` subject files (S01..), or with a population
+    file ``n`` subjects drawn from it with the study's seed (P001..; a pure function, so
+    every worker draws the same ones)."""
+    if population:
+        if n < 1:
+            raise ValueError(f"n_subjects must be >= 1, got {n}")
+        return draw_subjects(load_population(population), n, seed)
+    params = load_subjects(subjects_dir)
+    if not 1 <= n <= len(params):
+        raise ValueError(f"n_subjects must be 1..{len(params)}, got {n}")
+    return params[:n]
+
+
 def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int = 0,
              progress: Progress | None = None, *, mode: str = "fast",
-             subjects_dir: str | Path = SUBJECTS_DIR, workers: int = 1) -> DemoResult:
+             subjects_dir: str | Path = SUBJECTS_DIR, workers: int = 1,
+             population: str | Path | None = None) -> DemoResult:
     """Create the study in ``db``, run every subject's two sections, summarise.
 
     Subjects are independent (each has its own seeded generator and its own sessions), so
@@ -183,11 +200,10 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
     (allocation slots are claimed in subject order first). Workers may start as with
     ``spawn`` (``worker_context``), so a script that calls this with ``workers > 1``
     needs the ``if __name__ == "__main__":`` guard, as for any ``multiprocessing``
-    program; ``batak demo`` and ``batak bench sim`` use one per core."""
-    params = load_subjects(subjects_dir)
-    if not 1 <= n_subjects <= len(params):
-        raise ValueError(f"n_subjects must be 1..{len(params)}, got {n_subjects}")
-    params = params[:n_subjects]
+    program; ``batak demo`` and ``batak bench sim`` use one per core. ``population``: the
+    subjects are drawn from this population file (``study_subjects``)."""
+    population = str(population) if population else ""
+    params = study_subjects(subjects_dir, population, n_subjects, seed)
     proto = load_protocol(protocol)
     workers = max(1, min(int(workers), n_subjects))
     store = open_store(db, create=True, durable=False)
@@ -215,9 +231,11 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
         if workers == 1:  # in this process, on this store
             for i in range(n_subjects):
                 result.sessions.extend(_subject_sessions(store, i, seed, mode,
-                                                         str(subjects_dir), tick))
+                                                         str(subjects_dir), tick,
+                                                         population, n_subjects))
         else:
-            jobs = [(db, i, seed, mode, str(subjects_dir)) for i in range(n_subjects)]
+            jobs = [(db, i, seed, mode, str(subjects_dir), population, n_subjects)
+                    for i in range(n_subjects)]
             store.close()  # no open connection goes into a forked worker
             result.sessions.extend(_run_parallel(jobs, workers, tick))
             store = open_store(db, durable=False)
@@ -228,9 +246,10 @@ def run_demo(db: str, protocol: str = "wang2021", n_subjects: int = 6, seed: int
 
 
 def _subject_sessions(store, i: int, seed: int, mode: str, subjects_dir: str,
-                      on_trial: Callable[[str], None] | None = None) -> list[SessionStats]:
+                      on_trial: Callable[[str], None] | None = None, population: str = "",
+                      n_subjects: int = 0) -> list[SessionStats]:
     """Both sections of subject i (human first, as in the paper)."""
-    p = load_subjects(subjects_dir)[i]
+    p = study_subjects(subjects_dir, population, max(n_subjects, i + 1), seed)[i]
     subject = SimulatedSubject(p, np.random.default_rng([seed, i]))
     rig = load_rig()
     out = []
@@ -243,11 +262,13 @@ def _subject_sessions(store, i: int, seed: int, mode: str, subjects_dir: str,
 
 
 def _run_subject(db: str, i: int, seed: int, mode: str, subjects_dir: str,
+                 population: str = "", n_subjects: int = 0,
                  on_trial: Callable[[str], None] | None = None) -> list[SessionStats]:
     """``_subject_sessions`` on a store of its own (a worker process)."""
     store = open_store(db, durable=False)
     try:
-        return _subject_sessions(store, i, seed, mode, subjects_dir, on_trial)
+        return _subject_sessions(store, i, seed, mode, subjects_dir, on_trial, population,
+                                 n_subjects)
     finally:
         store.close()
 
@@ -260,9 +281,10 @@ def _worker_init(queue) -> None:
     _WORKER["trials"] = queue
 
 
-def _queue_trials(db: str, i: int, seed: int, mode: str,
-                  subjects_dir: str) -> list[SessionStats]:
-    return _run_subject(db, i, seed, mode, subjects_dir, on_trial=_WORKER["trials"].put)
+def _queue_trials(db: str, i: int, seed: int, mode: str, subjects_dir: str,
+                  population: str = "", n_subjects: int = 0) -> list[SessionStats]:
+    return _run_subject(db, i, seed, mode, subjects_dir, population, n_subjects,
+                        on_trial=_WORKER["trials"].put)
 
 
 def worker_context() -> multiprocessing.context.BaseContext:
@@ -332,4 +354,4 @@ def _run_parallel(jobs: list[tuple], workers: int, tick: Callable[[str], None]
 
 
 __all__ = ["DemoResult", "SessionStats", "estimate_trials", "run_demo", "run_session",
-           "stable_means"]
+           "stable_means", "study_subjects"]

@@ -161,7 +161,7 @@ def stroke(t: np.ndarray, xyz: np.ndarray, hit_s: float) -> tuple[float, float, 
     if span is None:
         return None
     on, end = span
-    start, stop = xyz[on], xyz[end]
+    start, stop = xyz[:on + 1].mean(axis=0), xyz[end]  # at rest before the onset: its mean
     d = stop - start
     distance = float(np.linalg.norm(d))
     if not distance > 0:
