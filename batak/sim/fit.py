@@ -53,6 +53,11 @@ HOW = {
     "learning.task.asymptote": "robot Seq practised level over the surrogate's at slowdown 1",
     "transfer": "the second mapping's Seq gain against the first-run subjects' gain",
 }
+UNTRUSTED = {
+    "reaction.lapse_p": "twice the drawn rate", "reaction.lapse_mean_s": "half the drawn mean",
+}
+"""Estimated but not written: the full-chain round trip (24 subjects, tests/sim/
+test_fit_roundtrip.py) found these this far off; the estimate is reported in ``how``."""
 KEPT = {
     "learning.human": "the human section's familiarisation is not fitted",
     "learning.cross_test": "not separable from the curves by a study of this design",
@@ -135,12 +140,12 @@ def summarise(est: pd.DataFrame, base: Population) -> dict[str, tuple[float, flo
         put(f"learning.{mp}.gain", first[mp][f"_{mp}_gain"])
     put("learning.joint.rate", first["joint"]["_joint_rate"])
     put("learning.task.asymptote", est["_task_asymptote"])
-    rate = {mp: float(np.exp(np.log(first[mp][f"_{mp}_rate"]).mean())) for mp in MAPPINGS}
-    gain = {mp: float(np.exp(np.log(first[mp][f"_{mp}_gain"]).mean())) for mp in MAPPINGS}
-    if all(len(first[mp]) for mp in MAPPINGS):
+    rate = {mp: _geomean(first[mp][f"_{mp}_rate"]) for mp in MAPPINGS}
+    gain = {mp: _geomean(first[mp][f"_{mp}_gain"]) for mp in MAPPINGS}
+    if all(math.isfinite(rate[mp]) for mp in MAPPINGS):
         out["task_over_joint_rate"] = (rate["task"] / rate["joint"], math.nan, len(est))
-    ratio = np.log(est["_joint_asymptote"] / est["_task_asymptote"])
-    out["joint_over_task_asymptote"] = (float(np.exp(ratio.mean())), math.nan, len(est))
+    ratio = est["_joint_asymptote"] / est["_task_asymptote"]
+    out["joint_over_task_asymptote"] = (_geomean(ratio), math.nan, int(ratio.notna().sum()))
     for source, target in (("joint", "task"), ("task", "joint")):
         second = first[source]  # these ran `target` second, after `source`
         left = second[f"_{target}_gain"].to_numpy(float)
@@ -151,6 +156,13 @@ def summarise(est: pd.DataFrame, base: Population) -> dict[str, tuple[float, flo
         put(key, np.clip(share, 0.0, 1.0))
         out[key + CENSORED] = (float(np.sum(left < bound)), math.nan, len(second))
     return out
+
+
+def _geomean(x) -> float:
+    """Geometric mean of the positive finite values (NaN if none)."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x) & (x > 0)]
+    return float(np.exp(np.mean(np.log(x)))) if len(x) else math.nan
 
 
 def _lapses(est: pd.DataFrame, out: dict) -> None:
@@ -225,6 +237,13 @@ def fit_population(data: FitInput, base: Population, seed: int = 0,
             effects = replace(effects, **{key: float(np.clip(centre, 0.2, 5.0))})
             fits.append(ParamFit(key, "fitted", "per-subject ratio, geometric mean",
                                  getattr(effects, key), math.nan, _ci(d[:, 0]), n=n))
+            continue
+        if key in UNTRUSTED:
+            lo, hi = _ci(draws.get(key, np.full((1, 2), np.nan))[:, 0])
+            fits.append(ParamFit(key, "kept", f"estimated {centre:.3g} (95 % {lo:.3g}-{hi:.3g}) "
+                                 f"but not trusted: a 24-subject round trip found "
+                                 f"{UNTRUSTED[key]} (ASSUMPTIONS.md)", old.centre, old.spread,
+                                 n=n))
             continue
         new = _clipped(old, centre, spread)
         params[key] = new

@@ -133,9 +133,13 @@ def _strokes(store, data: StudyData, hits: pd.DataFrame, protocol: Protocol) -> 
     h["hit_s"] = T.to_host_s(h["session_id"], h["board_us"], data.clock_sync)
     windows = pd.DataFrame({"session_id": h["session_id"], "t_from": h["light_s"],
                             "t_to": h["hit_s"] + AFTER_HIT_S})
-    frame = load_samples(store, data, windows).frame()
-    by_session = {sid: (g["t_s"].to_numpy(float), g[FIST].to_numpy(float))
-                  for sid, g in frame.sort_values("t_s", kind="stable").groupby("session_id")}
+    sc = load_samples(store, data, windows)  # the blocks the windows overlap, decoded
+    xyz_all = np.column_stack([sc.column(c) for c in FIST]).astype(float)
+    by_session = {}
+    for i, sid in enumerate(sc.session_ids):
+        mine = np.flatnonzero(sc.session == i)
+        mine = mine[np.argsort(sc.t_s[mine], kind="stable")]
+        by_session[sid] = (sc.t_s[mine], xyz_all[mine])
     width = 2.0 * protocol.timing.proximity_mm / 1000.0  # the human section's sphere: the fist's
     rows = []
     for sid, subject, test, trial, light, hit in zip(

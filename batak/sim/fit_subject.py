@@ -178,8 +178,11 @@ def curve(trials: pd.DataFrame) -> dict[str, float]:
 
     c0 = float(np.mean(y[-10:]))
     p0 = [c0, min(max(y[0] / c0 - 1.0, 0.05), 4.0), 0.1]
-    (c, gain, rate), cov = optimize.curve_fit(model, n, y, p0=p0,
-                                              bounds=([1e-3, 0.0, 0.001], [1e6, 5.0, 2.0]))
+    try:
+        (c, gain, rate), cov = optimize.curve_fit(model, n, y, p0=p0, max_nfev=20_000,
+                                                  bounds=([1e-3, 0.0, 0.001], [1e6, 5.0, 2.0]))
+    except (RuntimeError, ValueError):  # no optimum: this curve tells nothing
+        return dict.fromkeys(("C", "gain", "rate", "gain_se", "other"), math.nan)
     se = math.sqrt(cov[1, 1]) if np.isfinite(cov[1, 1]) else math.inf
     return {"C": c, "gain": gain, "rate": rate, "gain_se": se,
             "other": float(trials["other"].iloc[0])}
