@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -45,12 +47,10 @@ def fit(
     base_pop = load_population(base or POPULATION_FILE)
     data = read_study(db)
     pop, fits = fit_population(data, base_pop, seed, bootstrap)
-    pop = pop.__class__(**{**vars(pop), "name": f"{data.study_name or 'study'}-fit",
-                           "description": f"fitted to {data.source} by batak sim fit",
-                           "fit": fit_record(fits, data, base_pop, seed, bootstrap)})
+    pop = replace(pop, name=f"{data.study_name or 'study'}-fit",
+                  description=f"fitted to {data.source} by batak sim fit",
+                  fit=fit_record(fits, data, base_pop, seed, bootstrap))
     text = population_text(pop, FILE_HEADER.format(db=data.source, base=base_pop.source))
-    import tomllib
-
     parse_population(tomllib.loads(text), out)  # what is written reads back
     _write_atomically(out, text)
     _show(fits, len(data.subjects), out)

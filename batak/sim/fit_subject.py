@@ -221,9 +221,8 @@ def subject_estimates(data: FitInput, base: Population) -> pd.DataFrame:
     strokes = data.strokes.merge(human[["subject", "test", "trial", "order", "reaction_factor",
                                         "movement_factor", "fatigue"]],
                                  on=["subject", "test", "trial"]).sort_values("order")
-    rxnm = next(t for t in data.protocol.section("human").tests if t.name == "RxnM") \
-        if any(t.name == "RxnM" for t in data.protocol.section("human").tests) else None
-    n_choices = len(rxnm.targets) if rxnm else 1
+    choice = [t for t in data.protocol.section("human").tests if t.name == "RxnM"]
+    n_choices = len(choice[0].targets) if choice else 1
     rows = []
     ok = tr[tr["complete"].astype(bool) & ~tr["excluded"].astype(bool) & tr["mean_ms"].notna()]
     for s in data.subjects.itertuples():
