@@ -3,7 +3,7 @@
 ``robot_ticks`` composes the teleop stages, each one implementation owned by its module and
 inlined here: ``filters.approximate`` (velocity approximator) -> ``safety.limit_step``
 (limiter) -> ``transmission.phi_from_theta`` -> ``robot_sim.actuator_substeps`` (PD +
-friction dynamics), with the robot's forward kinematics (``arm._forward``) and the board's
+friction dynamics), with the robot's forward kinematics (``arm.arm_points``) and the board's
 proximity rule (``board.proximity.inside``), for a chunk of ticks in one call instead of a
 dozen numpy passes. ``limit_run`` is the limiter alone over a chunk.
 """
@@ -104,7 +104,7 @@ def robot_ticks(cmd, z, fq, prev, vp, lq, tq, phi, v, rq, geom, targets, radii,
         else:
             # the joints of the state the loop reads, then the robot's FK
             th = theta_from_phi(tq, phi)
-            W = arm._forward(geom[0], geom[1], geom[2], th[0], th[1], th[2], th[3])[2]
+            W = arm.arm_points(geom[0], geom[1], geom[2], th[0], th[1], th[2], th[3])[2]
             o_ree[m, 0], o_ree[m, 1], o_ree[m, 2] = W[0], W[1], W[2]
             inside(targets, radii, W[0], W[1], W[2], o_inside[m])
         for i in range(4):

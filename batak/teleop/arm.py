@@ -32,13 +32,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 
 from batak.errors import ConfigError
 from batak.jit import jit
 
 _jit = jit
 """The scalar kinematics are compiled (``batak.jit``): the 1 kHz loop calls them one by
-one, the batch forms loop over rows in compiled code, and both give the same bits."""
+one, the batch forms loop over rows in compiled code, and both give the same bits. The
+forward kinematics is one ``register_jitable`` core, ``arm_points``: compiled loops (the
+simulation's kernels, the safety layer's limiter there) inline it, and ``_forward`` and
+``end_effector_x`` are its compiled entries for interpreted callers."""
 
 _EPS = 1e-9
 _PITCH_LO = -0.5 * math.pi
@@ -96,7 +100,7 @@ class ArmGeometry:
 # ---------------------------------------------------------------- scalar (math) kinematics
 
 
-@_jit
+@register_jitable
 def frame_vectors(t1: float, t2: float):
     """n (pitch axis, unit OD), x_D, z_D for yaw t1 and roll t2 (tuples)."""
     c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
@@ -110,8 +114,10 @@ def forward(geom: ArmGeometry, theta) -> tuple[tuple, tuple, tuple]:
                     float(t4))
 
 
-@_jit
-def _forward(L1, Lu, Lf, t1, t2, t3, t4):
+@register_jitable
+def arm_points(L1, Lu, Lf, t1, t2, t3, t4):
+    """D, E, W (tuples of 3) for links L1, Lu, Lf and joint angles t1..t4: the one
+    forward-kinematics formula."""
     n, xd, zd = frame_vectors(t1, t2)
     s3, c3 = math.sin(t3), math.cos(t3)
     s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
@@ -121,6 +127,17 @@ def _forward(L1, Lu, Lf, t1, t2, t3, t4):
     W = (E[0] + Lf * (s34 * xd[0] - c34 * zd[0]), E[1] + Lf * (s34 * xd[1] - c34 * zd[1]),
          E[2] + Lf * (s34 * xd[2] - c34 * zd[2]))
     return D, E, W
+
+
+_forward = _jit(arm_points)
+"""``arm_points`` compiled: one dispatch from the interpreter, not the interpreted formula."""
+
+
+@_jit
+def end_effector_x(L1, Lu, Lf, t1, t2, t3, t4):
+    """x of W (forward, toward the target plane), what the safety layer's wall reads:
+    compiled, since a dispatch costs the interpreted limiter less than the formula does."""
+    return arm_points(L1, Lu, Lf, t1, t2, t3, t4)[2][0]
 
 
 def end_effector(geom: ArmGeometry, theta) -> tuple[float, float, float]:

@@ -31,7 +31,7 @@ from typing import NamedTuple
 from numba.extending import register_jitable
 
 from batak.errors import ConfigError
-from batak.teleop.arm import ArmGeometry
+from batak.teleop.arm import ArmGeometry, end_effector_x
 
 EPISODE_GAP_S = 0.05
 """A limit flag off for less than this between two active steps is one intervention."""
@@ -112,13 +112,9 @@ def limiter_terms(limits: SafetyLimits, robot: ArmGeometry, period_s: float) -> 
 
 @register_jitable
 def wall_x(q, t1, t2, t3, t4):
-    """x of the robot end-effector (toward the target plane) for joint angles t1..t4."""
-    s1, c1 = math.sin(t1), math.cos(t1)
-    s2, c2 = math.sin(t2), math.cos(t2)
-    s3, c3 = math.sin(t3), math.cos(t3)
-    s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
-    return (q.L1 * c2 * s1 + q.upper * (s3 * c1 + c3 * s1 * s2)
-            + q.forearm * (s34 * c1 + c34 * s1 * s2))
+    """x of the robot end-effector (toward the target plane) for joint angles t1..t4: the
+    arm's forward kinematics (``arm.end_effector_x``), not a copy of its x row."""
+    return end_effector_x(q.L1, q.upper, q.forearm, t1, t2, t3, t4)
 
 
 @register_jitable
