@@ -25,6 +25,7 @@ from numba.extending import register_jitable
 
 from batak.jit import jit
 from batak.teleop.control import PDController, pd_torque
+from batak.teleop.terms import floats
 from batak.teleop.transmission import Transmission
 
 
@@ -49,12 +50,11 @@ class RobotTerms(NamedTuple):
 
 def robot_terms(controller: PDController, h: float, substeps: int) -> RobotTerms:
     acts = controller.actuators
-    four = lambda xs: tuple(float(x) for x in xs)  # noqa: E731
-    return RobotTerms(four(controller.gains.kp), four(controller.gains.kd),
-                      four(a.torque_limit for a in acts), four(a.stall_torque for a in acts),
-                      four(a.no_load_speed for a in acts), four(a.inertia for a in acts),
-                      four(a.damping for a in acts),
-                      four(h * a.coulomb / a.inertia for a in acts), float(h), int(substeps))
+    return RobotTerms(floats(controller.gains.kp), floats(controller.gains.kd),
+                      floats(a.torque_limit for a in acts), floats(a.stall_torque for a in acts),
+                      floats(a.no_load_speed for a in acts), floats(a.inertia for a in acts),
+                      floats(a.damping for a in acts),
+                      floats(h * a.coulomb / a.inertia for a in acts), float(h), int(substeps))
 
 
 @register_jitable

@@ -32,6 +32,7 @@ from numba.extending import register_jitable
 
 from batak.errors import ConfigError
 from batak.teleop.arm import ArmGeometry, end_effector_x
+from batak.teleop.terms import floats
 
 EPISODE_GAP_S = 0.05
 """A limit flag off for less than this between two active steps is one intervention."""
@@ -103,9 +104,8 @@ class LimiterTerms(NamedTuple):
 
 
 def limiter_terms(limits: SafetyLimits, robot: ArmGeometry, period_s: float) -> LimiterTerms:
-    four = lambda xs: tuple(float(x) for x in xs)  # noqa: E731
-    return LimiterTerms(four(limits.joint_min), four(limits.joint_max), four(limits.velocity),
-                        four(limits.acceleration), float(period_s),
+    return LimiterTerms(floats(limits.joint_min), floats(limits.joint_max),
+                        floats(limits.velocity), floats(limits.acceleration), float(period_s),
                         float(limits.target_plane_x + limits.wall_margin), float(robot.L1),
                         float(robot.upper), float(robot.forearm))
 

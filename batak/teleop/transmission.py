@@ -28,6 +28,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from batak.errors import ConfigError
+from batak.teleop.terms import floats
 
 
 class TransmissionTerms(NamedTuple):
@@ -92,8 +93,7 @@ class Transmission:
     def terms(self) -> TransmissionTerms:
         return TransmissionTerms(float(self.differential_ratio), float(self.pitch_ratio),
                                  float(self.elbow_ratio), float(self.elbow_coupling),
-                                 tuple(float(v) for v in self.signs),
-                                 tuple(float(v) for v in self.offsets))
+                                 floats(self.signs), floats(self.offsets))
 
     @cached_property
     def velocity_terms(self) -> TransmissionTerms:
