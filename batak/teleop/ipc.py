@@ -177,6 +177,7 @@ def _child_main(spec: LoopSpec, cmd_conn, out_q) -> None:
         if spec.held:
             loop.start()  # aligns the safety layer with the robot's pose, which clears a latch
             loop.estop(HELD_REASON)
+        loop.warm()  # the tick's compiled code loaded before memory is locked
         request = realtime.plan(spec.realtime, frozenset(os.sched_getaffinity(0)))
         rt_line = realtime.report(realtime.apply(request))
     except Exception as exc:  # report, do not hang the engine waiting for "ready"

@@ -22,6 +22,7 @@ from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.teleop import arm
 from batak.teleop.blend import blend_terms, blend_tick
 from batak.teleop.filters import VelocityApproximator
+from batak.teleop.mappings import MAPPINGS
 from batak.teleop.safety import SafetyEvent, SafetyLayer
 from batak.teleop.transmission import phi_dot_from_theta_dot, phi_from_theta
 
@@ -146,6 +147,18 @@ class TeleopLoop:
         q = self.transmission.terms
         return (theta, theta_dot, phi_from_theta(q, theta), phi_dot_from_theta_dot(q, theta_dot),
                 flags)
+
+    def warm(self) -> None:
+        """Load the tick's compiled code now rather than in its first ticks (numba loads a
+        cached function at its first call, milliseconds), so that memory locked on fault
+        (``batak.teleop.realtime``) holds it: every mapping's command, both end-effectors
+        and the wall, at the rest pose. Pure: no state moves."""
+        rest = (0.0, 0.0, 0.0, 0.0)
+        for cls in MAPPINGS.values():
+            cls(self.human, self.robot_geom).command(rest)
+        arm.end_effector(self.human, rest)
+        arm.end_effector(self.robot_geom, rest)
+        self.safety.wall_x(rest)
 
     def start(self) -> None:
         """Align safety and approximator with the robot's present pose before the first tick."""

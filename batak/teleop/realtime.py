@@ -2,15 +2,26 @@
 
 Four measures, the usual ones for a periodic control thread (ros2_control's, cyclictest's):
 a real-time scheduling class (SCHED_FIFO or SCHED_RR: the loop runs the moment its sleep ends,
-ahead of every ordinary process), locked memory (``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page
-fault, no swap-in inside a tick), one CPU (affinity: no migration between ticks) and, for
-Python, no cyclic garbage collector during the loop (``gc.freeze`` then ``gc.disable``: a
-collection walks every tracked object and can take milliseconds).
+ahead of every ordinary process), locked memory (``mlockall(MCL_CURRENT | MCL_FUTURE |
+MCL_ONFAULT)``: what the loop has touched stays resident, no swap-in inside a tick), one CPU
+(affinity: no migration between ticks) and, for Python, no cyclic garbage collector during the
+loop (``gc.freeze`` then ``gc.disable``: a collection walks every tracked object and can take
+milliseconds).
 
 The decisions are pure and tested with given capabilities and errors: ``plan`` (what to
 request), ``why_refused`` (the reason for an ``OSError``) and ``report`` (the one line). The OS
 edge is ``probe`` (capabilities and limits of this process) and ``apply`` (the system calls),
-kept thin. Each measure that is refused leaves the loop running without it: a rehearsal laptop
+kept thin.
+
+Memory is locked on fault (Linux >= 4.4; an older kernel refuses the flag and gets the whole
+lock): without it mlockall makes every page of every mapping resident, and numba, llvmlite and
+scipy (numba imports it) are mapped in the loop process, so about 456 MB were pinned for a
+loop whose pages fill about 160 MB; each thread's 8 MB stack too (MCL_FUTURE). On fault,
+only what is resident is pinned, and a page the loop touches later stays once touched; the
+loop loads its compiled code before the lock (``TeleopLoop.warm``), so its ticks touch
+little that is new. The one line says what is resident (``VmRSS``: locked, all of it).
+
+Each measure that is refused leaves the loop running without it: a rehearsal laptop
 still runs a session, and the line says what its timing is worth.
 """
 
@@ -34,7 +45,8 @@ thread; above it stay the kernel's own (migration, watchdog at 99), beside it th
 
 CAP_IPC_LOCK = 14
 CAP_SYS_NICE = 23
-MCL_CURRENT, MCL_FUTURE = 1, 2
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+"""mlockall's flags (Linux on x86 and arm)."""
 
 _POLICY = {"fifo": ("SCHED_FIFO", os.SCHED_FIFO), "rr": ("SCHED_RR", os.SCHED_RR)}
 
@@ -67,6 +79,10 @@ class Outcome:
 
     request: Request
     refused: tuple[tuple[str, str], ...] = ()
+    on_fault: bool = False
+    """Memory locked as it is touched (MCL_ONFAULT), not made resident all at once."""
+    resident_kib: int | None = None
+    """VmRSS after the lock (KiB), when memory was locked: what is pinned."""
 
 
 def plan(mode: str, cpus: frozenset[int], priority_max: int = 99) -> Request:
@@ -87,6 +103,14 @@ def capabilities_from_status(text: str) -> frozenset[int]:
             bits = int(line.split()[1], 16)
             return frozenset(i for i in range(bits.bit_length()) if bits >> i & 1)
     return frozenset()
+
+
+def kib_from_status(text: str, key: str) -> int | None:
+    """A ``<key>: <n> kB`` figure of /proc/<pid>/status (VmRSS, VmLck), in KiB."""
+    for line in text.splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    return None
 
 
 def _kib(n: int) -> str:
@@ -124,8 +148,11 @@ def report(outcome: Outcome) -> str:
     if r.lock_memory:
         if "mlock" in refused:
             missing.append(f"mlockall refused ({refused['mlock']})")
-        else:
+        elif outcome.resident_kib is None:
             parts.append("memory locked")
+        else:
+            how = "on fault, " if outcome.on_fault else ""
+            parts.append(f"memory locked ({how}{outcome.resident_kib / 1024:.0f} MB resident)")
     if r.cpu is not None:
         if "cpu" in refused:
             missing.append(f"CPU {r.cpu} refused ({refused['cpu']})")
@@ -143,23 +170,32 @@ def report(outcome: Outcome) -> str:
 # ---------------------------------------------------------------------------- the OS edge
 def probe() -> Permissions:
     """This process's capabilities, limits and allowed CPUs."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as f:
-            caps = capabilities_from_status(f.read())
-    except OSError:
-        caps = frozenset()
+    caps = capabilities_from_status(_status())
     return Permissions(caps, resource.getrlimit(resource.RLIMIT_RTPRIO)[0],
                        resource.getrlimit(resource.RLIMIT_MEMLOCK)[0],
                        frozenset(os.sched_getaffinity(0)),
                        os.sched_get_priority_max(os.SCHED_FIFO))
 
 
-def _mlockall() -> int:
-    """mlockall(MCL_CURRENT | MCL_FUTURE) through libc; 0 or the errno."""
+def _status() -> str:
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            return f.read()
+    except OSError:
+        return ""
+
+
+def _mlockall() -> tuple[int, bool]:
+    """mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) through libc, or without
+    MCL_ONFAULT where the kernel does not know it (EINVAL); (0 or the errno, on fault)."""
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
-        return 0
-    return ctypes.get_errno()
+    for flags in (MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT, MCL_CURRENT | MCL_FUTURE):
+        if libc.mlockall(flags) == 0:
+            return 0, bool(flags & MCL_ONFAULT)
+        err = ctypes.get_errno()
+        if err != E.EINVAL:
+            return err, False
+    return err, False
 
 
 def apply(request: Request, perms: Permissions | None = None) -> Outcome:
@@ -167,6 +203,7 @@ def apply(request: Request, perms: Permissions | None = None) -> Outcome:
     later inherit policy and affinity). Refusals are collected, never raised."""
     perms = perms or probe()
     refused = []
+    locked = {}
 
     def attempt(measure: str, call) -> None:
         try:
@@ -181,10 +218,17 @@ def apply(request: Request, perms: Permissions | None = None) -> Outcome:
         attempt("sched", lambda: os.sched_setscheduler(
             0, policy, os.sched_param(request.priority)))
     if request.lock_memory:
-        attempt("mlock", _mlockall)
+
+        def lock() -> int:
+            err, locked["on_fault"] = _mlockall()
+            return err
+
+        attempt("mlock", lock)
+        if not refused or refused[-1][0] != "mlock":
+            locked["resident_kib"] = kib_from_status(_status(), "VmRSS")
     if request.cpu is not None:
         attempt("cpu", lambda: os.sched_setaffinity(0, {request.cpu}))
-    return Outcome(request, tuple(refused))
+    return Outcome(request, tuple(refused), **locked)
 
 
 @contextmanager

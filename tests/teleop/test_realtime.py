@@ -4,6 +4,9 @@ and a tick that allocates nothing that stays (tracemalloc over many ticks)."""
 
 import errno
 import gc
+import json
+import subprocess
+import sys
 import tracemalloc
 
 import pytest
@@ -65,6 +68,47 @@ def test_a_refusal_despite_permission_blames_the_container_and_keeps_the_rest():
     assert rt.report(rt.Outcome(req, (("cpu", cpu),))) == (
         "real-time: CPU 1 refused (CPU 1 not allowed (allowed: [0, 1])); running with "
         "SCHED_RR priority 50, memory locked, no GC in the loop")
+
+
+def test_the_line_says_how_much_memory_is_locked_and_how():
+    req = rt.plan("fifo", ROOT.cpus)
+    line = rt.report(rt.Outcome(req, on_fault=True, resident_kib=160 * 1024))
+    assert line == ("real-time: SCHED_FIFO priority 50, memory locked (on fault, 160 MB "
+                    "resident), on CPU 1, no GC in the loop")
+    whole = rt.report(rt.Outcome(req, resident_kib=456 * 1024))
+    assert "memory locked (456 MB resident)" in whole
+    status = "Name:\tpython\nVmLck:\t  464012 kB\nVmRSS:\t  159936 kB\n"
+    assert rt.kib_from_status(status, "VmRSS") == 159936
+    assert rt.kib_from_status(status, "VmLck") == 464012
+    assert rt.kib_from_status(status, "VmSwap") is None
+
+
+LOCK_THEN_MAP = r"""
+import json, re, numpy as np
+from batak.teleop import realtime as rt
+st = lambda: int(re.search(r"VmRSS:\s+(\d+)", open("/proc/self/status").read())[1])
+before = st()
+out = rt.apply(rt.Request(None, 0, True, None, False))
+locked = st()
+big = np.empty(64 << 20, dtype=np.uint8)  # mapped, never touched
+print(json.dumps({"refused": out.refused, "before": before, "locked": locked, "after": st(),
+                  "on_fault": getattr(out, "on_fault", None)}))
+"""
+
+
+def test_locking_memory_pins_what_is_resident_not_every_mapping():
+    """In a process of its own (the lock would pin pytest's memory): mlockall makes nothing
+    resident that was not (numba's and scipy's libraries, a thread's stack, a buffer mapped
+    later and never touched); it used to make every mapping resident, about 456 MB in the
+    loop process."""
+    run = subprocess.run([sys.executable, "-c", LOCK_THEN_MAP], capture_output=True, text=True,
+                         check=True)
+    got = json.loads(run.stdout)
+    if got["refused"]:
+        pytest.skip(f"mlockall refused here: {got['refused']}")
+    assert got["locked"] - got["before"] < 8 * 1024, got
+    assert got["after"] - got["locked"] < 8 * 1024, got
+    assert got["on_fault"] is True
 
 
 def test_off_reports_the_baseline():
