@@ -13,7 +13,7 @@ from pathlib import Path
 
 from batak.builtin import PROTOCOLS_DIR
 from batak.errors import InvalidValue
-from batak.teleop.actuators.config import BUS, bus_configs, one_bus_each
+from batak.teleop.actuators.config import BUS, bus_configs, one_bus_each, one_line_each
 from batak.teleop.arm import ArmGeometry
 from batak.teleop.control import ACTUATOR_KINDS, ActuatorSpec, PDController, PDGains
 from batak.teleop.linkage import Linkage
@@ -147,7 +147,7 @@ RIG = Table({
             "sim_substeps": Number(1, 64, integer=True),
         }),
         "bus": List(BUS, default=(), hint="one [[robot.bus]] table per actuator bus"),
-    }, checks=(one_bus_each,)),
+    }, checks=(one_bus_each, one_line_each)),
     "targets": Table({"robot": BOARD, "human": BOARD}),
     "safety": Table({
         "joint_min_deg": _four(-180, 180, "deg", DEG),

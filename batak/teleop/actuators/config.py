@@ -22,8 +22,9 @@ A kind is a module (``KINDS``) with two frozen dataclasses, ``BusSettings`` and
 ``_us``, ``_deg`` or ``_a`` gives its unit) are its tables' own keys, its rules between them
 (``BUS_CHECKS``, ``ACTUATOR_CHECKS``, tomlread checks), and ``open_bus(cfg: BusConfig, rig)
 -> ActuatorBus``. ``BUS`` is a ``Tagged`` on ``kind`` placed in the rig's ``robot`` table, so a
-fault reads as every other (``key 'robot.bus[2].baud': expected ...``); ``ONE_BUS_EACH`` is that
-table's check that the four actuators are each on exactly one bus.
+fault reads as every other (``key 'robot.bus[2].baud': expected ...``); ``one_bus_each`` is that
+table's check that the four actuators are each on exactly one bus, ``one_line_each`` that no
+two buses share a serial port or a CAN channel.
 """
 
 from __future__ import annotations
@@ -178,6 +179,23 @@ def one_bus_each(v: dict) -> None:
     missing = [name for j, name in enumerate(ACTUATOR_NAMES) if j not in owner]
     if v["bus"] and missing:
         raise InvalidValue(f"no bus drives {', '.join(missing)}", "bus")
+
+
+def one_line_each(v: dict) -> None:
+    """The ``robot`` table's check: no two buses on one serial port or one CAN channel
+    (interface and channel). Two masters on one port garble each other's packets; two
+    buses on one CAN channel each read the other's replies, which it would count as
+    corrupt and its actuators as silent."""
+    seen: dict[tuple, int] = {}
+    for n, bus in enumerate(v["bus"]):
+        key = "port" if "port" in KINDS[bus["kind"]][1] else "channel"
+        line = (bus["port"],) if key == "port" else (bus["interface"], bus["channel"])
+        if line in seen:
+            what = (f"serial port {line[0]!r}" if key == "port"
+                    else f"CAN channel {line[1]!r} ({line[0]})")
+            raise InvalidValue(f"{what} is already robot.bus[{seen[line] + 1}]'s; one bus "
+                               "per port or channel", ("bus", n, key))
+        seen[line] = n
 
 
 def bus_configs(buses: tuple[dict, ...], path: str) -> tuple[BusConfig, ...]:

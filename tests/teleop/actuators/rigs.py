@@ -24,6 +24,15 @@ def dynamixel_bus(port: str, ids=(1, 2, 3, 4), joints=JOINTS, directions=(1, -1,
     return "".join(out)
 
 
+def cheetah_bus(channel: str, ids=(1, 2), joints=JOINTS[2:], interface: str = "socketcan"
+                ) -> str:
+    out = [f'[[robot.bus]]\nkind = "cheetah"\ninterface = "{interface}"\n'
+           f'channel = "{channel}"\nbitrate = 1000000\ncommand_timeout_ms = 50\n']
+    for i, j in zip(ids, joints, strict=True):
+        out.append(f'[[robot.bus.actuator]]\njoint = "{j}"\nid = {i}\n')
+    return "".join(out)
+
+
 def write_rig(path: Path, *buses: str) -> Path:
     path.write_text(DEFAULT_RIG.read_text() + "\n" + "\n".join(buses))
     return path

@@ -10,7 +10,7 @@ import pytest
 
 from batak.errors import ConfigError
 from batak.teleop.rig import load_rig
-from tests.teleop.actuators.rigs import JOINTS, dynamixel_bus, write_rig
+from tests.teleop.actuators.rigs import JOINTS, cheetah_bus, dynamixel_bus, write_rig
 
 
 def test_a_dynamixel_bus_parses_into_frozen_dataclasses(tmp_path):
@@ -108,3 +108,34 @@ def test_an_actuator_is_on_one_bus_only(tmp_path):
         load_rig(path)
     assert str(err.value) == (f"{path}: key 'robot.bus[2].actuator[2].joint': actuator 2 "
                               "(differential B) is already on robot.bus[1]")
+
+
+def test_two_cheetah_buses_on_one_can_channel_are_refused(tmp_path):
+    """Each would read the other's replies (and count them as corrupt)."""
+    shoulder = dynamixel_bus("/dev/ttyUSB0", ids=(1, 2), joints=JOINTS[:2])
+    path = write_rig(tmp_path / "r.toml", shoulder,
+                     cheetah_bus("can0", ids=(1,), joints=JOINTS[2:3]),
+                     cheetah_bus("can0", ids=(2,), joints=JOINTS[3:]))
+    with pytest.raises(ConfigError) as err:
+        load_rig(path)
+    assert str(err.value) == (f"{path}: key 'robot.bus[3].channel': CAN channel 'can0' "
+                              "(socketcan) is already robot.bus[2]'s; one bus per port or channel")
+    assert "\n" not in str(err.value)
+    apart = write_rig(tmp_path / "ok.toml", shoulder,
+                      cheetah_bus("can0", ids=(1,), joints=JOINTS[2:3]),
+                      cheetah_bus("can1", ids=(2,), joints=JOINTS[3:]))
+    assert [b.channel for b in load_rig(apart).buses[1:]] == ["can0", "can1"]
+    other = write_rig(tmp_path / "virtual.toml", shoulder,
+                      cheetah_bus("can0", ids=(1,), joints=JOINTS[2:3]),
+                      cheetah_bus("can0", ids=(2,), joints=JOINTS[3:], interface="virtual"))
+    assert [b.interface for b in load_rig(other).buses[1:]] == ["socketcan", "virtual"]
+
+
+def test_two_buses_on_one_serial_port_are_refused(tmp_path):
+    path = write_rig(tmp_path / "r.toml",
+                     dynamixel_bus("/dev/ttyUSB0", ids=(1, 2), joints=JOINTS[:2]),
+                     dynamixel_bus("/dev/ttyUSB0", ids=(3, 4), joints=JOINTS[2:]))
+    with pytest.raises(ConfigError) as err:
+        load_rig(path)
+    assert str(err.value) == (f"{path}: key 'robot.bus[2].port': serial port '/dev/ttyUSB0' "
+                              "is already robot.bus[1]'s; one bus per port or channel")
