@@ -16,7 +16,7 @@ from batak.board import messages as m
 from batak.clock import VirtualClock
 from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.sim import batchstages as bs
-from batak.sim.ticks import RATE_HZ
+from batak.sim.ticks import rate_of
 from batak.teleop import arm
 from batak.teleop.chain import build_robot
 from batak.teleop.loop import TeleopLoop
@@ -26,7 +26,7 @@ from batak.teleop.sources import NATURAL_SWIVEL
 class StepChain:
     def __init__(self, ctx) -> None:
         self.ctx = ctx
-        self.rate = RATE_HZ
+        self.rate = rate_of(ctx.rig)  # refuses a rig at another rate
         self.k = ctx.k0
         self.rows_buf: list[tuple[int, np.ndarray]] = []
         self.logging = Decimation(ctx.rig.loop.publish_every, ctx.k0)  # the loop logs alike

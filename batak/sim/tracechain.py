@@ -14,7 +14,7 @@ import numpy as np
 from batak.board import messages as m
 from batak.samplerow import SAMPLE_ROW, Decimation
 from batak.sim import batchstages as bs
-from batak.sim.ticks import RATE_HZ
+from batak.sim.ticks import rate_of
 from batak.teleop import arm
 from batak.teleop.blend import Blend, blend_terms
 from batak.teleop.chain import build_robot
@@ -84,7 +84,7 @@ class Window:
 class TraceChain:
     def __init__(self, ctx) -> None:
         self.ctx = ctx
-        self.rate = RATE_HZ
+        self.rate = rate_of(ctx.rig)  # refuses a rig at another rate
         self.kw = self.H = ctx.k0
         self.logging = Decimation(ctx.rig.loop.publish_every, ctx.k0)  # as the loop logs
         self.robot = ctx.section == "robot"
