@@ -133,6 +133,9 @@ class TeleopLoop:
         """
         if fresh and theta_h is not None:
             th = theta_h
+            if not (math.isfinite(th[0]) and math.isfinite(th[1]) and math.isfinite(th[2])
+                    and math.isfinite(th[3])):
+                return self._reject(t, th)
             self.theta_h = th
         else:
             th = self.theta_h
@@ -144,6 +147,16 @@ class TeleopLoop:
             cmd = self._mapped(th)
             tdot = self.velocity.update(cmd)
         theta, theta_dot, flags = self.safety.filter(t, cmd, tdot, fresh)
+        q = self.transmission.terms
+        return (theta, theta_dot, phi_from_theta(q, theta), phi_dot_from_theta_dot(q, theta_dot),
+                flags)
+
+    def _reject(self, t: float, theta_h):
+        """A non-finite linkage reading: the safety layer's fault (held, counted, and a trip
+        when they go on), never the mapping's input nor the velocity approximator's, whose
+        state would keep the NaN for the rest of the session. ``theta_h`` stays the last
+        good reading."""
+        theta, theta_dot, flags = self.safety.filter(t, theta_h, (0.0, 0.0, 0.0, 0.0), True)
         q = self.transmission.terms
         return (theta, theta_dot, phi_from_theta(q, theta), phi_dot_from_theta_dot(q, theta_dot),
                 flags)

@@ -1,7 +1,11 @@
 """The safety layer between the mapping and the robot (what the paper's subjects missed most).
 
 Per 1 kHz step, in this order: e-stop (latched: hold), command watchdog (no fresh command within
-``watchdog_s``: hold), non-finite rejection (NaN/inf never pass; the last good command is held),
+``watchdog_s``: hold), non-finite rejection (NaN/inf never pass; the last good command is held;
+the loop hands a non-finite linkage reading here as it is, before the mapping and the velocity
+approximator, whose state it would poison; one that comes when nothing finite has come for more
+than ``watchdog_s`` trips the e-stop, latched until the operator resets it: a linkage that
+reads garbage that long is broken, not late, while a silent one is only held by the watchdog),
 joint position limits (clamp), velocity and acceleration limits (a limiter that passes ordinary
 motion untouched and, once engaged, brakes along the discrete stopping profile so it cannot
 overshoot; slowing down is never limited, only speeding up), and the workspace
@@ -240,6 +244,9 @@ class SafetyLayer:
             else:
                 flags |= SafetyFlag.NON_FINITE
                 fresh = False
+                if t - self.last_fresh_t > lim.watchdog_s:
+                    self.estop(t, f"non-finite input for more than {lim.watchdog_s * 1e3:.0f} ms"
+                                  " (a broken linkage reading or command); reset to go on")
         if self.estopped:
             flags |= SafetyFlag.ESTOP
         elif t - self.last_fresh_t > lim.watchdog_s:
@@ -303,7 +310,7 @@ class SafetyLayer:
         if f is SafetyFlag.WATCHDOG:
             return f"no fresh command for more than {lim.watchdog_s * 1e3:.0f} ms; holding position"
         if f is SafetyFlag.NON_FINITE:
-            return f"non-finite command {tuple(raw)} rejected; holding last good command"
+            return f"non-finite input {tuple(raw)} rejected; holding the last good command"
         return f.name.lower()
 
 

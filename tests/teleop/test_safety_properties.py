@@ -19,7 +19,8 @@ Per step, with ``prev`` the previous output and ``vp`` its velocity, the output:
 * never puts the end-effector (``arm.end_effector``, not the layer's own ``wall_x``) beyond
   the wall, ``target_plane_x + wall_margin``, or further beyond it than it was;
 * holds (the previous output, zero velocity) on e-stop, watchdog, a stale or non-finite
-  command; passes a fresh command unchanged unless a flag says why not;
+  command; passes a fresh command unchanged unless a flag says why not; trips the e-stop on a
+  non-finite command that comes when nothing finite has come within the watchdog;
 * raises the documented flags, and logs one event per flag at its onset.
 """
 
@@ -218,6 +219,8 @@ class Model:
         finite = all(math.isfinite(x) for x in (*cmd, *tdot))
         if fresh and finite:
             self.last_fresh = t
+        elif fresh and t - self.last_fresh > lim.watchdog_s:
+            self.estop(t)  # non-finite input when nothing finite came within the watchdog: trip
         want = 0
         if fresh and not finite:
             want |= SafetyFlag.NON_FINITE
@@ -466,7 +469,7 @@ def test_simulation_robot_side_output_is_safe(start, program):
         out = side.run((chunk + 1) * T, cmd[chunk], targets, radii)
         for m, row in enumerate(cmd[chunk].tolist()):
             theta = out["cmd"][m].tolist()
-            if layer.estopped or out["flags"][m] & HOLDING:
+            if out["flags"][m] & HOLDING:  # an e-stop, the test's or a trip mid-chunk
                 assert theta == prev and np.all(out["theta_dot"][m] == 0.0)
                 vp = check_motion(lim, T, prev, vp, theta)
             else:
