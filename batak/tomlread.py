@@ -10,6 +10,10 @@ in every file, is one ``ConfigError`` line in one wording::
     <file>: key '<dotted.key>': not a known key; allowed: <keys>
     <file>: key '<dotted.key>': <a loader's own rule, e.g. must not exceed loop.rate_hz (1000)>
 
+and a command's option checked by the same kind (``option``) reads alike::
+
+    batak subject add: option '--forearm': expected a number in [0.22, 0.45] m, got 0.5
+
 List items are named by their place from 1 (``linkage.joint[2].axis``, ``robot.control.kp[3]``).
 A loader's rule between fields is a ``check`` of the table that holds them, raising
 ``InvalidValue(why, key)``; a rule across files (unique subject codes) calls ``fault``.
@@ -56,9 +60,20 @@ def shown(value: Any) -> str:
     return text[:57] + "..."
 
 
-def fault(source: str | Path, key: str | Key, why: str) -> ConfigError:
-    """The one-line error for ``key`` (dotted, or a tuple of keys and list places) in ``source``."""
-    return ConfigError(f"{source}: key '{key if isinstance(key, str) else dotted(key)}': {why}")
+def fault(source: str | Path, key: str | Key, why: str, what: str = "key") -> ConfigError:
+    """The one-line error for ``key`` (dotted, or a tuple of keys and list places) in ``source``;
+    ``what`` says what the key is ("option": a command's, ``source`` the command)."""
+    return ConfigError(f"{source}: {what} '{key if isinstance(key, str) else dotted(key)}': "
+                       f"{why}")
+
+
+def option(command: str, name: str, field: Field, value: Any) -> Any:
+    """A command-line option's value checked by the kind a file's key has (``field``), its
+    fault in the files' wording: ``<command>: option '<name>': expected ..., got ...``."""
+    try:
+        return field.check(value)
+    except InvalidValue as exc:
+        raise fault(command, name, str(exc), "option") from None
 
 
 def dotted(key: Key) -> str:

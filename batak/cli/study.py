@@ -69,13 +69,12 @@ def subject_add(
                               ("--forearm", forearm)) if v is None]
     if missing:
         raise ConfigError(f"subject add needs {', '.join(missing)} (or --file)")
-    from batak.sim.subject_file import LENGTHS_M
+    from batak.sim.subject_file import LENGTH_FIELDS
+    from batak.tomlread import option
 
     for name, key, v in (("--l1", "l1_m", l1), ("--upper-arm", "upper_arm_m", upper_arm),
                          ("--forearm", "forearm_m", forearm)):
-        lo, hi = LENGTHS_M[key]
-        if not lo <= v <= hi:
-            raise ConfigError(f"{name} is {v} m; allowed: {lo} to {hi} m (as in a subject file)")
+        option("batak subject add", name, LENGTH_FIELDS[key], v)  # as a subject file's key
     store = open_db(db)
     store.add_subject(code, l1, upper_arm, forearm, source_sha256=source_hash)
     console.print(f"Subject {code} added (L = {upper_arm + forearm:.3f} m).")

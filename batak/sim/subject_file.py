@@ -172,14 +172,14 @@ def _curve(hi: float) -> tl.Tagged:
     })
 
 
+LENGTH_FIELDS = {key: tl.Number(lo, hi, "m") for key, (lo, hi) in LENGTHS_M.items()}
+"""The arm lengths' kinds: the subject file's keys and ``batak subject add``'s options."""
 SHARE = tl.Number(0.0, 1.0)
 TELEOP_CURVE = _curve(3.0)
 SUBJECT = tl.Table({
     "code": tl.Text(),
     "description": tl.Text(default=None, hint="default: the code"),
-    "anthropometrics": tl.Table(
-        {key: tl.Number(lo, hi, "m") for key, (lo, hi) in LENGTHS_M.items()},
-        into=Anthropometrics),
+    "anthropometrics": tl.Table(LENGTH_FIELDS, into=Anthropometrics),
     "reaction": tl.Table({
         "mu_s": tl.Number(0.10, 0.40, "s"),
         "sigma_s": tl.Number(0.0, 0.10, "s"),

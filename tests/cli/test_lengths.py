@@ -1,4 +1,5 @@
-"""One rule for arm lengths: a subject file and ``batak subject add`` accept the same ones."""
+"""One rule for arm lengths: a subject file and ``batak subject add`` accept the same ones,
+and refuse the others in the same words (``tomlread``'s, the option where the key stands)."""
 
 import pytest
 from typer.testing import CliRunner
@@ -34,11 +35,14 @@ def _file(tmp_path, key, value):
 def test_file_and_options_refuse_the_same_lengths(tmp_path, key, side):
     lo, hi = LENGTHS_M[key]
     value = round(lo - 0.01 if side == "below" else hi + 0.01, 3)
-    with pytest.raises(ConfigError, match=key):
+    with pytest.raises(ConfigError) as err:
         load_subject(_file(tmp_path, key, value))
     result = _add(tmp_path, {**VALID, key: value})
     assert result.exit_code != 0
-    assert f"{OPTION[key]} is {value} m; allowed: {lo} to {hi} m" in str(result.exception)
+    in_file = str(err.value).split(f"key 'anthropometrics.{key}': ")[1]
+    assert in_file == f"expected a number in [{lo:g}, {hi:g}] m, got {value!r}"
+    # the same words for the option, with the option where the file's key stands
+    assert str(result.exception) == f"batak subject add: option '{OPTION[key]}': {in_file}"
 
 
 @pytest.mark.parametrize("key", sorted(LENGTHS_M))
