@@ -82,6 +82,9 @@ def _not_the_host(v: dict) -> None:
 
 
 BUS_CHECKS = (_not_the_host,)
+LINE_SETTINGS = ("udp_port",)
+"""The bus settings that are part of its line (``config.one_line_each``): two emulated buses
+on udp_multicast share the interface and channel, each on a UDP port of its own."""
 """The rules between a bus table's keys (``actuators/config.py`` reads the tables)."""
 
 

@@ -20,11 +20,12 @@ A kind is a module (``KINDS``) with two frozen dataclasses, ``BusSettings`` and
 ``ActuatorSettings``, whose fields (int, float, str, bool; a default makes a key optional;
 ``metadata={"range": (lo, hi)}`` or ``{"choices": (...)}`` bounds it, a name ending in ``_ms``,
 ``_us``, ``_deg`` or ``_a`` gives its unit) are its tables' own keys, its rules between them
-(``BUS_CHECKS``, ``ACTUATOR_CHECKS``, tomlread checks), and ``open_bus(cfg: BusConfig, rig)
--> ActuatorBus``. ``BUS`` is a ``Tagged`` on ``kind`` placed in the rig's ``robot`` table, so a
-fault reads as every other (``key 'robot.bus[2].baud': expected ...``); ``one_bus_each`` is that
-table's check that the four actuators are each on exactly one bus, ``one_line_each`` that no
-two buses share a serial port or a CAN channel.
+(``BUS_CHECKS``, ``ACTUATOR_CHECKS``, tomlread checks), the ``BusSettings`` fields that are
+part of the bus's line besides port or interface and channel (``LINE_SETTINGS``), and
+``open_bus(cfg: BusConfig, rig) -> ActuatorBus``. ``BUS`` is a ``Tagged`` on ``kind`` placed in
+the rig's ``robot`` table, so a fault reads as every other (``key 'robot.bus[2].baud': expected
+...``); ``one_bus_each`` is that table's check that the four actuators are each on exactly one
+bus, ``one_line_each`` that no two buses share a serial port or a CAN channel.
 """
 
 from __future__ import annotations
@@ -188,8 +189,10 @@ def one_line_each(v: dict) -> None:
     corrupt and its actuators as silent."""
     seen: dict[tuple, int] = {}
     for n, bus in enumerate(v["bus"]):
-        key = "port" if "port" in KINDS[bus["kind"]][1] else "channel"
+        mod, keys = KINDS[bus["kind"]]
+        key = "port" if "port" in keys else "channel"
         line = (bus["port"],) if key == "port" else (bus["interface"], bus["channel"])
+        line += tuple(getattr(bus["settings"], k) for k in getattr(mod, "LINE_SETTINGS", ()))
         if line in seen:
             what = (f"serial port {line[0]!r}" if key == "port"
                     else f"CAN channel {line[1]!r} ({line[0]})")

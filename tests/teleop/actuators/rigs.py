@@ -24,10 +24,10 @@ def dynamixel_bus(port: str, ids=(1, 2, 3, 4), joints=JOINTS, directions=(1, -1,
     return "".join(out)
 
 
-def cheetah_bus(channel: str, ids=(1, 2), joints=JOINTS[2:], interface: str = "socketcan"
-                ) -> str:
+def cheetah_bus(channel: str, ids=(1, 2), joints=JOINTS[2:], interface: str = "socketcan",
+                extra: str = "") -> str:
     out = [f'[[robot.bus]]\nkind = "cheetah"\ninterface = "{interface}"\n'
-           f'channel = "{channel}"\nbitrate = 1000000\ncommand_timeout_ms = 50\n']
+           f'channel = "{channel}"\nbitrate = 1000000\ncommand_timeout_ms = 50\n{extra}']
     for i, j in zip(ids, joints, strict=True):
         out.append(f'[[robot.bus.actuator]]\njoint = "{j}"\nid = {i}\n')
     return "".join(out)

@@ -129,6 +129,16 @@ def test_two_cheetah_buses_on_one_can_channel_are_refused(tmp_path):
                       cheetah_bus("can0", ids=(1,), joints=JOINTS[2:3]),
                       cheetah_bus("can0", ids=(2,), joints=JOINTS[3:], interface="virtual"))
     assert [b.interface for b in load_rig(other).buses[1:]] == ["socketcan", "virtual"]
+    # emulated side by side on udp_multicast: one group, each bus on a UDP port of its own
+    group = "239.74.163.2"
+    udp = [cheetah_bus(group, ids=(1,), joints=JOINTS[2:3], interface="udp_multicast",
+                       extra="udp_port = 43001\n"),
+           cheetah_bus(group, ids=(2,), joints=JOINTS[3:], interface="udp_multicast",
+                       extra="udp_port = 43002\n")]
+    assert len(load_rig(write_rig(tmp_path / "udp.toml", shoulder, *udp)).buses) == 3
+    same = write_rig(tmp_path / "udp_same.toml", shoulder, udp[0], udp[1].replace("43002", "43001"))
+    with pytest.raises(ConfigError, match=r"key 'robot.bus\[3\].channel': CAN channel"):
+        load_rig(same)
 
 
 def test_two_buses_on_one_serial_port_are_refused(tmp_path):

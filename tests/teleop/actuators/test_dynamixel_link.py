@@ -26,10 +26,11 @@ LOADED = "reply_timeout_ms = 20\n"  # this VM's other work delays the emulator b
 
 
 def two_buses(watchdog_ms=500, offsets=(10.0, -20.0, 5.0, 30.0)):
-    return (dynamixel_bus("/dev/null", ids=(1, 2), joints=("differential A", "differential B"),
+    """Two buses, on two ports (the emulators put a pty in each: these are placeholders)."""
+    return (dynamixel_bus("/dev/ttyUSB0", ids=(1, 2), joints=("differential A", "differential B"),
                           directions=(1, -1), offsets_deg=offsets[:2], watchdog_ms=watchdog_ms,
                           extra=LOADED),
-            dynamixel_bus("/dev/null", ids=(3, 4), joints=("shoulder pitch", "elbow"),
+            dynamixel_bus("/dev/ttyUSB1", ids=(3, 4), joints=("shoulder pitch", "elbow"),
                           directions=(1, -1), offsets_deg=offsets[2:], watchdog_ms=watchdog_ms,
                           extra=LOADED))
 
