@@ -141,3 +141,16 @@ def test_robot_sim_batch_equals_step_path(rig):
         b.send(k * 1e-3, (0.2, 0.4, 1.0, 0.8), (0, 0, 0, 0))
         b.read((k + 1) * 1e-3)
     assert np.allclose(pa[-1], b.phi, atol=1e-12)
+
+
+def test_warming_the_loop_moves_no_state(rig):
+    """``warm`` (before the real-time lock) runs the tick's compiled code and changes nothing
+    the next tick reads."""
+    clock = VirtualClock()
+    loop = build_loop(rig, "task3d", pilot(rig), clock)
+    loop.run(20)
+    before = (list(loop.safety.prev), list(loop.safety.v_prev), list(loop.velocity.z),
+              loop.theta_h, loop.mapping, loop.ticks, dict(loop.safety.counts))
+    loop.warm()
+    assert before == (list(loop.safety.prev), list(loop.safety.v_prev), list(loop.velocity.z),
+                      loop.theta_h, loop.mapping, loop.ticks, dict(loop.safety.counts))
