@@ -70,9 +70,11 @@ def test_with_the_task_mapping_subject_and_robot_paths_match_more_closely(demo):
         abs(f["joint_human_straightness"] - f["joint_robot_straightness"]), f
 
 
-@pytest.mark.xfail(strict=True, reason="the simulated robot's tracking (lag, overshoot, bow) "
-                   "makes its paths the less straight ones under both mappings "
-                   "(batak/sim/ASSUMPTIONS.md, 'Known differences')")
+@pytest.mark.xfail(strict=True, reason="the simulated robot's tracking (eq. 9's lagged velocity "
+                   "feed-forward overshoots, the joints' bandwidths and the limiter bow) makes its "
+                   "paths the less straight ones under both mappings; neither stiffer gains nor a "
+                   "compensating subject fixes it for the paper's reason "
+                   "(batak/sim/ASSUMPTIONS.md, 'Known differences'; test_tracking.py)")
 @pytest.mark.parametrize("test", ["Seq", "RxnS", "RxnM"])
 def test_joint_mapping_paths_are_less_straight_than_the_robots(demo, test):
     _, f = demo

@@ -8,30 +8,16 @@ import numpy as np
 import pytest
 
 from batak.analysis.trajectories import straightness
-from batak.board.virtual import BoardWorld, VirtualBoard
-from batak.builtin import SUBJECTS_DIR
-from batak.clock import VirtualClock
-from batak.engine.protocol import load_protocol
 from batak.sim.behaviour import SimulatedSubject
 from batak.sim.driver import SimulatedRig
 from batak.sim.reaching import MinJerkPath, inside_sphere
-from batak.sim.subject_file import load_subject
-from batak.store.records import SealedMapping
-from batak.teleop.rig import load_rig
+from tests.simdriver.tracking import rig_for
 
 STROKES = (("TL", "BR"), ("TL", "TR"), ("BL", "TM"), ("TR", "BR"))
 
 
 def _rig(mapping: str) -> SimulatedRig:
-    protocol, rig = load_protocol("wang2021"), load_rig()
-    targets = tuple(tuple(float(v) * rig.robot.length for v in protocol.targets_ndl[n])
-                    for n in ("TL", "TM", "TR", "BL", "BM", "BR"))
-    clock = VirtualClock()
-    board = VirtualBoard(clock, BoardWorld(seed=0, positions=targets))
-    subject = SimulatedSubject(load_subject(SUBJECTS_DIR / "S01.toml"), np.random.default_rng(0))
-    sim = SimulatedRig(subject, board, clock, protocol, "robot", rig=rig)
-    sim.switch_mapping(SealedMapping("A", mapping))
-    return sim
+    return rig_for("S01", mapping)
 
 
 def _with_share(subject: SimulatedSubject, share: float) -> SimulatedSubject:
