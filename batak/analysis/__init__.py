@@ -4,7 +4,8 @@ Modules: ``load`` (the one DB read), ``tables`` (tidy tables), ``learning`` (lea
 curves), ``adaptation`` (the adapted verdict), ``stats`` (paired comparisons across
 subjects, per-subject Welch tests), ``crossover`` (the 2x2 mixed model), ``accuracy`` (error
 rates), ``trajectories`` (nondimensional paths, mean paths), ``step_responses`` (Fig. 7),
-``fig_offsets`` (Fig. 9), ``export`` + ``bids`` (files), ``figures`` + ``report`` +
+``fig_offsets`` (Fig. 9), ``report_power`` (planning the next study: the fit and power
+curves), ``export`` + ``bids`` (files), ``figures`` + ``report`` +
 ``report_sections`` (the page), ``bench`` (``batak bench export``). Everything except
 ``load``, ``export``, ``report``
 and ``bench`` is pure functions over DataFrames.

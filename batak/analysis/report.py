@@ -16,6 +16,7 @@ from batak.analysis import accuracy as A
 from batak.analysis import crossover as C
 from batak.analysis import fig_offsets as FO
 from batak.analysis import figures as F
+from batak.analysis import report_power as RP
 from batak.analysis import report_sections as RS
 from batak.analysis import stats as S
 from batak.analysis import step_responses as SR
@@ -106,7 +107,7 @@ def is_report(folder: Path) -> bool:
 
 def write_report(
     store: Store, out_dir: str | Path, robot_length_m: float | None = None, rig: Rig | None = None,
-    tables: StudyTables | None = None,
+    tables: StudyTables | None = None, power_studies: int = RP.STUDIES,
 ) -> Report:
     """Figures (PNG + SVG), statistics tables (CSV) and ``report.md`` into ``out_dir``.
 
@@ -115,17 +116,18 @@ def write_report(
     earlier report.
     Only the sample blocks the figures and metrics use are decoded (``report_windows``).
     ``tables``: the tables of this database already built (an export run's), else read.
+    ``power_studies``: simulated studies per N of the planning part (0 leaves it out).
     """
     final = Path(out_dir)
     with atomic_folder(final, store, ours=is_report, what="report") as tmp:
-        rep = _write_report(store, tmp, robot_length_m, rig, tables)
+        rep = _write_report(store, tmp, robot_length_m, rig, tables, power_studies)
     rep.page = final / rep.page.relative_to(tmp)
     rep.figures = [final / p.relative_to(tmp) for p in rep.figures]
     return rep
 
 
 def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Rig | None,
-                  tables: StudyTables | None) -> Report:
+                  tables: StudyTables | None, power_studies: int = RP.STUDIES) -> Report:
     """``write_report`` into ``out``, a new folder."""
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
@@ -200,7 +202,12 @@ def _write_report(store: Store, out: Path, robot_length_m: float | None, rig: Ri
     fig9_paths, fig9_tables, fig9_md = FO.report_part(rig, data, fig, out / "tables")
     rep.figures += fig9_paths
     rep.tables.update(fig9_tables)
-    rep.page.write_text(_page(data, rep, drawn, fastest, trials) + "\n" + fig9_md, encoding="utf-8")
+    power_paths, power_tables, power_md = RP.report_part(store, data, stable, fig,
+                                                         out / "tables", power_studies)
+    rep.figures += power_paths
+    rep.tables.update(power_tables)
+    rep.page.write_text(_page(data, rep, drawn, fastest, trials) + "\n" + fig9_md + "\n"
+                        + power_md, encoding="utf-8")
     return rep
 
 

@@ -64,9 +64,15 @@ def export(
 def report(
     out: Path = typer.Option(Path("data") / "report", help="Output folder."),
     db: str = db_option(),
+    power_studies: int = typer.Option(
+        None, "--power-studies", min=0, max=100_000, show_default=False,
+        help="Simulated studies per N of the page's power curves, planning the next study "
+             "from this one's fitted population (default: the page's, about half a minute "
+             "on two cores); 0 leaves them out."),
 ) -> None:
     """Figures like the paper's (PNG and SVG), statistics tables and a Markdown page."""
     from batak.analysis.report import write_report
 
-    rep = write_report(open_db(db), out)
+    kw = {} if power_studies is None else {"power_studies": power_studies}
+    rep = write_report(open_db(db), out, **kw)
     console.print(f"Wrote {len(rep.figures)} figures and {rep.page}")

@@ -55,23 +55,28 @@ def read_study(db: str) -> FitInput:
     FitError, BlindingError), raised before any output exists."""
     store = open_store(db)
     try:
-        if store.study() is None:
-            raise FitError(f"{store.where} holds no study: nothing to fit")
-        data = load_study(store)
-        if data.blinded:
-            raise BlindingError(
-                f"{store.where} is still blinded: the fit is per mapping, so it needs the "
-                "mapping key; record an unblinding first (batak unblind --reason ...)")
-        protocol, _ = study_protocol(store)
-        trials = _trials(data)
-        subjects = _complete_subjects(data, trials)
-        trials = trials[trials["subject"].isin(subjects["subject"])]
-        hits = T.hits_table(data)
-        hits = hits[hits["subject"].isin(subjects["subject"])]
-        strokes = _strokes(store, data, hits, protocol)
-        errors = _errors(data, hits, subjects)
+        return read_store(store)
     finally:
         store.close()
+
+
+def read_store(store, data: StudyData | None = None) -> FitInput:
+    """``read_study`` of an open store (``data``: its StudyData when the caller has it)."""
+    if store.study() is None:
+        raise FitError(f"{store.where} holds no study: nothing to fit")
+    data = data if data is not None else load_study(store)
+    if data.blinded:
+        raise BlindingError(
+            f"{store.where} is still blinded: the fit is per mapping, so it needs the "
+            "mapping key; record an unblinding first (batak unblind --reason ...)")
+    protocol, _ = study_protocol(store)
+    trials = _trials(data)
+    subjects = _complete_subjects(data, trials)
+    trials = trials[trials["subject"].isin(subjects["subject"])]
+    hits = T.hits_table(data)
+    hits = hits[hits["subject"].isin(subjects["subject"])]
+    strokes = _strokes(store, data, hits, protocol)
+    errors = _errors(data, hits, subjects)
     return FitInput(data.source, data.study_name, protocol, subjects, trials, strokes, errors)
 
 

@@ -20,9 +20,11 @@ import sys
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from batak.analysis import report_power
 from batak.cli import app
 from batak.sim import fit_data
 from batak.sim.demo import run_demo
@@ -186,10 +188,17 @@ def test_a_blinded_study_is_refused_without_naming_a_mapping(two_subjects, tmp_p
     assert not any(name in everything for name in ("joint", "task"))
 
 
-def test_too_few_subjects_is_one_line_and_leaves_an_old_file_as_it_was(two_subjects, tmp_path):
+@pytest.fixture
+def two_unblinded(two_subjects, tmp_path):
+    """A copy of the two-subject study, unblinded."""
     db = tmp_path / "copy.sqlite"
     shutil.copy(two_subjects, db)
     unblind(str(db))
+    return db
+
+
+def test_too_few_subjects_is_one_line_and_leaves_an_old_file_as_it_was(two_unblinded, tmp_path):
+    db = two_unblinded
     out = tmp_path / "p.toml"
     out.write_text("an older file\n")
     line, _ = fails("sim", "fit", "--db", str(db), "--out", str(out))
@@ -207,3 +216,58 @@ def test_the_default_demo_still_runs_the_subject_files():
     drawn = study_subjects(SUBJECTS_DIR, SUBJECTS_DIR / "population.toml", 9, 4)
     assert [p.code for p in drawn] == [f"P{i:03d}" for i in range(1, 10)]
     assert not math.isclose(drawn[0].reaction.mu_s, drawn[1].reaction.mu_s)
+
+
+def test_the_report_of_an_unblinded_pilot_plans_the_next_study(planted, tmp_path):
+    """``batak report`` on the four-subject pilot: the power part, its table and figures."""
+    db, _, _ = planted
+    out = tmp_path / "report"
+    result = runner.invoke(app, ["report", "--db", db, "--out", str(out),
+                                 "--power-studies", "20"])
+    assert result.exit_code == 0, (result.output, result.exception)
+    page = (out / "report.md").read_text()
+    part = page[page.index("## Planning the next study"):]
+    assert "these 4" in part and "20 simulated studies per N" in part
+    rows = [line for line in part.splitlines() if line.startswith("| ") and "vs task" in line]
+    assert [r.split(" | ")[1] for r in rows] == ["Seq", "Seq", "RxnS", "RxnM"], rows
+    table = pd.read_csv(out / "tables" / "power.csv")
+    assert set(table["n"]) == set(report_power.NS)
+    assert (table["studies"] == 20).all() and table["power"].between(0, 1).all()
+    for effect, test in report_power.QUESTIONS:
+        assert (out / "figures" / f"power_{effect}_{test}.png").exists()
+
+
+def test_the_stable_outcome_is_put_in_as_the_slowdown_that_reproduces_it():
+    """A stable-mean ratio observed in a pilot is what the simulated studies then show (the
+    lasting slowdown behind it is larger: it scales only part of a response)."""
+    from batak.engine.protocol import load_protocol
+    from batak.sim import surrogate as sg
+    from batak.sim.power import Question
+    from batak.sim.power_sweep import points, sweep, units
+
+    design, pop = sg.design(load_protocol("wang2021")), load_population()
+    slowdown = report_power.slowdown_for(design, pop, "RxnS", 0.03)
+    assert slowdown > 0.03
+    q = Question(effect="stable", test="RxnS", size=slowdown)
+    [pt] = points(sweep(units(design, pop, q, [12], 300, seed=5)), q)
+    assert abs(pt.relative_difference - 0.03) < 0.004, pt
+
+
+def test_a_blinded_pilot_gets_no_power_part_and_names_no_mapping(two_subjects, tmp_path):
+    out = tmp_path / "report"
+    result = runner.invoke(app, ["report", "--db", two_subjects, "--out", str(out)])
+    assert result.exit_code == 0, (result.output, result.exception)
+    page = (out / "report.md").read_text()
+    assert report_power.BLINDED in page and not (out / "tables" / "power.csv").exists()
+    assert not any(name in page for name in ("joint", "task"))
+
+
+def test_a_protocol_the_surrogate_does_not_cover_says_why_its_power_part_is_left_out(
+        two_unblinded, tmp_path):
+    out = tmp_path / "report"
+    result = runner.invoke(app, ["report", "--db", str(two_unblinded), "--out", str(out)])
+    assert result.exit_code == 0, (result.output, result.exception)
+    part = (out / "report.md").read_text().split("## Planning the next study")[1]
+    assert "_Left out:" in part  # the short protocol's three mappings are refused first
+    assert "the protocol has joint, task, task3d" in part, part
+    assert not (out / "tables" / "power.csv").exists()
