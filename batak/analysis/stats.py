@@ -11,7 +11,10 @@ per-trial means are compared with Welch's t: descriptive only (consecutive trial
 are not independent samples of the population), and Holm-adjusted over each table's rows.
 Between subjects (two groups, e.g. the sequence groups) ``two_groups`` gives the pooled-variance
 t on n_a + n_b - 2 df (the classical 2x2 crossover's test of a between-subject term, Hills and
-Armitage 1979), Welch's t, the exact Mann-Whitney U and Hedges' g. The crossover model is
+Armitage 1979), Welch's t, the exact Mann-Whitney U and Hedges' g. Each test is one function
+(``paired_t``, ``paired_wilcoxon``, ``bootstrap_ci``; ``pooled_t``, ``mann_whitney``) that
+``paired_comparison`` and ``two_groups`` compose and ``batak power`` calls alone, the t tests
+over rows of many studies at once. The crossover model is
 ``crossover``'s; adaptation detection and learning curves live in
 ``adaptation`` and ``learning`` and are re-exported here.
 """
@@ -126,6 +129,68 @@ def mappings_within_subject(trials: pd.DataFrame, n_last: int = 10) -> pd.DataFr
     return _with_holm(rows)
 
 
+def _rows(x) -> np.ndarray:
+    """Float rows, each contiguous: numpy sums a contiguous row pairwise, as it sums one
+    study's values, so a row's test is that study's to the last bit (a column-major array,
+    e.g. a boolean selection of columns, would be summed in another order)."""
+    return np.ascontiguousarray(x, dtype=float)
+
+
+def _mean_sd(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row (the last axis) the mean and the SD (n - 1) of differences; NaN SD below two."""
+    n = d.shape[-1]
+    mean = np.mean(d, axis=-1) if n else np.full(d.shape[:-1], NAN)
+    sd = np.std(d, ddof=1, axis=-1) if n > 1 else np.full(d.shape[:-1], NAN)
+    return mean, sd
+
+
+def _floats(values: dict) -> dict:
+    """One study's results as plain floats (a row of many is left an array)."""
+    return {k: float(v) if np.ndim(v) == 0 else v for k, v in values.items()}
+
+
+def paired_t(d, level: float = 0.95, unit: str = "ms") -> dict:
+    """The paired t test of differences (one study's, or each row's of many: the last axis):
+    t, df n - 1, the two-sided p and the t interval of the mean difference; NaN where a row
+    has fewer than two differences or no spread (no test, as in ``paired_comparison``)."""
+    d = _rows(d)
+    n = d.shape[-1]
+    names = ("t", "df", "p_t", f"ci_low_{unit}", f"ci_high_{unit}")
+    if n < 2:
+        return _floats(dict.fromkeys(names, np.full(d.shape[:-1], NAN)))
+    mean, sd = _mean_sd(d)
+    testable = sd > 0
+    se = np.where(testable, sd, NAN) / math.sqrt(n)
+    t = mean / se
+    q = stats.t.ppf(0.5 + level / 2, n - 1)
+    values = (t, np.where(testable, float(n - 1), NAN), 2 * stats.t.sf(np.abs(t), n - 1),
+              mean - q * se, mean + q * se)
+    return _floats(dict(zip(names, values, strict=True)))
+
+
+def paired_wilcoxon(d) -> dict[str, float]:
+    """The exact Wilcoxon signed-rank test of one study's differences (zero differences
+    dropped, no normal approximation): W and the two-sided p; NaN with fewer than two
+    differences or no spread (no test, as in ``paired_comparison``)."""
+    d = np.asarray(d, dtype=float)
+    nonzero = d[d != 0]
+    if not _mean_sd(d)[1] > 0 or not len(nonzero):
+        return {"w": NAN, "p_wilcoxon": NAN}
+    res = stats.wilcoxon(nonzero, method="exact")
+    return {"w": float(res.statistic), "p_wilcoxon": float(res.pvalue)}
+
+
+def bootstrap_ci(d, n_boot: int = 10_000, seed: int = 0, level: float = 0.95,
+                 unit: str = "ms") -> dict[str, float]:
+    """The seeded percentile-bootstrap interval of one study's mean difference (``n_boot``
+    resamples of its differences)."""
+    d = np.asarray(d, dtype=float)
+    rng = np.random.default_rng(seed)
+    boot = d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(axis=1)
+    lo, hi = np.quantile(boot, [0.5 - level / 2, 0.5 + level / 2])
+    return {f"boot_low_{unit}": float(lo), f"boot_high_{unit}": float(hi)}
+
+
 def paired_comparison(
     a, b, n_boot: int = 10_000, seed: int = 0, level: float = 0.95, unit: str = "ms"
 ) -> dict[str, float]:
@@ -134,31 +199,18 @@ def paired_comparison(
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     d = a - b
     n = len(d)
-    mean = float(np.mean(d)) if n else NAN
-    sd = float(np.std(d, ddof=1)) if n > 1 else NAN
+    mean, sd = (float(x) for x in _mean_sd(d))
     out = {"n": n, f"mean_diff_{unit}": mean, f"sd_diff_{unit}": sd}
     names = ("t", "df", "p_t", "w", "p_wilcoxon", "dz", "g_av", f"ci_low_{unit}",
              f"ci_high_{unit}", f"boot_low_{unit}", f"boot_high_{unit}")
     if n < 2 or not sd > 0:
         return out | dict.fromkeys(names, NAN)
-    se = sd / math.sqrt(n)
-    t = mean / se
-    q = stats.t.ppf(0.5 + level / 2, n - 1)
-    nonzero = d[d != 0]
-    if len(nonzero):
-        res = stats.wilcoxon(nonzero, method="exact")
-        w, p_w = float(res.statistic), float(res.pvalue)
-    else:
-        w, p_w = NAN, NAN
     sd_av = (np.std(a, ddof=1) + np.std(b, ddof=1)) / 2
     hedges = 1 - 3 / (4 * (n - 1) - 1)
-    rng = np.random.default_rng(seed)
-    boot = d[rng.integers(0, n, size=(n_boot, n))].mean(axis=1)
-    lo, hi = np.quantile(boot, [0.5 - level / 2, 0.5 + level / 2])
-    values = (float(t), float(n - 1), float(2 * stats.t.sf(abs(t), n - 1)), w, p_w,
-              mean / sd, float(mean / sd_av * hedges) if sd_av > 0 else NAN,
-              float(mean - q * se), float(mean + q * se), float(lo), float(hi))
-    return out | dict(zip(names, values, strict=True))
+    effect = {"dz": mean / sd, "g_av": float(mean / sd_av * hedges) if sd_av > 0 else NAN}
+    found = (paired_t(d, level, unit) | paired_wilcoxon(d) | effect
+             | bootstrap_ci(d, n_boot, seed, level, unit))
+    return out | {k: found[k] for k in names}
 
 
 def mappings_across_subjects(stable: pd.DataFrame, value: str = "stable_mean_ms",
@@ -192,25 +244,59 @@ def robot_vs_human_across_subjects(stable: pd.DataFrame, value: str = "stable_me
     return pd.DataFrame(rows)
 
 
+def _pooled(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per row (the last axis) of two groups: the difference of the means, the pooled SD
+    (NaN without a degree of freedom or any spread) and its df n_a + n_b - 2."""
+    na, nb = a.shape[-1], b.shape[-1]
+    df = na + nb - 2
+    if na < 1 or nb < 1:
+        return np.full(a.shape[:-1], NAN), np.full(a.shape[:-1], NAN), df
+    ma, mb = np.mean(a, axis=-1), np.mean(b, axis=-1)
+    if df < 1:
+        return ma - mb, np.full(ma.shape, NAN), df
+    ss = (np.sum((a - ma[..., None]) ** 2, axis=-1)
+          + np.sum((b - mb[..., None]) ** 2, axis=-1))
+    return ma - mb, np.sqrt(np.where(ss > 0, ss, NAN) / df), df
+
+
+def pooled_t(a, b) -> dict:
+    """The pooled-variance two-sample t test of a - b (one study's groups, or each row's of
+    many: the last axis): t, df n_a + n_b - 2 and the two-sided p; NaN where a row has no
+    degree of freedom or no spread (no test, as in ``two_groups``)."""
+    a, b = _rows(a), _rows(b)
+    mean, sd, df = _pooled(a, b)
+    if df < 1 or min(a.shape[-1], b.shape[-1]) < 1:
+        return _floats(dict.fromkeys(("t", "df", "p_t"), np.full(mean.shape, NAN)))
+    t = mean / (sd * math.sqrt(1 / a.shape[-1] + 1 / b.shape[-1]))
+    return _floats({"t": t, "df": np.where(np.isfinite(sd), float(df), NAN),
+                    "p_t": 2 * stats.t.sf(np.abs(t), df)})
+
+
+def mann_whitney(a, b) -> dict[str, float]:
+    """The exact Mann-Whitney U test of one study's two groups (ties would make it
+    approximate: they do not occur in continuous outcomes): U and the two-sided p; NaN where
+    the groups have no degree of freedom or no spread (no test, as in ``two_groups``)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if not np.isfinite(_pooled(a, b)[1]):
+        return {"u": NAN, "p_mannwhitney": NAN}
+    mw = stats.mannwhitneyu(a, b, method="exact")
+    return {"u": float(mw.statistic), "p_mannwhitney": float(mw.pvalue)}
+
+
 def two_groups(a, b, unit: str = "ms") -> dict[str, float]:
     """Two independent groups, a - b: pooled-variance t (df n_a + n_b - 2), Welch's t, the
-    exact Mann-Whitney U (ties would make it approximate: they do not occur in continuous
-    outcomes), Hedges' g = (mean_a - mean_b) / pooled SD x J (J = 1 - 3 / (4 df - 1))."""
+    exact Mann-Whitney U, Hedges' g = (mean_a - mean_b) / pooled SD x J (J = 1 - 3 / (4 df -
+    1))."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    na, nb = len(a), len(b)
-    mean = float(np.mean(a) - np.mean(b)) if na and nb else NAN
-    out = {"n_a": na, "n_b": nb, f"mean_diff_{unit}": mean}
+    mean, sd, df = (float(x) for x in _pooled(a, b))
+    out = {"n_a": len(a), "n_b": len(b), f"mean_diff_{unit}": mean}
     names = ("t", "df", "p_t", "t_welch", "df_welch", "p_welch", "u", "p_mannwhitney", "g")
-    df = na + nb - 2
-    ss = float(np.sum((a - a.mean()) ** 2) + np.sum((b - b.mean()) ** 2)) if na and nb else NAN
-    if na < 1 or nb < 1 or df < 1 or not ss > 0:
+    if not np.isfinite(sd):
         return out | dict.fromkeys(names, NAN)
-    sd = math.sqrt(ss / df)
-    t = mean / (sd * math.sqrt(1 / na + 1 / nb))
-    mw = stats.mannwhitneyu(a, b, method="exact")
-    values = (t, float(df), float(2 * stats.t.sf(abs(t), df)), *welch(a, b),
-              float(mw.statistic), float(mw.pvalue), mean / sd * (1 - 3 / (4 * df - 1)))
-    return out | dict(zip(names, values, strict=True))
+    welch_t = dict(zip(("t_welch", "df_welch", "p_welch"), welch(a, b), strict=True))
+    found = (pooled_t(a, b) | welch_t | mann_whitney(a, b)
+             | {"g": mean / sd * (1 - 3 / (4 * df - 1))})
+    return out | {k: found[k] for k in names}
 
 
 def last_n_means(means: np.ndarray, n: int = 10) -> np.ndarray:

@@ -1,11 +1,12 @@
 """The tests ``batak power`` applies to each simulated study, and their analytic power.
 
 Within subjects (``stable``, ``adaptation``: each subject's joint vs task outcome) the tests are
-``batak report``'s paired ones (``analysis.stats.paired_comparison``: paired t, exact Wilcoxon)
-or a sign-flip permutation test. Between subjects (``order``: the joint-first group vs the
-task-first group) they are the report's two-group ones (``analysis.stats.two_groups``: the
-pooled-variance t on n - 2 df, the 2x2 crossover's test of a between-subject term; the exact
-Mann-Whitney U) or a label-permutation test. Permutation p values are exact up to
+``batak report``'s paired ones (the tests ``analysis.stats.paired_comparison`` composes:
+``paired_t``, ``paired_wilcoxon``, exact) or a sign-flip permutation test. Between subjects
+(``order``: the joint-first group vs the task-first group) they are the report's two-group ones
+(those ``analysis.stats.two_groups`` composes: ``pooled_t``, the pooled-variance t on n - 2 df,
+the 2x2 crossover's test of a between-subject term; ``mann_whitney``, the exact U) or a
+label-permutation test. Permutation p values are exact up to
 ``2 ** EXACT_FLIPS`` rearrangements, else seeded Monte-Carlo ((b + 1) / (B + 1), B = 20 000).
 """
 
@@ -18,7 +19,7 @@ import math
 import numpy as np
 from scipy import stats
 
-from batak.analysis.stats import paired_comparison, two_groups
+from batak.analysis.stats import mann_whitney, paired_t, paired_wilcoxon, pooled_t
 
 STATS = ("t", "wilcoxon", "signflip")
 TEST_NAMES = {True: {"t": "paired t", "wilcoxon": "exact Wilcoxon signed-rank",
@@ -85,15 +86,16 @@ def label_permutation_p(a: np.ndarray, b: np.ndarray,
 def p_values(a: np.ndarray, b: np.ndarray, stat: str, rng: np.random.Generator,
              paired: bool = True) -> np.ndarray:
     """Per study (rows), the two-sided p of the test ``stat`` of a vs b: paired (a and b the
-    same subjects') or between two groups (a and b different subjects, sizes may differ)."""
+    same subjects') or between two groups (a and b different subjects, sizes may differ).
+    Only that test is computed: the t tests over all rows at once, the exact rank tests
+    study by study (each the function ``batak report``'s comparison composes)."""
     if stat == "signflip":
         return sign_flip_p(a - b, rng) if paired else label_permutation_p(a, b, rng)
+    if stat == "t":
+        return paired_t(a - b)["p_t"] if paired else pooled_t(a, b)["p_t"]
     if paired:
-        key = {"t": "p_t", "wilcoxon": "p_wilcoxon"}[stat]
-        return np.array([paired_comparison(x, y, n_boot=1)[key]
-                         for x, y in zip(a, b, strict=True)])
-    key = {"t": "p_t", "wilcoxon": "p_mannwhitney"}[stat]
-    return np.array([two_groups(x, y)[key] for x, y in zip(a, b, strict=True)])
+        return np.array([paired_wilcoxon(d)["p_wilcoxon"] for d in a - b])
+    return np.array([mann_whitney(x, y)["p_mannwhitney"] for x, y in zip(a, b, strict=True)])
 
 
 def _nct_power(df: float, nc: float, alpha: float) -> float:

@@ -48,6 +48,19 @@ def test_the_t_and_wilcoxon_p_values_are_batak_reports():
                              for x, y in zip(a, b, strict=True)]
 
 
+def test_the_t_test_is_the_only_test_computed_when_asked_for(monkeypatch):
+    """batak power asks for one test a study: the exact rank tests are not run beside the t
+    (they were half a power curve's CPU)."""
+    def not_asked(*args, **kwargs):
+        raise AssertionError("a test batak power did not ask for was computed")
+
+    for name in ("wilcoxon", "mannwhitneyu"):
+        monkeypatch.setattr(stats, name, not_asked)
+    a, b = np.random.default_rng(6).normal(1, 1, (2, 30, 8))
+    assert p_values(a, b, "t", np.random.default_rng(0)).shape == (30,)
+    assert p_values(a, b[:, :5], "t", np.random.default_rng(0), paired=False).shape == (30,)
+
+
 def _wilcoxon_size(n: int, alpha: float) -> float:
     """The exact Wilcoxon test's size at n: the share of the 2^n equally likely rank-sign
     patterns under no effect whose p is <= alpha."""
