@@ -13,8 +13,8 @@ Between subjects (two groups, e.g. the sequence groups) ``two_groups`` gives the
 t on n_a + n_b - 2 df (the classical 2x2 crossover's test of a between-subject term, Hills and
 Armitage 1979), Welch's t, the exact Mann-Whitney U and Hedges' g. Each test is one function
 (``paired_t``, ``paired_wilcoxon``, ``bootstrap_ci``; ``pooled_t``, ``mann_whitney``) that
-``paired_comparison`` and ``two_groups`` compose and ``batak power`` calls alone, the t tests
-over rows of many studies at once. The crossover model is
+``paired_comparison`` and ``two_groups`` compose and ``batak power`` calls alone, over rows of
+many studies at once. The crossover model is
 ``crossover``'s; adaptation detection and learning curves live in
 ``adaptation`` and ``learning`` and are re-exported here.
 """
@@ -168,16 +168,37 @@ def paired_t(d, level: float = 0.95, unit: str = "ms") -> dict:
     return _floats(dict(zip(names, values, strict=True)))
 
 
-def paired_wilcoxon(d) -> dict[str, float]:
-    """The exact Wilcoxon signed-rank test of one study's differences (zero differences
-    dropped, no normal approximation): W and the two-sided p; NaN with fewer than two
-    differences or no spread (no test, as in ``paired_comparison``)."""
-    d = np.asarray(d, dtype=float)
-    nonzero = d[d != 0]
-    if not _mean_sd(d)[1] > 0 or not len(nonzero):
-        return {"w": NAN, "p_wilcoxon": NAN}
-    res = stats.wilcoxon(nonzero, method="exact")
-    return {"w": float(res.statistic), "p_wilcoxon": float(res.pvalue)}
+def _flat(x: np.ndarray) -> np.ndarray:
+    """Rows of a study (one row) or of many, as a 2-D array."""
+    return x.reshape(math.prod(x.shape[:-1]), x.shape[-1])
+
+
+def _rank_test(ok: np.ndarray, test, *groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A rank test's statistic and p per row of the 2-D ``groups``: scipy's ``test`` over the
+    rows ``ok`` in one call (along the last axis), NaN in the others."""
+    statistic, p = np.full(len(ok), NAN), np.full(len(ok), NAN)
+    if ok.any():
+        res = test(*(g[ok] for g in groups))
+        statistic[ok], p[ok] = res.statistic, res.pvalue
+    return statistic, p
+
+
+def paired_wilcoxon(d) -> dict:
+    """The exact Wilcoxon signed-rank test of differences (one study's, or each row's of many:
+    the last axis), zero differences dropped, no normal approximation: W and the two-sided p;
+    NaN where a row has fewer than two differences or no spread (no test, as in
+    ``paired_comparison``). A row with zeros is tested alone, on its others."""
+    d = _rows(d)
+    if d.shape[-1] < 2:
+        return _floats(dict.fromkeys(("w", "p_wilcoxon"), np.full(d.shape[:-1], NAN)))
+    rows = _flat(d)
+    testable = _mean_sd(rows)[1] > 0
+    no_zero = testable & np.all(rows != 0, axis=-1)
+    w, p = _rank_test(no_zero, lambda x: stats.wilcoxon(x, axis=-1, method="exact"), rows)
+    for i in np.flatnonzero(testable & ~no_zero):
+        res = stats.wilcoxon(rows[i][rows[i] != 0], method="exact")
+        w[i], p[i] = res.statistic, res.pvalue
+    return _floats({"w": w.reshape(d.shape[:-1]), "p_wilcoxon": p.reshape(d.shape[:-1])})
 
 
 def bootstrap_ci(d, n_boot: int = 10_000, seed: int = 0, level: float = 0.95,
@@ -272,15 +293,16 @@ def pooled_t(a, b) -> dict:
                     "p_t": 2 * stats.t.sf(np.abs(t), df)})
 
 
-def mann_whitney(a, b) -> dict[str, float]:
-    """The exact Mann-Whitney U test of one study's two groups (ties would make it
-    approximate: they do not occur in continuous outcomes): U and the two-sided p; NaN where
-    the groups have no degree of freedom or no spread (no test, as in ``two_groups``)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if not np.isfinite(_pooled(a, b)[1]):
-        return {"u": NAN, "p_mannwhitney": NAN}
-    mw = stats.mannwhitneyu(a, b, method="exact")
-    return {"u": float(mw.statistic), "p_mannwhitney": float(mw.pvalue)}
+def mann_whitney(a, b) -> dict:
+    """The exact Mann-Whitney U test of two groups (one study's, or each row's of many: the
+    last axis; ties would make it approximate: they do not occur in continuous outcomes): U
+    and the two-sided p; NaN where a row has no degree of freedom or no spread (no test, as
+    in ``two_groups``)."""
+    a, b = _rows(a), _rows(b)
+    shape, a, b = a.shape[:-1], _flat(a), _flat(b)
+    u, p = _rank_test(np.isfinite(_pooled(a, b)[1]),
+                      lambda x, y: stats.mannwhitneyu(x, y, axis=-1, method="exact"), a, b)
+    return _floats({"u": u.reshape(shape), "p_mannwhitney": p.reshape(shape)})
 
 
 def two_groups(a, b, unit: str = "ms") -> dict[str, float]:

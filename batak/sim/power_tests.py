@@ -87,15 +87,13 @@ def p_values(a: np.ndarray, b: np.ndarray, stat: str, rng: np.random.Generator,
              paired: bool = True) -> np.ndarray:
     """Per study (rows), the two-sided p of the test ``stat`` of a vs b: paired (a and b the
     same subjects') or between two groups (a and b different subjects, sizes may differ).
-    Only that test is computed: the t tests over all rows at once, the exact rank tests
-    study by study (each the function ``batak report``'s comparison composes)."""
+    Only that test is computed, over all the rows at once (the function ``batak report``'s
+    comparison composes)."""
     if stat == "signflip":
         return sign_flip_p(a - b, rng) if paired else label_permutation_p(a, b, rng)
-    if stat == "t":
-        return paired_t(a - b)["p_t"] if paired else pooled_t(a, b)["p_t"]
     if paired:
-        return np.array([paired_wilcoxon(d)["p_wilcoxon"] for d in a - b])
-    return np.array([mann_whitney(x, y)["p_mannwhitney"] for x, y in zip(a, b, strict=True)])
+        return paired_t(a - b)["p_t"] if stat == "t" else paired_wilcoxon(a - b)["p_wilcoxon"]
+    return pooled_t(a, b)["p_t"] if stat == "t" else mann_whitney(a, b)["p_mannwhitney"]
 
 
 def _nct_power(df: float, nc: float, alpha: float) -> float:

@@ -1,6 +1,6 @@
 """The report's tests one by one (``paired_t``, ``paired_wilcoxon``, ``pooled_t``,
-``mann_whitney``): each is what ``paired_comparison`` / ``two_groups`` report, and the t tests
-over rows of many studies (``batak power``) give each study's numbers to the last bit."""
+``mann_whitney``): each is what ``paired_comparison`` / ``two_groups`` report, and over rows of
+many studies (``batak power``) each gives every study's numbers to the last bit."""
 
 import math
 
@@ -11,6 +11,7 @@ from scipy import stats
 from batak.analysis import stats as S
 
 T_KEYS = ("t", "df", "p_t", "ci_low_ms", "ci_high_ms")
+PAIRED_KEYS = (*T_KEYS, "w", "p_wilcoxon")
 
 
 def _paired_rows(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -22,15 +23,19 @@ def _paired_rows(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("n", [2, 3, 5, 8, 13, 24])
-def test_paired_t_over_rows_is_each_studys_paired_comparison_to_the_last_bit(n):
+def test_paired_tests_over_rows_are_each_studys_paired_comparison_to_the_last_bit(n):
     a, b = _paired_rows(n)
-    rows = S.paired_t(a - b)
-    for key in T_KEYS:
+    rows = S.paired_t(a - b) | S.paired_wilcoxon(a - b)
+    for key in PAIRED_KEYS:
         each = [S.paired_comparison(x, y, n_boot=1)[key] for x, y in zip(a, b, strict=True)]
         np.testing.assert_array_equal(rows[key], each, err_msg=key)
-    assert np.isnan(rows["p_t"][0])  # no spread: no test, as the report says
+    assert np.isnan(rows["p_t"][0]) and np.isnan(rows["p_wilcoxon"][0])  # no spread: no test
+    if n > 2:  # a row with zero differences is tested on the others
+        assert rows["p_wilcoxon"][1] == S.paired_wilcoxon((a - b)[1, n // 2:])["p_wilcoxon"]
     # a column-major array (a boolean selection of columns is one) gives the same numbers
-    np.testing.assert_array_equal(S.paired_t(np.asfortranarray(a - b))["p_t"], rows["p_t"])
+    f = np.asfortranarray(a - b)
+    np.testing.assert_array_equal(S.paired_t(f)["p_t"], rows["p_t"])
+    np.testing.assert_array_equal(S.paired_wilcoxon(f)["p_wilcoxon"], rows["p_wilcoxon"])
 
 
 def test_paired_t_is_scipys_paired_t():
@@ -49,6 +54,8 @@ def test_one_studys_tests_are_floats_and_nan_without_a_test():
     one = S.paired_t([1.0, 3.0, 4.0])
     assert all(type(v) is float for v in one.values()) and one["df"] == 2.0
     assert all(math.isnan(v) for v in S.paired_t([2.0]).values())
+    assert all(type(v) is float for v in S.paired_wilcoxon([1.0, 3.0, 4.0]).values())
+    assert all(type(v) is float for v in S.mann_whitney([1.0, 3.0], [4.0]).values())
     assert all(math.isnan(v) for v in S.paired_wilcoxon([0.0, 0.0, 0.0]).values())
     assert all(math.isnan(v) for v in S.paired_wilcoxon([2.0, 2.0, 2.0]).values())
     assert S.paired_wilcoxon([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])["p_wilcoxon"] == pytest.approx(2 / 64)
@@ -71,11 +78,11 @@ def test_pooled_t_over_rows_is_each_studys_two_groups_to_the_last_bit(n_a, n_b):
     x[0] = 0.5  # no spread
     first = np.arange(n_a + n_b) < n_a
     a, b = x[:, first], x[:, ~first]  # column-major, as batak power's groups are
-    rows = S.pooled_t(a, b)
-    for key in ("t", "df", "p_t"):
+    rows = S.pooled_t(a, b) | S.mann_whitney(a, b)
+    for key in ("t", "df", "p_t", "u", "p_mannwhitney"):
         each = [S.two_groups(p, q)[key] for p, q in zip(a, b, strict=True)]
         np.testing.assert_array_equal(rows[key], each, err_msg=key)
-    assert np.isnan(rows["p_t"][0])
+    assert np.isnan(rows["p_t"][0]) and np.isnan(rows["p_mannwhitney"][0])
 
 
 def test_two_groups_reports_its_tests():
