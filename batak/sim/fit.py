@@ -18,15 +18,18 @@ import numpy as np
 import pandas as pd
 
 from batak.sim.fit_data import FitInput
-from batak.sim.fit_subject import MAPPINGS, lapse_reach, subject_estimates
+from batak.sim.fit_subject import MAPPINGS, lapses, subject_estimates
 from batak.sim.population import Dist, Population
 
 BOOTSTRAP = 200
 """Bootstrap resamples of the subjects (the intervals' Monte-Carlo error is a few per cent)."""
 MIN_VALUES = 3
 """Per-subject values a distribution is fitted from (a centre and a spread)."""
-MIN_LAPSES = 3
-"""Lapses (beyond the expected ex-Gaussian tail) below which the lapse keys are kept."""
+MIN_LAPSES = 15
+"""Lapses the fit must expect among the onsets to write the lapse keys: with fewer a rate is
+not known within a factor 1.5 (its relative se is about 1/sqrt(lapses)), and a four-subject
+pilot at the shipped rate (0.6 % of about 240 onsets a subject) has about 6."""
+LAPSE_COUNT = "#lapses"
 SHOWN = 2.0
 """A second mapping's Seq gain under this many standard errors (curve_fit's) shows no practice
 left: its transfer is then only known to be at least what would leave that much."""
@@ -43,8 +46,9 @@ HOW = {
     "reaction.hick_b_s_per_bit": "human RxnM over RxnS median onset, per bit",
     "reaction.anticipation_p": "anticipations per RxnS/RxnM presentation, both sections",
     "reaction.wrong_target_p": "wrong targets per RxnM presentation, both sections",
-    "reaction.lapse_p": "human RxnS onsets beyond the ex-Gaussian's 99.9 % quantile",
-    "reaction.lapse_mean_s": "mean excess of those onsets over the quantile",
+    "reaction.lapse_p": "mixture ML on the human RxnS and RxnM onsets (RxnM's moved by "
+                        "Hick's increment), pooled over subjects; no spread fitted",
+    "reaction.lapse_mean_s": "the same mixture's exponential lapse mean",
     "movement": "Fitts' law on the human RxnS/RxnM strokes' durations and distances",
     "noise": "the trials' shared log-duration offsets of the human RxnS/RxnM strokes",
     "learning.joint.gain": "robot Seq curve of the subjects who ran joint first",
@@ -53,11 +57,6 @@ HOW = {
     "learning.task.asymptote": "robot Seq practised level over the surrogate's at slowdown 1",
     "transfer": "the second mapping's Seq gain against the first-run subjects' gain",
 }
-UNTRUSTED = {
-    "reaction.lapse_p": "twice the drawn rate", "reaction.lapse_mean_s": "half the drawn mean",
-}
-"""Estimated but not written: the full-chain round trip (24 subjects, tests/sim/
-test_fit_roundtrip.py) found these this far off; the estimate is reported in ``how``."""
 KEPT = {
     "learning.human": "the human section's familiarisation is not fitted",
     "learning.cross_test": "not separable from the curves by a study of this design",
@@ -132,7 +131,7 @@ def summarise(est: pd.DataFrame, base: Population) -> dict[str, tuple[float, flo
         centre, spread = _rate(est[k].to_numpy(float), est[n].to_numpy(float))
         if math.isfinite(centre):
             out[key] = (centre, spread, len(est))
-    _lapses(est, out)
+    _lapses(est, base, out)
     if not all(f"_{mp}_C" in est for mp in MAPPINGS):
         return out
     first = {mp: est[est["first"] == mp] for mp in MAPPINGS}
@@ -165,24 +164,25 @@ def _geomean(x) -> float:
     return float(np.exp(np.mean(np.log(x)))) if len(x) else math.nan
 
 
-def _lapses(est: pd.DataFrame, out: dict) -> None:
-    """Pooled lapse rate and mean: exceedances of each subject's cut beyond the 0.1 % the
-    ex-Gaussian leaves there; their mean excess is the lapse mean (an exponential has no
-    memory), and each subject's rate is divided by the chance that a lapse ends past its cut."""
-    if "_exceed" not in est:
+def _lapses(est: pd.DataFrame, base: Population, out: dict) -> None:
+    """Pooled lapse rate and mean (``fit_subject.lapses``), written when the fit expects at
+    least ``MIN_LAPSES`` lapses among these subjects' onsets (with fewer the keys are kept,
+    and the file says how many it expected). No spread: a lapse or two a subject cannot tell
+    subjects apart, so the base's is kept, and the pooled values (means over subjects) become
+    a lognormal's median by it."""
+    if "_onsets" not in est:
         return
-    e = est.dropna(subset=["_exceed"])
-    n, k = e["_onsets"].to_numpy(float), e["_exceed"].to_numpy(float)
-    core = 0.001 * n
-    lapses = float(k.sum() - core.sum())
-    if lapses < MIN_LAPSES:
+    e = est.dropna(subset=["reaction.tau_s"])
+    if len(e) < MIN_VALUES:
         return
-    excess = float(e["_exceed_s"].sum() - (core * e["reaction.tau_s"]).sum())
-    mean_s = max(excess / lapses, 1e-3)
-    reach = np.array([lapse_reach(q, cut, mean_s) for q, cut in zip(e["_q"], e["_cut"],
-                                                                    strict=True)])
-    out["reaction.lapse_p"] = (lapses / float((n * reach).sum()), math.nan, len(e))
-    out["reaction.lapse_mean_s"] = (mean_s, math.nan, len(e))
+    p, mean_s, expected = lapses(list(e["_onsets"]), e["reaction.mu_s"],
+                                 e["reaction.sigma_s"], e["reaction.tau_s"])
+    out[LAPSE_COUNT] = (expected, math.nan, len(e))
+    if expected >= MIN_LAPSES:
+        for key, value in (("reaction.lapse_p", p), ("reaction.lapse_mean_s", mean_s)):
+            d = base.params[key]
+            median = value / math.exp(d.spread**2 / 2) if d.kind == "lognormal" else value
+            out[key] = (median, math.nan, len(e))
 
 
 def bootstrap(est: pd.DataFrame, base: Population, n_boot: int, seed: int
@@ -220,7 +220,7 @@ def fit_population(data: FitInput, base: Population, seed: int = 0,
         old = base.params.get(key)
         if key not in point or (old is not None and old.kind == "fixed"):
             why = "fixed in the base population" if key in point else \
-                _how(key, KEPT) or "the study did not identify it"
+                _how(key, KEPT) or _unidentified(key, point)
             value = getattr(base.effects, key) if old is None else old.centre
             fits.append(ParamFit(key, "kept", why, value, math.nan if old is None else old.spread))
             continue
@@ -238,13 +238,6 @@ def fit_population(data: FitInput, base: Population, seed: int = 0,
             fits.append(ParamFit(key, "fitted", "per-subject ratio, geometric mean",
                                  getattr(effects, key), math.nan, _ci(d[:, 0]), n=n))
             continue
-        if key in UNTRUSTED:
-            lo, hi = _ci(draws.get(key, np.full((1, 2), np.nan))[:, 0])
-            fits.append(ParamFit(key, "kept", f"estimated {centre:.3g} (95 % {lo:.3g}-{hi:.3g}) "
-                                 f"but not trusted: a 24-subject round trip found "
-                                 f"{UNTRUSTED[key]} (ASSUMPTIONS.md)", old.centre, old.spread,
-                                 n=n))
-            continue
         new = _clipped(old, centre, spread)
         params[key] = new
         status = "fitted" if math.isfinite(spread) else "centre"
@@ -255,6 +248,14 @@ def fit_population(data: FitInput, base: Population, seed: int = 0,
                              else (math.nan, math.nan), n))
     pop = replace(base, params=params, effects=effects, source="")
     return pop, fits
+
+
+def _unidentified(key: str, point: dict) -> str:
+    if key.startswith("reaction.lapse_") and LAPSE_COUNT in point:
+        expected, _, n = point[LAPSE_COUNT]
+        return (f"{expected:.1f} lapses expected in the {n} subjects' onsets, under the "
+                f"{MIN_LAPSES} a rate and mean need (ASSUMPTIONS.md)")
+    return "the study did not identify it"
 
 
 def _clipped(old: Dist, centre: float, spread: float) -> Dist:

@@ -25,8 +25,8 @@ from batak.sim.reaching import fitts_duration
 from batak.sim.subject_file import CurveParams, FatigueParams, LearningParams, TransferParams
 
 LAPSE_QUANTILE = 0.999
-"""Onsets beyond this quantile of a subject's fitted ex-Gaussian count as lapses; the
-ex-Gaussian is fitted to the onsets below it (a truncated likelihood), twice."""
+"""The ex-Gaussian is fitted to the onsets below this quantile of itself (a truncated
+likelihood, refitted twice), so that lapses do not inflate its tail."""
 MAPPINGS = ("joint", "task")
 _fitts = np.vectorize(fitts_duration)  # the subject model's Fitts' law, over arrays
 
@@ -140,30 +140,53 @@ def ex_gaussian(onsets: np.ndarray) -> tuple[float, float, float, float]:
 def reaction(strokes: pd.DataFrame, z: np.ndarray, trial: np.ndarray,
              n_choices: int) -> dict[str, float]:
     """The ex-Gaussian of simple RT (RxnS onsets), Hick's b (RxnM's median onset over
-    RxnS's, per bit) and the lapse tallies, from onsets put back to the rested, practised
-    person (each divided by its trial's reaction practice, fatigue and noise factors)."""
+    RxnS's, per bit) and the onsets the lapse fit reads (``lapses``), from onsets put back to
+    the rested, practised person (each divided by its trial's reaction practice, fatigue and
+    noise factors)."""
     scale = (strokes["reaction_factor"] * strokes["fatigue"]).to_numpy(float) * np.exp(z[trial])
     onset = strokes["onset_s"].to_numpy(float) / scale
     simple = onset[(strokes["test"] == "RxnS").to_numpy()]
     choice = onset[(strokes["test"] == "RxnM").to_numpy()]
-    mu, sigma, tau, cut = ex_gaussian(simple)
-    beyond = simple[simple > cut]
+    mu, sigma, tau, _ = ex_gaussian(simple)
     out = {"reaction.mu_s": mu, "reaction.sigma_s": sigma, "reaction.tau_s": tau,
-           "reaction.hick_b_s_per_bit": math.nan,
-           "_onsets": len(simple), "_exceed": len(beyond),
-           "_exceed_s": float(np.sum(beyond - cut)), "_cut": cut,
-           "_q": stats.exponnorm.ppf(np.linspace(0.0025, 0.9975, 200), tau / sigma, mu, sigma)}
+           "reaction.hick_b_s_per_bit": math.nan, "_onsets": simple}
     if len(choice) >= 10 and n_choices > 1:
-        out["reaction.hick_b_s_per_bit"] = (float(np.median(choice)) - float(np.median(simple))
-                                            ) / math.log2(n_choices)
+        shift = float(np.median(choice)) - float(np.median(simple))
+        out["reaction.hick_b_s_per_bit"] = shift / math.log2(n_choices)
+        # RxnM's onsets are RxnS's ex-Gaussian moved by the Hick increment (``choice_rt``):
+        # on that scale they are more draws of the same lapses
+        out["_onsets"] = np.concatenate([simple, choice - shift])
     return out
 
 
-def lapse_reach(quantiles: np.ndarray, cut: float, mean_s: float) -> float:
-    """Chance that a lapse (an onset plus an exponential of mean ``mean_s``) ends beyond
-    ``cut``: the exponential's survival past cut - onset, averaged over the ex-Gaussian's
-    ``quantiles`` (evenly spaced in probability)."""
-    return float(np.mean(np.exp(-np.maximum(cut - quantiles, 0.0) / mean_s)))
+def lapses(onsets: list[np.ndarray], mu, sigma, tau) -> tuple[float, float, float]:
+    """(lapse_p, lapse_mean_s, expected lapses): maximum likelihood of the subject model's
+    mixture, (1 - p) x each subject's ex-Gaussian + p x that draw plus an exponential of mean
+    m, pooled over the subjects (one p and one m: a lapse or two a subject cannot give each
+    their own), the subjects' ex-Gaussians as fitted. Every onset weighs in, not only those
+    past a cut. A lapsed onset is normal + two exponentials, of density
+    (m g_m - tau g_tau) / (m - tau), g_t the ex-Gaussian's with exponential mean t; m is kept
+    above twice the largest tau (a shorter lapse is the ex-Gaussian's own tail)."""
+    n = np.array([len(x) for x in onsets])
+    x = np.concatenate(onsets)
+    mu, sigma, tau = (np.repeat(np.asarray(v, float), n) for v in (mu, sigma, tau))
+    core = stats.exponnorm.logpdf(x, tau / sigma, mu, sigma)
+    tail = np.log(tau) + core
+    floor = 2.0 * float(tau.max())
+
+    def nll(q):  # q: log p, log(m - floor)
+        m = floor + math.exp(q[1])
+        big = math.log(m) + stats.exponnorm.logpdf(x, m / sigma, mu, sigma)
+        with np.errstate(divide="ignore"):
+            lapsed = big + np.log(-np.expm1(np.minimum(tail - big, -1e-12))) - np.log(m - tau)
+        return -float(np.sum(np.logaddexp(math.log1p(-math.exp(q[0])) + core, q[0] + lapsed)))
+
+    best = min((optimize.minimize(nll, [math.log(0.01), math.log(m0)], method="Nelder-Mead",
+                                  bounds=[(math.log(1e-5), math.log(0.2)), (-6.0, 1.6)],
+                                  options={"xatol": 1e-4, "fatol": 1e-4})
+                for m0 in (0.2, 1.0)), key=lambda r: r.fun)
+    p = math.exp(best.x[0])
+    return p, floor + math.exp(best.x[1]), p * len(x)
 
 
 def curve(trials: pd.DataFrame) -> dict[str, float]:
@@ -214,7 +237,8 @@ def practised_seq_ms(data: FitInput, base: Population, est: pd.DataFrame) -> pd.
 
 def subject_estimates(data: FitInput, base: Population) -> pd.DataFrame:
     """One row per subject: every per-subject estimate (dotted keys), the learning curves'
-    C, G and r per mapping, the error and lapse tallies (columns starting with '_')."""
+    C, G and r per mapping, the error tallies and the onsets the lapse fit reads (columns
+    starting with '_')."""
     tr = trial_factors(data, base)
     tr["order"] = np.arange(len(tr))
     human = tr[tr["section"] == "human"]

@@ -28,7 +28,7 @@ from batak.analysis import report_power
 from batak.cli import app
 from batak.sim import fit_data
 from batak.sim.demo import run_demo
-from batak.sim.fit_subject import ex_gaussian
+from batak.sim.fit_subject import ex_gaussian, lapses
 from batak.sim.population import load_population, parse_population, population_text
 from batak.sim.reaching import MinJerkPath
 from batak.store import open_store
@@ -97,6 +97,25 @@ def test_a_written_population_reads_back_with_its_fit_record(tmp_path):
     assert back.fit["param"]["reaction.mu_s"]["centre_95"] == (0.16, 0.17)
 
 
+def test_lapses_are_recovered_from_every_onset_pooled_over_subjects():
+    """Twelve subjects of 240 onsets with 2 % lapses of mean 0.4 s (about 58 lapses): the
+    mixture recovers both within 30 % (a rate's relative se here is about 1/sqrt(58), 13 %),
+    and expects about as many lapses as were drawn."""
+    rng = np.random.default_rng(5)
+    onsets, fitted, drawn = [], [], 0
+    for _ in range(12):
+        mu, sigma, tau = rng.normal(0.17, 0.01), rng.normal(0.016, 0.002), rng.normal(0.04, 0.006)
+        x = rng.normal(mu, sigma, 240) + rng.exponential(tau, 240)
+        lapse = rng.random(240) < 0.02
+        x[lapse] += rng.exponential(0.4, lapse.sum())
+        drawn += lapse.sum()
+        onsets.append(x)
+        fitted.append(ex_gaussian(x)[:3])
+    p, mean_s, expected = lapses(onsets, *np.array(fitted).T)
+    assert p == pytest.approx(0.02, rel=0.3) and mean_s == pytest.approx(0.4, rel=0.3)
+    assert expected == pytest.approx(drawn, rel=0.3)
+
+
 @pytest.fixture(scope="module")
 def planted(tmp_path_factory):
     """A four-subject study simulated from the planted population, unblinded; its fit."""
@@ -132,6 +151,10 @@ def test_the_fit_recovers_planted_values_the_base_does_not_have(planted):
     assert "fatigue.tau_h" in kept and all(record[k]["how"] for k in kept)
     assert fitted.params["fatigue.tau_h"] == load_population().params["fatigue.tau_h"]
     assert "kept from the base population" in output
+    # four subjects at the shipped 0.6 % have about 6 lapses in their 960 onsets: too few
+    for key in ("reaction.lapse_p", "reaction.lapse_mean_s"):
+        assert record[key]["status"] == "kept" and "lapses expected" in record[key]["how"]
+        assert fitted.params[key] == load_population().params[key]
 
 
 def test_power_answers_from_a_fitted_population(planted):

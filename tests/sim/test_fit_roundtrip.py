@@ -37,6 +37,9 @@ TOLERANCE = {
     "reaction.hick_b_s_per_bit": 0.08,
     # per-presentation counts: about 8 anticipations and 9 wrong targets a subject
     "reaction.anticipation_p": 0.35, "reaction.wrong_target_p": 0.35,
+    # pooled over the subjects' 5 760 RxnS/RxnM onsets, about 35 lapses: on model draws
+    # (24 subjects, 8 studies) the rate's sd_log is 0.24, the mean's 0.18; two and a half sd
+    "reaction.lapse_p": 0.6, "reaction.lapse_mean_s": 0.45,
     # Fitts' a and b trade off over the human section's narrow span of difficulty (log2(D/W+1)
     # 2.3-3.4 bits): each alone within 40 %, the time they give for a stroke within 5 %
     "movement.fitts_a_s": 0.4, "movement.fitts_b_s_per_bit": 0.4,
@@ -108,7 +111,8 @@ def test_the_fit_recovers_a_simulated_population(tmp_path):
     unlisted = {k for k, *_ in rows} - set(TOLERANCE) - set(ABSOLUTE)
     assert unlisted <= {"learning.task.asymptote", "joint_over_task_asymptote"}, unlisted
     status = {f.key: f.status for f in fits}
-    assert status["reaction.lapse_p"] == "kept" and status["fatigue.tau_h"] == "kept"
+    assert status["reaction.lapse_p"] == status["reaction.lapse_mean_s"] == "centre"
+    assert status["fatigue.tau_h"] == "kept"
     a, b = (fitted.params[k].centre for k in ("movement.fitts_a_s", "movement.fitts_b_s_per_bit"))
     ta = truth(drawn, "movement.fitts_a_s", "normal")
     tb = truth(drawn, "movement.fitts_b_s_per_bit", "normal")
