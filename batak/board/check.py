@@ -94,6 +94,7 @@ def check_board(port: str, pings: int = 200, sync_s: float = 5.0) -> dict:
             "rtt_us_p99": float(np.percentile(rtts, 99)) if rtts else None,
             "pongs_lost": pings - len(rtts),
             "drift_ppm": est.drift_ppm,
+            "drift_se_ppm": est.drift_se_ppm,
             "sync_residual_us": est.residual_us,
             "frames": st.frames,
             "frame_errors": st.frame_errors,
@@ -126,6 +127,8 @@ def verdicts(report: dict, pings: int) -> list[dict]:
         rule, unit = THRESHOLDS[item]
         out.append({"item": item, "value": value, "threshold": rule.text(unit),
                     "verdict": rule.verdict(value), "why": rule.why})
+    out[list(figures).index("abs_drift_ppm")].update(
+        drift_verdict(report["drift_ppm"], report.get("drift_se_ppm", float("nan"))))
     out.append({"item": "n_targets", "value": report["n_targets"], "threshold": "6",
                 "verdict": "pass" if report["n_targets"] == m.N_TARGETS else "fail",
                 "why": "the protocol's six targets"})
@@ -133,6 +136,24 @@ def verdicts(report: dict, pings: int) -> list[dict]:
         out.append({"item": f"light {light['target']}", "value": light["led_on"],
                     "threshold": "on when told", "why": "the LED answers",
                     "verdict": "pass" if light["led_on"] else "fail"})
+    return out
+
+
+def drift_verdict(drift_ppm: float, se_ppm: float) -> dict:
+    """The drift judged by what the sync resolved: its verdict is that of the smallest drift
+    within two standard errors (a sync of half a second on a busy host measures a good
+    crystal's drift to +-1000 ppm or worse, which is no sign of a missing crystal), and a
+    pass the sync cannot tell from more than the pass limit is a warn that says so."""
+    rule, unit = THRESHOLDS["abs_drift_ppm"]
+    d = abs(drift_ppm)
+    if not np.isfinite(se_ppm):
+        return {"verdict": rule.verdict(d)}
+    low, high = max(0.0, d - 2 * se_ppm), d + 2 * se_ppm
+    out = {"uncertainty_ppm": 2 * se_ppm, "verdict": rule.verdict(low),
+           "threshold": rule.text(unit) + ", judged on the drift less two standard errors"}
+    if out["verdict"] == "pass" and high > rule.pass_max:
+        out.update(verdict="warn", why=f"the sync was too short or jittery to tell (+-"
+                                       f"{2 * se_ppm:.0f} ppm): a longer --sync-s resolves it")
     return out
 
 

@@ -37,6 +37,8 @@ class SyncEstimate:
     rtt_us_median: float
     rtt_us_p99: float
     n_samples: int
+    drift_se_ppm: float = float("nan")
+    """The drift's standard error: a short or jittery sync cannot resolve a small drift."""
 
     def host_from_board(self, board_us: float) -> float:
         return self.host_ref + (board_us - self.offset_us) / (1e6 * (1 + self.drift_ppm * 1e-6))
@@ -64,6 +66,10 @@ def estimate(samples: list[SyncSample], per_window: int = 8) -> SyncEstimate:
     else:
         slope, intercept = 1e6, float(np.mean(y - 1e6 * x))
     resid = y - (intercept + slope * x)
+    spread = float(np.sum((x - x.mean()) ** 2))
+    # the slope's standard error, in us of board time per s of host time, i.e. ppm
+    slope_se = (float(np.sqrt(np.sum(resid**2) / (len(x) - 2) / spread))
+                if len(x) > 2 and spread > 0 else float("nan"))
     return SyncEstimate(
         host_ref=host_ref,
         offset_us=float(intercept),
@@ -73,4 +79,5 @@ def estimate(samples: list[SyncSample], per_window: int = 8) -> SyncEstimate:
         rtt_us_median=float(np.median(rtt)),
         rtt_us_p99=float(np.percentile(rtt, 99)),
         n_samples=len(samples),
+        drift_se_ppm=slope_se,
     )

@@ -42,3 +42,38 @@ def test_board_virtual_keeps_serving_when_its_input_closes():
         if proc.poll() is None:
             proc.kill()
         proc.wait()
+
+
+def test_a_drift_the_sync_cannot_resolve_is_not_judged_a_missing_crystal():
+    """A half-second sync on a busy host measured a good board's drift at 1,031-2,063 ppm
+    (CI, load average 6): judged on the estimate alone, that failed the rig check. The
+    verdict is the smallest drift within two standard errors; a pass the sync cannot tell
+    apart from the limit is a warn that says how to resolve it."""
+    from batak.board.check import drift_verdict
+
+    assert drift_verdict(1500.0, 1000.0)["verdict"] == "warn"  # -500..3500 ppm: can't tell
+    assert drift_verdict(1500.0, 100.0)["verdict"] == "fail"  # 1300..1700 ppm: no crystal
+    assert drift_verdict(20.0, 5.0)["verdict"] == "pass"
+    unsure = drift_verdict(20.0, 200.0)
+    assert unsure["verdict"] == "warn" and "--sync-s" in unsure["why"]
+    assert drift_verdict(1500.0, float("nan"))["verdict"] == "fail"  # no error bar: as is
+
+
+def test_the_sync_reports_the_drift_it_can_resolve():
+    """The slope's standard error shrinks with the sync's span: the same jitter over ten
+    times the span resolves the drift ten times better."""
+    import numpy as np
+
+    from batak.board.timesync import SyncSample, estimate
+
+    rng = np.random.default_rng(0)
+
+    def sync(span_s: float):
+        t = np.linspace(0.0, span_s, 80)
+        board = (t + 0.001) * 1e6 * (1 + 30e-6) + rng.normal(0, 200, t.size)
+        return estimate([SyncSample(a, a + 0.002, int(b)) for a, b in zip(t, board,
+                                                                         strict=True)])
+
+    short, long = sync(0.5), sync(5.0)
+    assert 5 < short.drift_se_ppm / long.drift_se_ppm < 20
+    assert abs(long.drift_ppm - 30) < 4 * long.drift_se_ppm
