@@ -22,6 +22,7 @@ def power_figure(result: dict, path: Path) -> list[Path]:
     ax.plot(n, [p["power"] for p in pts], "o-", label="power")
     ax.axhline(result["target_power"], ls="--", color="grey", label="target")
     ax.axhline(result["alpha"], ls=":", color="grey", label="alpha")
+    ax.set_xticks(n)  # whole subjects, at the Ns simulated
     ax.set_xlabel("subjects (N)")
     ax.set_ylabel("power")
     ax.set_ylim(0, 1)
