@@ -4,8 +4,9 @@ A pilot's question is what it says about the study to come. The answer is the tw
 lab would run by hand, composed: the population fitted to this database (``batak sim fit``:
 ``sim.fit``) and simulated studies of it (``batak power``: ``sim.power``), for the paper's
 outcomes (adaptation speed in Seq, the stable means of each test) with the pilot's own
-effects as the truth. Left out while the study is blinded (the fit is per mapping name) and
-with too few complete subjects to fit; the page says which.
+effects as the truth. Left out while the study is blinded (the fit is per mapping name), for
+a protocol the surrogate does not cover, and with too few complete subjects to fit; the page
+says which.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ QUESTIONS = (("adaptation", "Seq"), ("stable", "Seq"), ("stable", "RxnS"), ("sta
 """The outcomes a power curve is drawn for: the paper's finding first."""
 NS = tuple(range(4, 25, 2))
 STUDIES = 200
-"""Simulated studies per N by default: a power of 0.8 to +-0.06 (95 %), in about half a
-minute for all four curves (they share their simulated studies)."""
+"""Simulated studies per N by default: a power of 0.8 to +-0.06 (95 %); the four curves and
+their calibration took 24 s on the six-subject demo (two cores)."""
 TITLE = "## Planning the next study: power from this study's fitted population\n"
 BLINDED = (TITLE + "\n_Computed after a recorded unblinding: the fitted population is per "
            "mapping name, and its effects beside this page's tables would tell which code is "

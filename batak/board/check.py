@@ -27,6 +27,8 @@ class Threshold:
     pass_max: float
     warn_max: float
     why: str
+    resolve: str = ""
+    """For a figure measured with an error: what measures it better."""
 
     def verdict(self, value: float | None) -> str:
         if value is None or not np.isfinite(value):
@@ -37,6 +39,24 @@ class Threshold:
     def text(self, unit: str) -> str:
         return f"pass <= {self.pass_max:g}{unit}, warn <= {self.warn_max:g}{unit}"
 
+    def judge(self, value: float | None, unit: str, se: float | None = None) -> dict:
+        """The verdict's fields for a figure; with its standard error ``se``, judged by what
+        the measurement resolved: the verdict of the smallest value within two standard
+        errors (a sync of half a second on a busy host measures a good crystal's drift to
+        +-1000 ppm or worse, which is no sign of a missing crystal), and a pass it cannot
+        tell from more than the pass limit is a warn that says so."""
+        out = {"threshold": self.text(unit), "verdict": self.verdict(value), "why": self.why}
+        if value is None or not np.isfinite(value) or se is None or not np.isfinite(se):
+            return out
+        low, high = max(0.0, value - 2 * se), value + 2 * se
+        out.update(uncertainty=2 * se, verdict=self.verdict(low),
+                   threshold=out["threshold"] + ", judged on the value less two standard "
+                                                "errors")
+        if out["verdict"] == "pass" and high > self.pass_max:
+            out.update(verdict="warn", why=f"the measurement was too short or jittery to tell "
+                                           f"(+-{2 * se:.0f}{unit}): {self.resolve}")
+        return out
+
 
 THRESHOLDS: dict[str, tuple[Threshold, str]] = {
     # A good USB serial link: under 1 ms each way, plus a frame's 0.87 ms on the wire each way
@@ -46,7 +66,8 @@ THRESHOLDS: dict[str, tuple[Threshold, str]] = {
     "rtt_us_p99": (Threshold(5000, 20000, "the slowest commands"), " us"),
     "pongs_lost_pct": (Threshold(0, 1, "a lossy link: resends, later lights"), " %"),
     "abs_drift_ppm": (Threshold(100, 1000, "a crystal is within 50 ppm; the host corrects "
-                                           "drift, but over 0.1 % the board has no crystal"),
+                                           "drift, but over 0.1 % the board has no crystal",
+                                "a longer --sync-s resolves it"),
                       " ppm"),
     "sync_residual_us": (Threshold(500, 2000, "how well board and host times align"), " us"),
     "frame_errors_pct": (Threshold(0, 1, "corrupted frames: cable, ground, baud rate"), " %"),
@@ -122,13 +143,11 @@ def verdicts(report: dict, pings: int) -> list[dict]:
         "command_retries": report["command_retries"],
         "resend_requests": report["resend_requests"],
     }
+    errors = {"abs_drift_ppm": report.get("drift_se_ppm")}  # what the sync resolved
     out = []
     for item, value in figures.items():
         rule, unit = THRESHOLDS[item]
-        out.append({"item": item, "value": value, "threshold": rule.text(unit),
-                    "verdict": rule.verdict(value), "why": rule.why})
-    out[list(figures).index("abs_drift_ppm")].update(
-        drift_verdict(report["drift_ppm"], report.get("drift_se_ppm", float("nan"))))
+        out.append({"item": item, "value": value, **rule.judge(value, unit, errors.get(item))})
     out.append({"item": "n_targets", "value": report["n_targets"], "threshold": "6",
                 "verdict": "pass" if report["n_targets"] == m.N_TARGETS else "fail",
                 "why": "the protocol's six targets"})
@@ -136,24 +155,6 @@ def verdicts(report: dict, pings: int) -> list[dict]:
         out.append({"item": f"light {light['target']}", "value": light["led_on"],
                     "threshold": "on when told", "why": "the LED answers",
                     "verdict": "pass" if light["led_on"] else "fail"})
-    return out
-
-
-def drift_verdict(drift_ppm: float, se_ppm: float) -> dict:
-    """The drift judged by what the sync resolved: its verdict is that of the smallest drift
-    within two standard errors (a sync of half a second on a busy host measures a good
-    crystal's drift to +-1000 ppm or worse, which is no sign of a missing crystal), and a
-    pass the sync cannot tell from more than the pass limit is a warn that says so."""
-    rule, unit = THRESHOLDS["abs_drift_ppm"]
-    d = abs(drift_ppm)
-    if not np.isfinite(se_ppm):
-        return {"verdict": rule.verdict(d)}
-    low, high = max(0.0, d - 2 * se_ppm), d + 2 * se_ppm
-    out = {"uncertainty_ppm": 2 * se_ppm, "verdict": rule.verdict(low),
-           "threshold": rule.text(unit) + ", judged on the drift less two standard errors"}
-    if out["verdict"] == "pass" and high > rule.pass_max:
-        out.update(verdict="warn", why=f"the sync was too short or jittery to tell (+-"
-                                       f"{2 * se_ppm:.0f} ppm): a longer --sync-s resolves it")
     return out
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 import tomllib
 from dataclasses import replace
 from pathlib import Path
@@ -30,6 +29,7 @@ def fit(
                                   help="Bootstrap resamples of the subjects (the intervals)."),
 ) -> None:
     """Fit a population of simulated subjects to a study; write it as a population file."""
+    from batak.analysis.export import atomic_path
     from batak.errors import ConfigError
     from batak.sim.fit import fit_population, fit_record
     from batak.sim.fit_data import read_study
@@ -52,7 +52,8 @@ def fit(
                   fit=fit_record(fits, data, base_pop, seed, bootstrap))
     text = population_text(pop, FILE_HEADER.format(db=data.source, base=base_pop.source))
     parse_population(tomllib.loads(text), out)  # what is written reads back
-    _write_atomically(out, text)
+    with atomic_path(out) as tmp:  # beside its target, renamed in: nothing half-written
+        tmp.write_text(text, encoding="utf-8")
     _show(fits, len(data.subjects), out)
 
 
@@ -60,20 +61,6 @@ FILE_HEADER = """A population fitted by `batak sim fit` to {db}.
 Keys the study did not identify keep {base}'s distributions: see [fit.param] (status
 fitted / centre / kept, how, 95 % bootstrap intervals) and batak/sim/ASSUMPTIONS.md
 ("Fitting a population")."""
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    """Written beside its target and renamed into place: a failure leaves nothing half-written
-    (and an older file as it was)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _show(fits, n_subjects: int, out: Path) -> None:

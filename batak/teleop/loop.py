@@ -131,32 +131,27 @@ class TeleopLoop:
 
         Returns (theta_cmd, theta_dot_cmd, phi_cmd, phi_dot_cmd, flags).
         """
-        if fresh and theta_h is not None:
-            th = theta_h
-            if not (math.isfinite(th[0]) and math.isfinite(th[1]) and math.isfinite(th[2])
-                    and math.isfinite(th[3])):
-                return self._reject(t, th)
-            self.theta_h = th
+        zero = (0.0, 0.0, 0.0, 0.0)
+        if fresh and theta_h is not None and not (
+                math.isfinite(theta_h[0]) and math.isfinite(theta_h[1])
+                and math.isfinite(theta_h[2]) and math.isfinite(theta_h[3])):
+            # A non-finite linkage reading is the safety layer's fault (held, counted, a trip
+            # when they go on), never the mapping's input nor the velocity approximator's,
+            # whose state would keep the NaN for the rest of the session; ``theta_h`` stays
+            # the last good reading.
+            cmd, tdot = theta_h, zero
         else:
+            if fresh and theta_h is not None:
+                self.theta_h = theta_h
+            else:
+                fresh = False
             th = self.theta_h
-            fresh = False
-        if th is None:
-            cmd = tuple(self.safety.prev)
-            tdot = (0.0, 0.0, 0.0, 0.0)
-        else:
-            cmd = self._mapped(th)
-            tdot = self.velocity.update(cmd)
+            if th is None:
+                cmd, tdot = tuple(self.safety.prev), zero
+            else:
+                cmd = self._mapped(th)
+                tdot = self.velocity.update(cmd)
         theta, theta_dot, flags = self.safety.filter(t, cmd, tdot, fresh)
-        q = self.transmission.terms
-        return (theta, theta_dot, phi_from_theta(q, theta), phi_dot_from_theta_dot(q, theta_dot),
-                flags)
-
-    def _reject(self, t: float, theta_h):
-        """A non-finite linkage reading: the safety layer's fault (held, counted, and a trip
-        when they go on), never the mapping's input nor the velocity approximator's, whose
-        state would keep the NaN for the rest of the session. ``theta_h`` stays the last
-        good reading."""
-        theta, theta_dot, flags = self.safety.filter(t, theta_h, (0.0, 0.0, 0.0, 0.0), True)
         q = self.transmission.terms
         return (theta, theta_dot, phi_from_theta(q, theta), phi_dot_from_theta_dot(q, theta_dot),
                 flags)

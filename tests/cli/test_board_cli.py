@@ -49,7 +49,12 @@ def test_a_drift_the_sync_cannot_resolve_is_not_judged_a_missing_crystal():
     (CI, load average 6): judged on the estimate alone, that failed the rig check. The
     verdict is the smallest drift within two standard errors; a pass the sync cannot tell
     apart from the limit is a warn that says how to resolve it."""
-    from batak.board.check import drift_verdict
+    from batak.board.check import THRESHOLDS
+
+    rule, unit = THRESHOLDS["abs_drift_ppm"]
+
+    def drift_verdict(drift_ppm, se_ppm):
+        return rule.judge(abs(drift_ppm), unit, se_ppm)
 
     assert drift_verdict(1500.0, 1000.0)["verdict"] == "warn"  # -500..3500 ppm: can't tell
     assert drift_verdict(1500.0, 100.0)["verdict"] == "fail"  # 1300..1700 ppm: no crystal

@@ -49,6 +49,15 @@ def servo(emu, ident):
     return emu.buses[1 if ident <= 2 else 2].state(ident)
 
 
+def enabled_at_rest(rig, robot):
+    """Start, release and command the measured pose (torque on); that pose."""
+    robot.start()
+    robot.release()
+    pose = rig.transmission.theta_from_phi(robot.read(0.0)[0])
+    robot.send(0.0, pose, (0.0,) * 4)
+    return pose
+
+
 def drive(robot, rig, target, seconds, t0=None):
     """Ramp from the measured pose to ``target`` over half the time, hold; 1 ms ticks."""
     start = rig.transmission.theta_from_phi(robot.read(0.0)[0]) if t0 is None else t0
@@ -101,10 +110,7 @@ def test_torque_comes_on_only_after_release_and_near_the_measured_pose(emulated)
 
 def test_a_corrupt_and_a_missing_status_packet_are_counted_and_survived(emulated):
     rig, robot, emu = emulated
-    robot.start()
-    robot.release()
-    pose = rig.transmission.theta_from_phi(robot.read(0.0)[0])
-    robot.send(0.0, pose, (0.0,) * 4)
+    pose = enabled_at_rest(rig, robot)
     b1, b2 = robot.buses
     c0, m0 = b1.counters.corrupt, b2.counters.missing
     emu.buses[1].control("corrupt 2")
@@ -123,10 +129,7 @@ def test_a_corrupt_and_a_missing_status_packet_are_counted_and_survived(emulated
 def test_a_hardware_error_stops_everything_and_names_the_joint(emulated, ident, fault, name,
                                                                text):
     rig, robot, emu = emulated
-    robot.start()
-    robot.release()
-    pose = rig.transmission.theta_from_phi(robot.read(0.0)[0])
-    robot.send(0.0, pose, (0.0,) * 4)
+    pose = enabled_at_rest(rig, robot)
     assert robot.enabled
     emu.buses[1 if ident <= 2 else 2].control(f"fail {ident} {fault}")
     with pytest.raises(ActuatorFault) as err:
@@ -142,10 +145,7 @@ def test_a_hardware_error_stops_everything_and_names_the_joint(emulated, ident, 
 
 def test_estop_disables_torque_and_says_so(emulated):
     rig, robot, emu = emulated
-    robot.start()
-    robot.release()
-    pose = rig.transmission.theta_from_phi(robot.read(0.0)[0])
-    robot.send(0.0, pose, (0.0,) * 4)
+    pose = enabled_at_rest(rig, robot)
     robot.estop("operator e-stop")
     assert robot.notices[-1] == "operator e-stop: torque disabled on all actuators"
     assert all(servo(emu, i)["torque"] == 0 for i in (1, 2, 3, 4))
